@@ -1,0 +1,5 @@
+"""``python -m marbctl``: the command-line interface."""
+
+from marbctl.cli import main
+
+main()

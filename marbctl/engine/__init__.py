@@ -1,0 +1,1 @@
+"""Running a swarm: the compiled cycle kernel, the pymunk reference world, the evolution schedule."""

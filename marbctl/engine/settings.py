@@ -1,0 +1,103 @@
+"""The settings of one evolutionary run: every parameter and every reading of MODEL.md.
+
+One pydantic model holds everything a run depends on besides its seed, so a run is a pure function
+of ``(Settings, seed)``. The defaults are MODEL.md's; each alternative reading of a passage where
+the paper is silent or garbled (MODEL.md §10) is a ``Literal`` field, so an experiment file can vary
+it like any other factor.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Task = Literal["collision_avoidance", "gate_passing"]
+Recombination = Literal["trivial", "cross"]
+
+
+class Settings(BaseModel):
+    """Everything one run depends on besides its seed (units: mm, degrees, cycles)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    # The paper's factors (Table 2).
+    memory_genome: bool = Field(True, description="Use the per-robot Memory Genome (§7).")
+    task: Task = Field("collision_avoidance", description="Fitness function (§4).")
+    recombination: Recombination = Field(
+        "trivial", description="Reproduction operator: clone the best, or Cross (§6)."
+    )
+    parents: int = Field(5, ge=1, le=64, description="Parent group size p; 1 = no reproduction.")
+
+    # General settings (§8).
+    robots: int = Field(26, ge=1, le=200, description="Swarm size.")
+    cycles: int = Field(80_000, ge=1, description="Simulation cycles per run.")
+    field: str = Field(
+        "auto",
+        description=(
+            "World: 'auto' (empty for Collision Avoidance, gate for Gate Passing), 'empty', "
+            "'gate', 'complex', or the path of a field file (TOML)."
+        ),
+    )
+    t_snap: int = Field(50, ge=1, description="Cycles between fitness snapshots.")
+    t_evap: int = Field(300, ge=1, description="Cycles between fitness evaporations.")
+    evaporation: float = Field(2.0, gt=1.0, description="Evaporation divisor E.")
+    mutation_interval: int = Field(100, ge=1, description="Cycles between mutations.")
+    reproduction_interval: int = Field(200, ge=1, description="Cycles between reproductions.")
+    memory_interval: int = Field(1000, ge=1, description="Cycles between Memory Genome restores.")
+    record_interval: int = Field(
+        1000, ge=1, description="Cycles between recorded population snapshots."
+    )
+
+    # Sensing.
+    sensor_formula: Literal["product", "printed"] = Field(
+        "product", description="d(x) with x·a·b (product) or the printed x − a·b (§3)."
+    )
+    sensor_mode: Literal["cone", "rays"] = Field(
+        "cone",
+        description="Exact cones, or a fan of rays per sensor (the pymunk reference's geometry).",
+    )
+    sensor_rays: int = Field(
+        9, ge=2, le=64, description="Rays per sensor cone in 'rays' mode, edges included."
+    )
+    body: Literal["disc"] = Field("disc", description="Robot body for collision and sensing.")
+
+    # Readings of the paper's open passages (MODEL.md §10).
+    action_restart: Literal["on_change", "every_step"] = Field(
+        "on_change", description="Start λ(q) only when the state changes, or at every step."
+    )
+    collision_count: Literal["blocked_cycle", "contact", "snapshot"] = Field(
+        "blocked_cycle",
+        description=(
+            "What counts as one collision: every blocked cycle, the start of a contact, or at "
+            "most one per snapshot."
+        ),
+    )
+    move_credit: Literal["tried", "moved"] = Field(
+        "tried", description="Snapshot credit for a Move that tried to move, or only one that moved."
+    )
+    contact: Literal["block", "slide"] = Field(
+        "block", description="A blocked step stays put, or slides along the obstacle."
+    )
+    fitness_arithmetic: Literal["int", "float"] = Field(
+        "int", description="Integer fitness with truncating evaporation, or real-valued."
+    )
+    tie: Literal["self", "lowest_index"] = Field(
+        "self", description="Trivial reproduction ties: keep one's own genome, or lowest index."
+    )
+    move_op: Literal["action", "state"] = Field(
+        "action", description="'op' of Algorithm 3.1: the running action, or the state's command."
+    )
+    children: Literal["one_per_robot"] = Field(
+        "one_per_robot", description="Each robot receives one child from its own group."
+    )
+    memory_restore: Literal["after_reproduction", "before_reproduction"] = Field(
+        "after_reproduction", description="Order of the Memory Genome restore and reproduction."
+    )
+
+    @property
+    def field_name(self) -> str:
+        """The field actually used: 'auto' resolved by the task."""
+        if self.field != "auto":
+            return self.field
+        return "gate" if self.task == "gate_passing" else "empty"

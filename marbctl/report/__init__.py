@@ -1,0 +1,1 @@
+"""From the store to tables, figures, automaton views and trajectories."""

@@ -1,0 +1,1 @@
+"""The SQLite results store: SQLAlchemy tables, migrations and the storage API."""
