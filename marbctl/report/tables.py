@@ -1,0 +1,394 @@
+"""Success tables: per-cell and per-set success rates with 95 % intervals, beside the paper's.
+
+The input is plain data, one :class:`RunRecord` per run of an experiment, so every function here
+is pure and can be tested without a store. A *cell* is one combination of the paper's factors
+(Memory Genome, task, recombination, parents) and of any other setting the experiment varies (its
+*variant*); a *set* is a cell without the parent count, pooled over p >= 2 as in the paper's §5.
+
+Intervals (docs/report.md):
+
+- successful runs: Wilson score interval over the finished runs;
+- successful robots: the robots of one run share a genome pool and are not independent, so the
+  interval is a percentile bootstrap over runs (resample whole runs, take the pooled share of
+  successful robots); with fewer than two runs it falls back to a Wilson interval over robots.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+#: Bootstrap resamples for the robot-level intervals; 2000 keeps the percentile ends stable to
+#: about 0.5 percentage points at the paper's 26 to 234 runs per cell.
+BOOTSTRAP_RESAMPLES = 2000
+
+#: The paper's success rates per set, p = 1 left out (§5; MODEL.md §9): set -> (robots %, runs %).
+PUBLISHED_SETS: dict[int, tuple[float, float]] = {
+    1: (74.0, 93.1),
+    2: (87.6, 99.5),
+    3: (73.6, 87.2),
+    4: (83.0, 99.5),
+    5: (75.3, 92.7),
+    6: (88.7, 99.6),
+    7: (65.0, 83.3),
+    8: (84.0, 100.0),
+}
+
+#: The paper's overall figures (§6): robots %, runs %.
+PUBLISHED_OVERALL: tuple[float, float] = (78.3, 93.9)
+
+TASKS = ("collision_avoidance", "gate_passing")
+RECOMBINATIONS = ("trivial", "cross")
+TASK_LABELS = {"collision_avoidance": "Collision Avoidance", "gate_passing": "Gate Passing"}
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run of an experiment as the report needs it.
+
+    Attributes:
+        memory_genome: the Memory Genome factor.
+        task: "collision_avoidance" or "gate_passing".
+        recombination: "trivial" or "cross".
+        parents: the parent group size p.
+        seed: the run's seed.
+        status: "pending", "running", "finished", "failed" or "killed"; only finished runs count.
+        robots: swarm size (0 where the run has not finished).
+        successful_robots: robots with positive final fitness.
+        mean_fitness: mean final fitness, negatives as 0.
+        variant: the other settings this experiment varies, as "key=value, ..." ("" for none).
+        run_id: the run's id in the store, where it has one.
+    """
+
+    memory_genome: bool
+    task: str
+    recombination: str
+    parents: int
+    seed: int
+    status: str = "finished"
+    robots: int = 0
+    successful_robots: int = 0
+    mean_fitness: float = 0.0
+    variant: str = ""
+    run_id: int | None = None
+
+    @property
+    def finished(self) -> bool:
+        """Whether the run has results."""
+        return self.status == "finished"
+
+    @property
+    def successful(self) -> bool:
+        """A run is successful if at least one robot is (§4)."""
+        return self.successful_robots > 0
+
+    @property
+    def cell(self) -> Cell:
+        """The cell this run belongs to."""
+        return Cell(self.variant, self.memory_genome, self.task, self.recombination, self.parents)
+
+    @property
+    def set_key(self) -> SetKey:
+        """The set (cell without the parent count) this run belongs to."""
+        return SetKey(self.variant, self.memory_genome, self.task, self.recombination)
+
+
+@dataclass(frozen=True, order=True)
+class SetKey:
+    """A set of the paper's Table 2 (Memory Genome x task x recombination), within a variant."""
+
+    variant: str
+    memory_genome: bool
+    task: str
+    recombination: str
+
+    @property
+    def paper_set(self) -> int | None:
+        """The set's number in the paper's Table 2 (1..8), None for factors outside it."""
+        if self.task not in TASKS or self.recombination not in RECOMBINATIONS:
+            return None
+        return (
+            1
+            + int(self.memory_genome)
+            + 2 * TASKS.index(self.task)
+            + 4 * RECOMBINATIONS.index(self.recombination)
+        )
+
+    @property
+    def label(self) -> str:
+        """A short label, e.g. "MG, Gate Passing, cross"."""
+        parts = [
+            "MG" if self.memory_genome else "no MG",
+            TASK_LABELS.get(self.task, self.task),
+            self.recombination,
+        ]
+        if self.variant:
+            parts.append(self.variant)
+        return ", ".join(parts)
+
+
+@dataclass(frozen=True, order=True)
+class Cell:
+    """One cell of an experiment: a set and a parent count."""
+
+    variant: str
+    memory_genome: bool
+    task: str
+    recombination: str
+    parents: int
+
+    @property
+    def set_key(self) -> SetKey:
+        """The set this cell belongs to."""
+        return SetKey(self.variant, self.memory_genome, self.task, self.recombination)
+
+
+@dataclass(frozen=True)
+class Proportion:
+    """A proportion with its 95 % interval; all three are NaN when there are no trials.
+
+    Attributes:
+        successes: the count of successes.
+        trials: the count of trials.
+        estimate: successes / trials, in 0..1.
+        low: lower end of the interval, in 0..1.
+        high: upper end of the interval, in 0..1.
+        method: "wilson" or "bootstrap".
+    """
+
+    successes: int
+    trials: int
+    estimate: float
+    low: float
+    high: float
+    method: str
+
+    def percent(self) -> str:
+        """The estimate and interval as "74.0 [70.1, 77.6]" (percent), "-" without trials."""
+        if self.trials == 0:
+            return "-"
+        return f"{100 * self.estimate:.1f} [{100 * self.low:.1f}, {100 * self.high:.1f}]"
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Success figures for a group of runs (a cell, a set or everything).
+
+    Attributes:
+        runs_total: runs of the group in the experiment, finished or not.
+        runs: finished runs.
+        successful_runs: finished runs with at least one successful robot.
+        robots: robots over the finished runs.
+        successful_robots: successful robots over the finished runs.
+        mean_fitness: mean over finished runs of the population's mean fitness (negatives as 0).
+        run_rate: share of successful runs (Wilson).
+        robot_rate: share of successful robots (bootstrap over runs).
+    """
+
+    runs_total: int
+    runs: int
+    successful_runs: int
+    robots: int
+    successful_robots: int
+    mean_fitness: float
+    run_rate: Proportion
+    robot_rate: Proportion
+
+
+@dataclass(frozen=True)
+class CellRow:
+    """One row of the per-cell table."""
+
+    cell: Cell
+    summary: Summary
+
+
+@dataclass(frozen=True)
+class SetRow:
+    """One row of the paper's §5 table: a set pooled over p >= 2, beside the published figures.
+
+    Attributes:
+        key: the set.
+        summary: the pooled figures over p >= 2.
+        published: (robots %, runs %) from the paper where the set is one of Table 2's.
+    """
+
+    key: SetKey
+    summary: Summary
+    published: tuple[float, float] | None = None
+
+    @property
+    def differences(self) -> tuple[float, float] | None:
+        """(robots, runs) here minus published, in percentage points; None where not comparable."""
+        if self.published is None or self.summary.runs == 0:
+            return None
+        return (
+            100 * self.summary.robot_rate.estimate - self.published[0],
+            100 * self.summary.run_rate.estimate - self.published[1],
+        )
+
+
+@dataclass(frozen=True)
+class SuccessTables:
+    """Everything the success part of a report shows.
+
+    Attributes:
+        cells: one row per cell, sorted by set then parents.
+        sets: one row per set, pooled over p >= 2 (the paper's §5 table).
+        overall: all sets pooled over p >= 2.
+        paper_design: whether the experiment covers all eight sets at p = 1..10, so the overall
+            figures compare with the paper's §6.
+        progress: (finished runs, all runs).
+    """
+
+    cells: list[CellRow]
+    sets: list[SetRow]
+    overall: Summary
+    paper_design: bool
+    progress: tuple[int, int] = field(default=(0, 0))
+
+    @property
+    def overall_differences(self) -> tuple[float, float] | None:
+        """Overall (robots, runs) minus the paper's §6 figures in points (paper design only)."""
+        if not self.paper_design or self.overall.runs == 0:
+            return None
+        return (
+            100 * self.overall.robot_rate.estimate - PUBLISHED_OVERALL[0],
+            100 * self.overall.run_rate.estimate - PUBLISHED_OVERALL[1],
+        )
+
+
+def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
+    """The Wilson score interval for a binomial proportion.
+
+    Args:
+        successes: count of successes, 0..trials.
+        trials: count of trials, >= 0.
+        confidence: coverage of the interval, in (0, 1).
+
+    Raises:
+        ValueError: successes outside 0..trials.
+    """
+    if trials < 0 or not 0 <= successes <= trials:
+        raise ValueError(f"expected 0 <= successes <= trials, got {successes} of {trials}")
+    if trials == 0:
+        return Proportion(0, 0, math.nan, math.nan, math.nan, "wilson")
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    p = successes / trials
+    denominator = 1 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    # At 0 or n successes the rounding of centre ± half can step just outside [0, 1] or off p.
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == trials else min(1.0, centre + half)
+    return Proportion(successes, trials, p, low, high, "wilson")
+
+
+def cluster_bootstrap(
+    successes: Sequence[int] | np.ndarray,
+    sizes: Sequence[int] | np.ndarray,
+    confidence: float = 0.95,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
+) -> Proportion:
+    """A pooled proportion over clusters with a percentile bootstrap interval over clusters.
+
+    Used for successful robots: each run is a cluster of robots whose outcomes are correlated
+    (runs are nearly all or nothing), so resampling robots would make the interval far too narrow.
+
+    Args:
+        successes: successes per cluster (successful robots per run), shape (clusters,).
+        sizes: trials per cluster (robots per run), shape (clusters,), each >= 1.
+        confidence: coverage of the interval.
+        resamples: bootstrap resamples.
+        seed: seed of the resampling, fixed so a report is reproducible.
+    """
+    k = np.asarray(successes, dtype=np.int64)
+    n = np.asarray(sizes, dtype=np.int64)
+    if k.shape != n.shape or np.any(n < 1) or np.any(k < 0) or np.any(k > n):
+        raise ValueError("expected matching successes and sizes with 0 <= successes <= sizes >= 1")
+    total_k, total_n = int(k.sum()), int(n.sum())
+    if len(k) < 2:
+        return wilson(total_k, total_n, confidence)
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(k), size=(resamples, len(k)))
+    ratios = k[picks].sum(axis=1) / n[picks].sum(axis=1)
+    tail = (1 - confidence) / 2
+    low, high = np.quantile(ratios, [tail, 1 - tail])
+    return Proportion(total_k, total_n, total_k / total_n, float(low), float(high), "bootstrap")
+
+
+def summarize(runs: Iterable[RunRecord]) -> Summary:
+    """Success figures for a group of runs; unfinished runs count only in ``runs_total``."""
+    all_runs = list(runs)
+    done = [r for r in all_runs if r.finished and r.robots > 0]
+    successes = [r.successful_robots for r in done]
+    sizes = [r.robots for r in done]
+    successful_runs = sum(r.successful for r in done)
+    return Summary(
+        runs_total=len(all_runs),
+        runs=len(done),
+        successful_runs=successful_runs,
+        robots=sum(sizes),
+        successful_robots=sum(successes),
+        mean_fitness=float(np.mean([r.mean_fitness for r in done])) if done else math.nan,
+        run_rate=wilson(successful_runs, len(done)),
+        robot_rate=(
+            cluster_bootstrap(successes, sizes) if done else wilson(0, 0)
+        ),
+    )
+
+
+def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
+    """The per-cell table, the per-set table (p >= 2) and the overall figures.
+
+    Args:
+        runs: every run of one experiment, finished or not.
+    """
+    all_runs = list(runs)
+    by_cell: dict[Cell, list[RunRecord]] = defaultdict(list)
+    by_set: dict[SetKey, list[RunRecord]] = defaultdict(list)
+    for run in all_runs:
+        by_cell[run.cell].append(run)
+        if run.parents >= 2:
+            by_set[run.set_key].append(run)
+    cells = [CellRow(cell, summarize(by_cell[cell])) for cell in sorted(by_cell)]
+    sets = []
+    for key in sorted(by_set, key=_set_order):
+        number = key.paper_set
+        published = PUBLISHED_SETS[number] if number is not None else None
+        sets.append(SetRow(key, summarize(by_set[key]), published))
+    overall = summarize(r for r in all_runs if r.parents >= 2)
+    finished = sum(r.finished for r in all_runs)
+    return SuccessTables(
+        cells=sorted(cells, key=lambda row: (_set_order(row.cell.set_key), row.cell.parents)),
+        sets=sets,
+        overall=overall,
+        paper_design=is_paper_design(all_runs),
+        progress=(finished, len(all_runs)),
+    )
+
+
+def is_paper_design(runs: Iterable[RunRecord]) -> bool:
+    """Whether the runs cover the paper's eight sets at every p = 1..10, with no other variant."""
+    present = {(r.variant, r.memory_genome, r.task, r.recombination, r.parents) for r in runs}
+    wanted = {
+        ("", mg, task, recombination, p)
+        for mg in (False, True)
+        for task in TASKS
+        for recombination in RECOMBINATIONS
+        for p in range(1, 11)
+    }
+    return present == wanted
+
+
+def _set_order(key: SetKey) -> tuple[str, int, str, str, bool]:
+    # Table 2's numbering first, so the table reads as the paper's list (1) .. (8).
+    number = key.paper_set
+    return (key.variant, number if number is not None else 99, key.task, key.recombination,
+            key.memory_genome)

@@ -1,0 +1,79 @@
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from marbctl.report.findings import Verdict, compare, findings, holm
+from marbctl.report.tables import RunRecord
+from tests.report.conftest import make_runs
+
+
+def _runs(n: int, good: int, k: int = 20, **factors: object) -> list[RunRecord]:
+    base = dict(memory_genome=True, task="collision_avoidance", recombination="trivial", parents=5)
+    base.update(factors)
+    return [RunRecord(**base, seed=i, robots=26, successful_robots=k if i < good else 0)
+            for i in range(n)]  # type: ignore[arg-type]
+
+
+def test_compare_reports_both_tests_with_effect_sizes() -> None:
+    c = compare(_runs(26, 24), _runs(26, 6), "a vs b", expected=+1)
+    assert c.runs_a == c.runs_b == 26
+    assert c.run_rate_a == pytest.approx(24 / 26) and c.run_rate_b == pytest.approx(6 / 26)
+    assert c.u_p < 1e-4 and c.fisher_p < 1e-4
+    assert c.rank_biserial == pytest.approx(2 * c.u_statistic / 26**2 - 1)
+    assert 0.5 < c.rank_biserial <= 1
+    assert c.odds_ratio > 10 and c.rate_difference == pytest.approx(18 / 26)
+    assert c.verdict is Verdict.SUPPORTED
+    assert "Fisher p" in c.describe() and "rank-biserial" in c.describe()
+
+
+def test_compare_against_the_expectation_and_without_evidence() -> None:
+    assert compare(_runs(26, 2), _runs(26, 25), "x", expected=+1).verdict is Verdict.CONTRADICTED
+    same = compare(_runs(10, 0), _runs(10, 0), "x", expected=+1)
+    assert same.u_p == 1.0 and same.rank_biserial == 0.0 and same.verdict is Verdict.INCONCLUSIVE
+    assert compare([], _runs(3, 1), "x", expected=1).verdict is Verdict.NO_DATA
+
+
+def test_holm_is_monotone_and_keeps_order() -> None:
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    adjusted = holm([0.2, math.nan])
+    assert adjusted[0] == 0.2 and math.isnan(adjusted[1])
+
+
+def test_paper_shaped_data_support_all_four_findings(paper_runs: list[RunRecord]) -> None:
+    result = {f.number: f for f in findings(paper_runs)}
+    assert result[1].verdict is Verdict.SUPPORTED, result[1].summary
+    assert result[2].verdict is Verdict.SUPPORTED
+    assert result[3].verdict is Verdict.SUPPORTED, result[3].summary
+    assert len(result[1].comparisons) == len(result[4].comparisons) == 4
+    # Cross vs trivial: +0.05 with MG is too small to be significant at 26 x 9 runs, -0.15
+    # without is large; the finding is therefore only partly supported.
+    assert result[4].verdict in (Verdict.PARTLY, Verdict.SUPPORTED)
+    assert any("best p =" in line for line in result[3].details)
+
+
+def test_reversed_data_contradict_the_findings() -> None:
+    def reversed_rate(mg: bool, task: str, recombination: str, p: int) -> float:
+        rate = 0.9 if not mg else 0.2
+        if recombination == "cross":
+            rate += -0.3 if mg else 0.05
+        return max(0.0, min(1.0, rate if p in (1, 2, 10) else rate - 0.15))
+
+    result = {f.number: f for f in findings(make_runs(reversed_rate, seeds=20))}
+    assert result[1].verdict is Verdict.CONTRADICTED
+    assert result[2].verdict is Verdict.CONTRADICTED  # p = 1 succeeds as often as the rest
+    assert result[3].verdict in (Verdict.CONTRADICTED, Verdict.INCONCLUSIVE)
+
+
+def test_single_parent_success_is_partly_supported_when_rare() -> None:
+    runs = _runs(40, 2, parents=1) + _runs(40, 36, parents=5)
+    finding = {f.number: f for f in findings(runs)}[2]
+    assert finding.verdict is Verdict.PARTLY and "2 of 40 runs" in finding.summary
+
+
+def test_findings_without_data() -> None:
+    result = findings(_runs(5, 5))
+    assert result[0].verdict is Verdict.NO_DATA
+    assert result[1].verdict is Verdict.NO_DATA
+    assert result[2].verdict is Verdict.NO_DATA

@@ -1,0 +1,126 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from marbctl.report.tables import (
+    PUBLISHED_SETS,
+    RunRecord,
+    SetKey,
+    cluster_bootstrap,
+    success_tables,
+    summarize,
+    wilson,
+)
+
+
+def test_wilson_matches_the_textbook_value() -> None:
+    # 10 of 20 at 95 %: 0.2993 .. 0.7007 (Wilson 1927; Newcombe 1998, Table I).
+    p = wilson(10, 20)
+    assert p.estimate == 0.5
+    assert p.low == pytest.approx(0.2993, abs=1e-4)
+    assert p.high == pytest.approx(0.7007, abs=1e-4)
+
+
+def test_wilson_ends_are_exact_at_zero_and_all() -> None:
+    assert wilson(0, 26).low == 0.0 and wilson(0, 26).high == pytest.approx(0.1288, abs=1e-4)
+    assert wilson(26, 26).high == 1.0 and wilson(26, 26).low < 1.0
+
+
+@given(st.integers(0, 300).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+@settings(max_examples=60, deadline=None)
+def test_wilson_interval_contains_the_estimate(kn: tuple[int, int]) -> None:
+    k, n = kn
+    p = wilson(k, n)
+    if n == 0:
+        assert math.isnan(p.estimate)
+    else:
+        assert 0.0 <= p.low <= p.estimate <= p.high <= 1.0
+
+
+def test_wilson_refuses_impossible_counts() -> None:
+    with pytest.raises(ValueError, match="successes <= trials"):
+        wilson(5, 4)
+
+
+def test_cluster_bootstrap_is_wider_than_treating_robots_as_independent() -> None:
+    # All-or-nothing runs: 13 of 26 runs with every robot good. Robots are strongly clustered.
+    successes = [26] * 13 + [0] * 13
+    sizes = [26] * 26
+    clustered = cluster_bootstrap(successes, sizes)
+    naive = wilson(sum(successes), sum(sizes))
+    assert clustered.estimate == naive.estimate == 0.5
+    assert clustered.high - clustered.low > 2 * (naive.high - naive.low)
+    assert clustered.method == "bootstrap"
+
+
+def test_cluster_bootstrap_is_reproducible_and_falls_back_for_one_run() -> None:
+    a = cluster_bootstrap([3, 20, 0, 26], [26] * 4)
+    assert a == cluster_bootstrap([3, 20, 0, 26], [26] * 4)
+    assert cluster_bootstrap([13], [26]) == wilson(13, 26)
+
+
+def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
+    runs = [
+        RunRecord(True, "collision_avoidance", "trivial", 5, 0, robots=26, successful_robots=20,
+                  mean_fitness=4.0),
+        RunRecord(True, "collision_avoidance", "trivial", 5, 1, robots=26, successful_robots=0,
+                  mean_fitness=0.0),
+        RunRecord(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
+    ]
+    s = summarize(runs)
+    assert (s.runs_total, s.runs, s.successful_runs) == (3, 2, 1)
+    assert (s.robots, s.successful_robots) == (52, 20)
+    assert s.mean_fitness == 2.0
+    assert s.robot_rate.estimate == pytest.approx(20 / 52)
+
+
+def test_paper_set_numbers_follow_table_2() -> None:
+    assert SetKey("", False, "collision_avoidance", "trivial").paper_set == 1
+    assert SetKey("", True, "collision_avoidance", "trivial").paper_set == 2
+    assert SetKey("", False, "gate_passing", "trivial").paper_set == 3
+    assert SetKey("", True, "gate_passing", "cross").paper_set == 8
+    assert SetKey("", True, "other", "cross").paper_set is None
+
+
+def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None:
+    tables = success_tables(paper_runs)
+    assert tables.paper_design
+    assert tables.progress == (2080, 2080)
+    assert len(tables.cells) == 80 and len(tables.sets) == 8
+    assert [row.key.paper_set for row in tables.sets] == list(range(1, 9))
+    for row in tables.sets:
+        assert row.summary.runs == 9 * 26  # p = 1 left out
+        assert row.published == PUBLISHED_SETS[row.key.paper_set]
+        diff = row.differences
+        assert diff is not None
+        assert diff[1] == pytest.approx(100 * row.summary.run_rate.estimate - row.published[1])
+    pooled = sum(r.successful for r in paper_runs if r.parents >= 2)
+    assert tables.overall.successful_runs == pooled
+    assert tables.overall_differences is not None
+
+
+def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() -> None:
+    runs = [
+        RunRecord(False, "gate_passing", "cross", p, s, status="finished" if s < 2 else "pending",
+                  robots=26 if s < 2 else 0, successful_robots=5 if s == 0 else 0)
+        for p in (1, 5) for s in range(4)
+    ]
+    tables = success_tables(runs)
+    assert tables.progress == (4, 8)
+    assert not tables.paper_design and tables.overall_differences is None
+    assert [row.cell.parents for row in tables.cells] == [1, 5]
+    assert tables.sets[0].summary.runs == 2 and tables.sets[0].key.paper_set == 7
+
+
+def test_variants_are_separate_sets() -> None:
+    runs = [RunRecord(True, "collision_avoidance", "trivial", 5, s, robots=4,
+                      successful_robots=s % 2, variant=v)
+            for v in ("", "contact=slide") for s in range(3)]
+    tables = success_tables(runs)
+    assert [row.key.variant for row in tables.sets] == ["", "contact=slide"]
+    assert np.isclose(tables.sets[1].summary.run_rate.estimate, 1 / 3)
