@@ -32,6 +32,7 @@ FORMATS = ("png", "svg")
 
 # Dark for the factor the figure is about, light for its absence, as in the paper's bars.
 _DARK, _LIGHT = "#2b5c8a", "#9cc3e4"
+_SHORT_TASKS = {"collision_avoidance": "Coll. Avoid.", "gate_passing": "Gate Pass."}
 _LINE_STYLES = {
     (True, "collision_avoidance"): ("#1f77b4", "-", "o"),
     (False, "collision_avoidance"): ("#1f77b4", "--", "s"),
@@ -114,14 +115,14 @@ def grouped_bars_figure(tables: SuccessTables, factor: str, variant: str = "") -
     if factor == "memory_genome":
         for recombination in RECOMBINATIONS:
             for task in TASKS:
-                groups.append((f"{TASK_LABELS[task]}\n{recombination}",
+                groups.append((f"{_SHORT_TASKS[task]}\n{recombination}",
                                sets.get((True, task, recombination)),
                                sets.get((False, task, recombination))))
         names = ("with Memory Genome", "without Memory Genome")
     else:
         for memory_genome in (True, False):
             for task in TASKS:
-                groups.append((f"{TASK_LABELS[task]}\n{'MG' if memory_genome else 'no MG'}",
+                groups.append((f"{_SHORT_TASKS[task]}\n{'MG' if memory_genome else 'no MG'}",
                                sets.get((memory_genome, task, "cross")),
                                sets.get((memory_genome, task, "trivial"))))
         names = ("Cross", "trivial reproduction")
@@ -145,9 +146,10 @@ def grouped_bars_figure(tables: SuccessTables, factor: str, variant: str = "") -
         axes.set_ylabel({"runs": "successful runs %", "robots": "successful robots %",
                          "fitness": "mean fitness (negatives as 0)"}[indicator])
         axes.grid(axis="y", alpha=0.3)
-    panels[0].legend(fontsize="small")
     figure.suptitle("Final populations, p >= 2: " + " vs ".join(names))
     figure.tight_layout()
+    figure.legend(*panels[0].get_legend_handles_labels(), loc="upper center", ncol=2,
+                  bbox_to_anchor=(0.5, 0.0), fontsize="small")
     return figure
 
 
