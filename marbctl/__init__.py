@@ -5,6 +5,43 @@ The public API is re-exported here; the command-line interface is :mod:`marbctl.
 
 from __future__ import annotations
 
+from marbctl.model import (
+    EMPTY,
+    FALSE,
+    TRUE,
+    And,
+    Automaton,
+    AutomatonError,
+    Command,
+    Compare,
+    Condition,
+    ConditionSyntaxError,
+    Const,
+    Or,
+    Sensor,
+    State,
+    Transition,
+    parse_condition,
+)
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+__all__ = [
+    "EMPTY",
+    "FALSE",
+    "TRUE",
+    "And",
+    "Automaton",
+    "AutomatonError",
+    "Command",
+    "Compare",
+    "Condition",
+    "ConditionSyntaxError",
+    "Const",
+    "Or",
+    "Sensor",
+    "State",
+    "Transition",
+    "__version__",
+    "parse_condition",
+]

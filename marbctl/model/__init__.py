@@ -1,1 +1,49 @@
-"""The MARB genome, pure Python: conditions, automata, mutation and reproduction (MODEL.md §1-§6)."""
+"""The MARB genome, pure Python: conditions, automata, mutation, reproduction (MODEL.md §1-§6)."""
+
+from __future__ import annotations
+
+from marbctl.model.automaton import (
+    COMMANDS,
+    EMPTY,
+    Automaton,
+    AutomatonError,
+    Command,
+    State,
+    Transition,
+    automaton_json_schema,
+)
+from marbctl.model.condition import (
+    FALSE,
+    SENSORS,
+    TRUE,
+    And,
+    Compare,
+    Condition,
+    ConditionSyntaxError,
+    Const,
+    Or,
+    Sensor,
+    parse_condition,
+)
+
+__all__ = [
+    "COMMANDS",
+    "EMPTY",
+    "FALSE",
+    "SENSORS",
+    "TRUE",
+    "And",
+    "Automaton",
+    "AutomatonError",
+    "Command",
+    "Compare",
+    "Condition",
+    "ConditionSyntaxError",
+    "Const",
+    "Or",
+    "Sensor",
+    "State",
+    "Transition",
+    "automaton_json_schema",
+    "parse_condition",
+]
