@@ -8,6 +8,7 @@ from __future__ import annotations
 from marbctl.model import (
     EMPTY,
     FALSE,
+    MUTATIONS,
     TRUE,
     And,
     Automaton,
@@ -21,6 +22,7 @@ from marbctl.model import (
     Sensor,
     State,
     Transition,
+    mutate,
     parse_condition,
 )
 
@@ -29,6 +31,7 @@ __version__ = "0.1.0"
 __all__ = [
     "EMPTY",
     "FALSE",
+    "MUTATIONS",
     "TRUE",
     "And",
     "Automaton",
@@ -43,5 +46,6 @@ __all__ = [
     "State",
     "Transition",
     "__version__",
+    "mutate",
     "parse_condition",
 ]

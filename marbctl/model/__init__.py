@@ -25,11 +25,14 @@ from marbctl.model.condition import (
     Sensor,
     parse_condition,
 )
+from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, mutate
 
 __all__ = [
     "COMMANDS",
     "EMPTY",
     "FALSE",
+    "MUTATIONS",
+    "MUTATION_WEIGHTS",
     "SENSORS",
     "TRUE",
     "And",
@@ -45,5 +48,6 @@ __all__ = [
     "State",
     "Transition",
     "automaton_json_schema",
+    "mutate",
     "parse_condition",
 ]

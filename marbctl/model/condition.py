@@ -27,6 +27,7 @@ __all__ = [
     "SIMILARITY",
     "TRUE",
     "And",
+    "Binary",
     "Compare",
     "Condition",
     "ConditionSyntaxError",
@@ -280,8 +281,8 @@ def new_compare(op: str, left: Operand, right: Operand) -> Compare:
     return c
 
 
-class _Binary(Condition):
-    """An AND or OR node; the subclass decides which."""
+class Binary(Condition):
+    """An AND or OR node (the base class of :class:`And` and :class:`Or`)."""
 
     __slots__ = ("left", "right")
     left: Condition
@@ -296,15 +297,13 @@ class _Binary(Condition):
 
     def __eq__(self, other: object) -> bool:
         return self is other or (
-            type(other) is type(self)
-            and self.left == other.left
-            and self.right == other.right
+            type(other) is type(self) and self.left == other.left and self.right == other.right
         )
 
     def __hash__(self) -> int:
         return hash((self._keyword, self.left, self.right))
 
-    def __reduce__(self) -> tuple[type[_Binary], tuple[Condition, Condition]]:
+    def __reduce__(self) -> tuple[type[Binary], tuple[Condition, Condition]]:
         return (type(self), (self.left, self.right))
 
     def __str__(self) -> str:
@@ -314,11 +313,11 @@ class _Binary(Condition):
         return f"{type(self).__name__}({self.left!r}, {self.right!r})"
 
 
-_set_left = _setter(_Binary, "left")
-_set_right = _setter(_Binary, "right")
+_set_left = _setter(Binary, "left")
+_set_right = _setter(Binary, "right")
 
 
-def _init_binary(c: _Binary, left: Condition, right: Condition) -> None:
+def _init_binary(c: Binary, left: Condition, right: Condition) -> None:
     _set_left(c, left)
     _set_right(c, right)
     a = left._counts
@@ -334,7 +333,7 @@ def _init_binary(c: _Binary, left: Condition, right: Condition) -> None:
     )
 
 
-class And(_Binary):
+class And(Binary):
     """The conjunction ``(left AND right)``."""
 
     __slots__ = ()
@@ -344,7 +343,7 @@ class And(_Binary):
         return self.left.evaluate(sensors) and self.right.evaluate(sensors)
 
 
-class Or(_Binary):
+class Or(Binary):
     """The disjunction ``(left OR right)``."""
 
     __slots__ = ()
