@@ -1,0 +1,102 @@
+"""SQLite engines for the store: pragmas on every connection and explicit transaction modes.
+
+Every connection gets a busy timeout and foreign keys, and the file uses write-ahead logging
+unless it lies on a network file system (where WAL's shared memory does not work), so readers
+(``marbctl status``, ``marbctl report``, the sqlite3 shell) can query while a run writes.
+
+pysqlite's own transaction handling starts transactions late and never as ``BEGIN IMMEDIATE``, so
+the driver is put in autocommit mode and SQLAlchemy's ``begin`` emits the ``BEGIN`` itself: reads
+use a deferred transaction, writes (``execution_options(marbctl_begin="IMMEDIATE")``) take the
+write lock at once, which makes a read-then-write such as claiming runs atomic across processes
+and lets a waiting writer use the busy timeout instead of failing with SQLITE_BUSY.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.pool import NullPool
+
+#: How long a connection waits for a lock held by another process, in milliseconds.
+BUSY_TIMEOUT_MS = 60_000
+
+#: File systems on which SQLite's WAL mode is unsafe (no shared memory across hosts).
+NETWORK_FILE_SYSTEMS = frozenset(
+    {
+        "nfs",
+        "nfs4",
+        "cifs",
+        "smb3",
+        "smbfs",
+        "9p",
+        "afs",
+        "ceph",
+        "fuse.sshfs",
+        "fuse.glusterfs",
+        "glusterfs",
+        "lustre",
+        "gpfs",
+        "beegfs",
+    }
+)
+
+
+def file_system_type(path: Path) -> str | None:
+    """The type of the file system holding ``path`` (Linux ``/proc/mounts``), None if unknown."""
+    try:
+        mounts = Path("/proc/mounts").read_text().splitlines()
+    except OSError:
+        return None
+    target = os.path.realpath(path.parent if not path.exists() else path)
+    best, best_type = "", None
+    for line in mounts:
+        parts = line.split()
+        if len(parts) < 3:
+            continue
+        mount_point = parts[1].replace("\\040", " ")
+        inside = target == mount_point or target.startswith(mount_point.rstrip("/") + "/")
+        if inside and len(mount_point) >= len(best):
+            best, best_type = mount_point, parts[2]
+    return best_type
+
+
+def uses_wal(path: Path) -> bool:
+    """Whether the store at ``path`` should use write-ahead logging."""
+    return file_system_type(path) not in NETWORK_FILE_SYSTEMS
+
+
+def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
+    """An engine on the SQLite file ``path`` with the store's connection settings.
+
+    Args:
+        path: the database file (created on first write).
+        foreign_keys: enforce foreign keys; migrations turn them off, because a batch migration
+            drops and re-creates tables, and a drop under ``ON DELETE CASCADE`` would delete the
+            rows that refer to the table.
+    """
+    wal = uses_wal(path)
+    # NullPool: a connection is opened per unit of work, so no pooled connection outlives a fork.
+    engine = create_engine(f"sqlite:///{path}", poolclass=NullPool)
+
+    @event.listens_for(engine, "connect")
+    def _connect(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None
+        cursor = dbapi_connection.cursor()
+        cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+        cursor.execute(f"PRAGMA foreign_keys = {'ON' if foreign_keys else 'OFF'}")
+        if wal:
+            cursor.execute("PRAGMA journal_mode = WAL")
+            # In WAL mode NORMAL is safe against corruption; a power cut may lose the last
+            # transactions, which the runner then repeats.
+            cursor.execute("PRAGMA synchronous = NORMAL")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _begin(connection: Any) -> None:
+        mode = connection.get_execution_options().get("marbctl_begin", "DEFERRED")
+        connection.exec_driver_sql(f"BEGIN {mode}")
+
+    return engine

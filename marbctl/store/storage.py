@@ -1,0 +1,743 @@
+"""The storage API of the results store: take ids, return frozen domain objects.
+
+The coordinator of ``marbctl run`` is the only writer; readers may be any number of processes.
+A run goes ``pending -> running -> finished | failed | killed``. ``running`` belongs to one
+coordinator, whose heartbeat row says whether it is alive; a running run of a dead coordinator is
+stale and goes back to ``pending``. Claiming is one ``UPDATE ... RETURNING`` inside a
+``BEGIN IMMEDIATE`` transaction, so two coordinators never claim the same run, and a finished
+run is stored in one transaction only if its coordinator still holds it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
+
+import numpy as np
+from sqlalchemy import CursorResult, Engine, func, insert, select, update
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import Session
+
+from marbctl.store.connection import make_engine
+from marbctl.store.migration import (
+    StoreError,
+    check_revision,
+    current_revision,
+    upgrade,
+)
+from marbctl.store.models import (
+    RUN_STATUSES,
+    AutomatonModel,
+    CoordinatorModel,
+    ExperimentModel,
+    RunModel,
+    SnapshotModel,
+)
+
+if TYPE_CHECKING:
+    from marbctl.engine.result import RunResult
+    from marbctl.experiment import ExperimentFile
+
+#: Snapshot columns in the order of the engine's ``SNAPSHOT_DTYPE`` (run_id comes first).
+SNAPSHOT_COLUMNS = tuple(
+    column.name for column in SnapshotModel.__table__.columns if column.name != "run_id"
+)
+
+
+class ExperimentChangedError(StoreError):
+    """An experiment file whose definition differs from the one registered under its name."""
+
+
+class ExperimentNotFoundError(StoreError):
+    """No experiment of that name in the database."""
+
+
+class RunNotFoundError(StoreError):
+    """No run with that id in the database."""
+
+
+def utcnow() -> datetime:
+    """The current time in UTC as a naive datetime (the store's timestamps are UTC)."""
+    return datetime.now(UTC).replace(tzinfo=None)
+
+
+@dataclass(frozen=True)
+class ExperimentRecord:
+    """An experiment as registered: its identity, its file and its definition."""
+
+    experiment_id: int
+    name: str
+    description: str
+    file_path: str
+    file_text: str
+    fingerprint: str
+    seeds: int
+    base_seed: int
+    settings: dict[str, Any]
+    grid: dict[str, list[Any]]
+    created_at: datetime
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where and with what a run was computed."""
+
+    marbctl_version: str
+    git_commit: str | None
+    host: str
+    python_version: str
+    numpy_version: str
+    numba_version: str | None
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run's row: identity, factors, status and (when finished) its results."""
+
+    run_id: int
+    experiment_id: int
+    cell: int
+    replicate: int
+    seed: int
+    memory_genome: bool
+    task: str
+    recombination: str
+    parents: int
+    cell_values: dict[str, Any]
+    settings: dict[str, Any]
+    status: str
+    attempts: int
+    coordinator_id: str | None
+    started_at: datetime | None
+    finished_at: datetime | None
+    duration_s: float | None
+    error: str | None
+    successful_robots: int | None
+    robots: int | None
+    mean_fitness: float | None
+    successful: bool | None
+
+
+@dataclass(frozen=True)
+class StoredAutomaton:
+    """A robot's final genome or Memory Genome as stored: automaton JSON text and fitness."""
+
+    run_id: int
+    robot: int
+    kind: str
+    automaton_json: str
+    fitness: float
+
+    def automaton(self) -> Any:
+        """The :class:`marbctl.model.automaton.Automaton` parsed from the JSON."""
+        from marbctl.model.automaton import Automaton
+
+        return Automaton.from_json(json.loads(self.automaton_json))
+
+
+@dataclass(frozen=True)
+class ExperimentProgress:
+    """How far an experiment is: its runs counted by status."""
+
+    name: str
+    counts: dict[str, int]
+
+    @property
+    def total(self) -> int:
+        """All runs of the experiment."""
+        return sum(self.counts.values())
+
+    @property
+    def done(self) -> int:
+        """Finished runs."""
+        return self.counts.get("finished", 0)
+
+
+@dataclass(frozen=True)
+class RunData:
+    """A finished run, ready to store: what the coordinator writes in one transaction.
+
+    Attributes:
+        successful_robots: robots with positive final fitness.
+        robots: swarm size.
+        mean_fitness: mean final fitness, negatives counted as 0.
+        successful: at least one successful robot.
+        snapshots: structured array of the engine's ``SNAPSHOT_DTYPE``, shape (records,).
+        automata: (robot, kind, automaton JSON text, fitness) per stored automaton.
+        duration_s: compute time of the run in seconds.
+        provenance: versions and host of the worker that computed it.
+    """
+
+    successful_robots: int
+    robots: int
+    mean_fitness: float
+    successful: bool
+    snapshots: np.ndarray
+    automata: tuple[tuple[int, str, str, float], ...]
+    duration_s: float
+    provenance: Provenance
+
+
+def run_data_from_result(result: RunResult, duration_s: float, provenance: Provenance) -> RunData:
+    """Serialise a :class:`~marbctl.engine.result.RunResult` for the store.
+
+    Done in the worker, so the coordinator only inserts rows.
+    """
+    automata: list[tuple[int, str, str, float]] = []
+    for robot, genome in enumerate(result.genomes):
+        text = json.dumps(genome.to_json(), separators=(",", ":"))
+        automata.append((robot, "final", text, float(result.fitness[robot])))
+    for robot, memory in enumerate(result.memory_genomes):
+        if memory is not None:
+            text = json.dumps(memory.to_json(), separators=(",", ":"))
+            automata.append((robot, "memory", text, float(result.memory_fitness[robot])))
+    return RunData(
+        successful_robots=result.successful_robots,
+        robots=len(result.genomes),
+        mean_fitness=result.mean_fitness,
+        successful=result.successful,
+        snapshots=result.snapshots,
+        automata=tuple(automata),
+        duration_s=duration_s,
+        provenance=provenance,
+    )
+
+
+def _experiment_record(row: ExperimentModel) -> ExperimentRecord:
+    return ExperimentRecord(
+        experiment_id=row.experiment_id,
+        name=row.name,
+        description=row.description,
+        file_path=row.file_path,
+        file_text=row.file_text,
+        fingerprint=row.fingerprint,
+        seeds=row.seeds,
+        base_seed=row.base_seed,
+        settings=json.loads(row.settings_json),
+        grid=json.loads(row.grid_json),
+        created_at=row.created_at,
+    )
+
+
+def _run_record(row: RunModel) -> RunRecord:
+    return RunRecord(
+        run_id=row.run_id,
+        experiment_id=row.experiment_id,
+        cell=row.cell,
+        replicate=row.replicate,
+        seed=row.seed,
+        memory_genome=row.memory_genome,
+        task=row.task,
+        recombination=row.recombination,
+        parents=row.parents,
+        cell_values=json.loads(row.cell_json),
+        settings=json.loads(row.settings_json),
+        status=row.status,
+        attempts=row.attempts,
+        coordinator_id=row.coordinator_id,
+        started_at=row.started_at,
+        finished_at=row.finished_at,
+        duration_s=row.duration_s,
+        error=row.error,
+        successful_robots=row.successful_robots,
+        robots=row.robots,
+        mean_fitness=row.mean_fitness,
+        successful=row.successful,
+    )
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class Storage:
+    """The results store in one SQLite file.
+
+    Opening checks the schema revision: a missing or empty file is created at head, an older
+    revision is refused with the command that upgrades it.
+
+    Args:
+        path: the database file.
+        create: create a missing database; False raises :class:`StoreError` instead.
+
+    Raises:
+        SchemaOutdatedError: the file is at an older revision.
+        SchemaUnknownError: the file is at a revision from a newer marbctl.
+        NotAStoreError: the file is some other SQLite database.
+    """
+
+    def __init__(self, path: str | Path, *, create: bool = True) -> None:
+        self.path = Path(path)
+        if not create and not self.path.exists():
+            raise StoreError(f"no database at {self.path}; `marbctl run` creates one")
+        self._engine: Engine = make_engine(self.path)
+        try:
+            with self._engine.connect() as connection:
+                revision = current_revision(connection)
+        except OperationalError as error:
+            self._engine.dispose()
+            raise StoreError(f"cannot open {self.path} as SQLite: {error.orig}") from None
+        if revision is None:
+            if not create:
+                raise StoreError(f"{self.path} is empty; `marbctl run` creates the schema")
+            upgrade(self.path)
+        else:
+            check_revision(self.path, revision)
+
+    def close(self) -> None:
+        """Release the engine's resources."""
+        self._engine.dispose()
+
+    def __enter__(self) -> Storage:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _read(self) -> Iterator[Session]:
+        with Session(self._engine, expire_on_commit=False) as session, session.begin():
+            yield session
+
+    @contextmanager
+    def _write(self) -> Iterator[Session]:
+        with self._engine.connect() as connection:
+            connection.execution_options(marbctl_begin="IMMEDIATE")
+            with Session(bind=connection, expire_on_commit=False) as session, session.begin():
+                yield session
+
+    # Experiments.
+
+    def register_experiment(self, file: ExperimentFile) -> tuple[ExperimentRecord, bool]:
+        """Register an experiment and all its runs as pending, or find it registered.
+
+        Returns:
+            The experiment and whether it was new.
+
+        Raises:
+            ExperimentChangedError: the name is registered with a different definition.
+        """
+        experiment = file.experiment
+        fingerprint = experiment.fingerprint()
+        with self._write() as session:
+            row = session.scalars(
+                select(ExperimentModel).where(ExperimentModel.name == experiment.name)
+            ).one_or_none()
+            if row is not None:
+                if row.fingerprint != fingerprint:
+                    raise ExperimentChangedError(self._changed_message(row, file))
+                return _experiment_record(row), False
+            now = utcnow()
+            row = ExperimentModel(
+                name=experiment.name,
+                description=experiment.description,
+                file_path=str(file.path),
+                file_text=file.text,
+                fingerprint=fingerprint,
+                seeds=experiment.seeds,
+                base_seed=experiment.base_seed,
+                settings_json=json.dumps(experiment.base_settings.model_dump(mode="json")),
+                grid_json=json.dumps(experiment.varied),
+                created_at=now,
+            )
+            session.add(row)
+            session.flush()
+            rows = []
+            for spec in experiment.runs():
+                settings = spec.settings
+                rows.append(
+                    {
+                        "experiment_id": row.experiment_id,
+                        "cell": spec.cell.index,
+                        "replicate": spec.replicate,
+                        "seed": spec.seed,
+                        "memory_genome": settings.memory_genome,
+                        "task": settings.task,
+                        "recombination": settings.recombination,
+                        "parents": settings.parents,
+                        "cell_json": json.dumps(dict(spec.cell.varied)),
+                        "settings_json": settings.model_dump_json(),
+                        "status": "pending",
+                        "attempts": 0,
+                        "created_at": now,
+                    }
+                )
+            session.execute(insert(RunModel), rows)
+            return _experiment_record(row), True
+
+    def _changed_message(self, row: ExperimentModel, file: ExperimentFile) -> str:
+        old = json.loads(row.settings_json), json.loads(row.grid_json), row.seeds, row.base_seed
+        new = file.experiment
+        changed = []
+        if old[2] != new.seeds:
+            changed.append(f"seeds {old[2]} -> {new.seeds}")
+        if old[3] != new.base_seed:
+            changed.append(f"base_seed {old[3]} -> {new.base_seed}")
+        if old[1] != new.varied:
+            changed.append("[grid]")
+        if not changed:
+            changed.append("[settings]")
+        return (
+            f"experiment {row.name!r} in {self.path} was registered from {row.file_path} with a "
+            f"different definition ({', '.join(changed)} changed in {file.path}); its runs would "
+            "no longer match the file. Give the changed study a new `name` in the file, or run it "
+            "against another database with --db; the registered text is in experiments.file_text"
+        )
+
+    def get_experiment(self, name: str) -> ExperimentRecord:
+        """The experiment called ``name``.
+
+        Raises:
+            ExperimentNotFoundError: no such experiment.
+        """
+        with self._read() as session:
+            row = session.scalars(
+                select(ExperimentModel).where(ExperimentModel.name == name)
+            ).one_or_none()
+            if row is None:
+                raise ExperimentNotFoundError(f"no experiment {name!r} in {self.path}")
+            return _experiment_record(row)
+
+    def experiments(self) -> list[ExperimentRecord]:
+        """Every experiment, in the order registered."""
+        with self._read() as session:
+            rows = session.scalars(select(ExperimentModel).order_by(ExperimentModel.experiment_id))
+            return [_experiment_record(row) for row in rows]
+
+    def progress(self) -> list[ExperimentProgress]:
+        """Runs by status of every experiment, in the order registered."""
+        with self._read() as session:
+            names = session.execute(
+                select(ExperimentModel.experiment_id, ExperimentModel.name).order_by(
+                    ExperimentModel.experiment_id
+                )
+            ).all()
+            counts = session.execute(
+                select(RunModel.experiment_id, RunModel.status, func.count()).group_by(
+                    RunModel.experiment_id, RunModel.status
+                )
+            ).all()
+        by_id: dict[int, dict[str, int]] = {eid: dict.fromkeys(RUN_STATUSES, 0) for eid, _ in names}
+        for eid, status, count in counts:
+            by_id[eid][status] = count
+        return [ExperimentProgress(name, by_id[eid]) for eid, name in names]
+
+    def status_counts(self, experiment_id: int) -> dict[str, int]:
+        """Runs of one experiment by status (every status present, zero where none)."""
+        with self._read() as session:
+            rows = session.execute(
+                select(RunModel.status, func.count())
+                .where(RunModel.experiment_id == experiment_id)
+                .group_by(RunModel.status)
+            ).all()
+        counts = dict.fromkeys(RUN_STATUSES, 0)
+        counts.update({status: count for status, count in rows})
+        return counts
+
+    # Coordinators.
+
+    def add_coordinator(self, executor: str) -> str:
+        """Register this process as a coordinator; returns its id."""
+        coordinator_id = str(uuid.uuid4())
+        now = utcnow()
+        with self._write() as session:
+            session.add(
+                CoordinatorModel(
+                    coordinator_id=coordinator_id,
+                    host=socket.gethostname(),
+                    pid=os.getpid(),
+                    executor=executor,
+                    started_at=now,
+                    heartbeat_at=now,
+                )
+            )
+        return coordinator_id
+
+    def beat(self, coordinator_id: str) -> None:
+        """Record that the coordinator is alive."""
+        with self._write() as session:
+            _update(
+                session,
+                update(CoordinatorModel)
+                .where(CoordinatorModel.coordinator_id == coordinator_id)
+                .values(heartbeat_at=utcnow()),
+            )
+
+    def stop_coordinator(self, coordinator_id: str) -> None:
+        """Record that the coordinator has ended."""
+        with self._write() as session:
+            _update(
+                session,
+                update(CoordinatorModel)
+                .where(CoordinatorModel.coordinator_id == coordinator_id)
+                .values(stopped_at=utcnow()),
+            )
+
+    def release_stale_runs(self, experiment_id: int, stale_after_s: float) -> int:
+        """Put the running runs of dead coordinators back to pending.
+
+        A coordinator is dead when it has stopped, when its heartbeat is older than
+        ``stale_after_s``, or when it ran on this host and its process no longer exists.
+
+        Returns:
+            How many runs were released.
+        """
+        host = socket.gethostname()
+        cutoff = utcnow() - timedelta(seconds=stale_after_s)
+        with self._write() as session:
+            holders = session.execute(
+                select(CoordinatorModel)
+                .join(RunModel, RunModel.coordinator_id == CoordinatorModel.coordinator_id)
+                .where(RunModel.experiment_id == experiment_id, RunModel.status == "running")
+                .distinct()
+            ).scalars()
+            dead = [
+                holder.coordinator_id
+                for holder in holders
+                if holder.stopped_at is not None
+                or holder.heartbeat_at < cutoff
+                or (holder.host == host and not _pid_alive(holder.pid))
+            ]
+            orphans = _update(
+                session,
+                update(RunModel)
+                .where(
+                    RunModel.experiment_id == experiment_id,
+                    RunModel.status == "running",
+                    RunModel.coordinator_id.is_(None),
+                )
+                .values(status="pending"),
+            )
+            if not dead:
+                return orphans
+            released = _update(
+                session,
+                update(RunModel)
+                .where(
+                    RunModel.experiment_id == experiment_id,
+                    RunModel.status == "running",
+                    RunModel.coordinator_id.in_(dead),
+                )
+                .values(status="pending"),
+            )
+            return released + orphans
+
+    # Runs.
+
+    def reset_failed(self, experiment_id: int) -> int:
+        """Put the failed runs back to pending; returns how many."""
+        with self._write() as session:
+            return _update(
+                session,
+                update(RunModel)
+                .where(RunModel.experiment_id == experiment_id, RunModel.status == "failed")
+                .values(status="pending"),
+            )
+
+    def claim_runs(self, experiment_id: int, coordinator_id: str, limit: int) -> list[RunRecord]:
+        """Atomically take up to ``limit`` pending or killed runs, lowest run id first."""
+        if limit <= 0:
+            return []
+        with self._write() as session:
+            wanted = (
+                select(RunModel.run_id)
+                .where(
+                    RunModel.experiment_id == experiment_id,
+                    RunModel.status.in_(("pending", "killed")),
+                )
+                .order_by(RunModel.run_id)
+                .limit(limit)
+                .scalar_subquery()
+            )
+            claimed = session.scalars(
+                update(RunModel)
+                .where(RunModel.run_id.in_(wanted))
+                .values(
+                    status="running",
+                    coordinator_id=coordinator_id,
+                    started_at=utcnow(),
+                    attempts=RunModel.attempts + 1,
+                    error=None,
+                )
+                .returning(RunModel.run_id)
+            ).all()
+            rows = session.scalars(
+                select(RunModel).where(RunModel.run_id.in_(claimed)).order_by(RunModel.run_id)
+            )
+            return [_run_record(row) for row in rows]
+
+    def _held(self, run_id: int, coordinator_id: str) -> Any:
+        return (
+            RunModel.run_id == run_id,
+            RunModel.status == "running",
+            RunModel.coordinator_id == coordinator_id,
+        )
+
+    def finish_run(self, run_id: int, coordinator_id: str, data: RunData) -> bool:
+        """Store a finished run (row, snapshots, automata) in one transaction.
+
+        Returns:
+            False, storing nothing, if the coordinator no longer holds the run.
+        """
+        provenance = data.provenance
+        with self._write() as session:
+            held = _update(
+                session,
+                update(RunModel)
+                .where(*self._held(run_id, coordinator_id))
+                .values(
+                    status="finished",
+                    finished_at=utcnow(),
+                    duration_s=data.duration_s,
+                    error=None,
+                    successful_robots=data.successful_robots,
+                    robots=data.robots,
+                    mean_fitness=data.mean_fitness,
+                    successful=data.successful,
+                    **_provenance_values(provenance),
+                ),
+            )
+            if held != 1:
+                return False
+            connection = session.connection()
+            names = data.snapshots.dtype.names or ()
+            columns = ", ".join(("run_id", *names))
+            marks = ", ".join("?" * (len(names) + 1))
+            # tolist() turns the structured array into tuples of Python scalars in C; binding
+            # those through the driver's executemany is the fast path (see benchmarks/).
+            connection.exec_driver_sql(
+                f"INSERT INTO snapshots ({columns}) VALUES ({marks})",
+                [(run_id, *row) for row in data.snapshots.tolist()],
+            )
+            connection.exec_driver_sql(
+                "INSERT INTO automata (run_id, robot, kind, automaton_json, fitness) "
+                "VALUES (?, ?, ?, ?, ?)",
+                [(run_id, *automaton) for automaton in data.automata],
+            )
+            return True
+
+    def fail_run(
+        self,
+        run_id: int,
+        coordinator_id: str,
+        error: str,
+        duration_s: float | None,
+        provenance: Provenance | None,
+    ) -> bool:
+        """Mark a run failed with its error text (a traceback); False if no longer held."""
+        values: dict[str, Any] = {
+            "status": "failed",
+            "finished_at": utcnow(),
+            "duration_s": duration_s,
+            "error": error,
+        }
+        if provenance is not None:
+            values.update(_provenance_values(provenance))
+        with self._write() as session:
+            held = _update(
+                session,
+                update(RunModel).where(*self._held(run_id, coordinator_id)).values(**values),
+            )
+            return held == 1
+
+    def kill_runs(self, run_ids: Sequence[int], coordinator_id: str) -> int:
+        """Mark the coordinator's running runs among ``run_ids`` killed; returns how many."""
+        if not run_ids:
+            return 0
+        with self._write() as session:
+            return _update(
+                session,
+                update(RunModel)
+                .where(
+                    RunModel.run_id.in_(list(run_ids)),
+                    RunModel.status == "running",
+                    RunModel.coordinator_id == coordinator_id,
+                )
+                .values(status="killed", finished_at=utcnow(), error="interrupted"),
+            )
+
+    def get_run(self, run_id: int) -> RunRecord:
+        """One run.
+
+        Raises:
+            RunNotFoundError: no such run.
+        """
+        with self._read() as session:
+            row = session.get(RunModel, run_id)
+            if row is None:
+                raise RunNotFoundError(f"no run {run_id} in {self.path}")
+            return _run_record(row)
+
+    def runs(self, experiment_id: int, status: str | None = None) -> list[RunRecord]:
+        """The runs of an experiment (optionally of one status), by run id."""
+        query = select(RunModel).where(RunModel.experiment_id == experiment_id)
+        if status is not None:
+            query = query.where(RunModel.status == status)
+        with self._read() as session:
+            return [_run_record(row) for row in session.scalars(query.order_by(RunModel.run_id))]
+
+    def snapshots(self, run_id: int) -> np.ndarray:
+        """A run's snapshots as a structured array of ``SNAPSHOT_DTYPE``, by cycle then robot."""
+        from marbctl.engine.result import SNAPSHOT_DTYPE
+
+        names = SNAPSHOT_DTYPE.names or ()
+        with self._read() as session:
+            rows = (
+                session.connection()
+                .exec_driver_sql(
+                    f"SELECT {', '.join(names)} FROM snapshots WHERE run_id = ? "
+                    "ORDER BY cycle, robot",
+                    (run_id,),
+                )
+                .all()
+            )
+        stored = names.index("stored_fitness")
+        # SQLite stores NaN as NULL; the engine's "nothing stored" is NaN.
+        fixed = [
+            tuple(np.nan if i == stored and value is None else value for i, value in enumerate(r))
+            for r in rows
+        ]
+        return np.array(fixed, dtype=SNAPSHOT_DTYPE)
+
+    def automata(self, run_id: int, kind: str | None = None) -> list[StoredAutomaton]:
+        """A run's stored automata (optionally of one kind), by robot then kind."""
+        query = select(AutomatonModel).where(AutomatonModel.run_id == run_id)
+        if kind is not None:
+            query = query.where(AutomatonModel.kind == kind)
+        with self._read() as session:
+            rows = session.scalars(query.order_by(AutomatonModel.robot, AutomatonModel.kind))
+            return [
+                StoredAutomaton(row.run_id, row.robot, row.kind, row.automaton_json, row.fitness)
+                for row in rows
+            ]
+
+
+def _update(session: Session, statement: Any) -> int:
+    """Execute an UPDATE and return the number of rows it changed."""
+    result = cast("CursorResult[Any]", session.execute(statement))
+    return result.rowcount
+
+
+def _provenance_values(provenance: Provenance) -> dict[str, Any]:
+    return {
+        "marbctl_version": provenance.marbctl_version,
+        "git_commit": provenance.git_commit,
+        "host": provenance.host,
+        "python_version": provenance.python_version,
+        "numpy_version": provenance.numpy_version,
+        "numba_version": provenance.numba_version,
+    }
