@@ -22,6 +22,8 @@ from marbctl.model import (
     Sensor,
     State,
     Transition,
+    clone_best,
+    cross,
     mutate,
     parse_condition,
 )
@@ -46,6 +48,8 @@ __all__ = [
     "State",
     "Transition",
     "__version__",
+    "clone_best",
+    "cross",
     "mutate",
     "parse_condition",
 ]

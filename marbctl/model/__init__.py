@@ -26,6 +26,7 @@ from marbctl.model.condition import (
     parse_condition,
 )
 from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, mutate
+from marbctl.model.recombination import TieRule, clone_best, cross
 
 __all__ = [
     "COMMANDS",
@@ -46,8 +47,11 @@ __all__ = [
     "Or",
     "Sensor",
     "State",
+    "TieRule",
     "Transition",
     "automaton_json_schema",
+    "clone_best",
+    "cross",
     "mutate",
     "parse_condition",
 ]
