@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 import marbctl
+from marbctl.cli import db, run, status, validate
 
 app = typer.Typer(
     name="marbctl",
@@ -31,6 +32,12 @@ def _root(
     ] = False,
 ) -> None:
     """Run, store and report evolutionary swarm-robotics studies of MARB automata."""
+
+
+app.command("validate")(validate.validate)
+app.command("run")(run.run)
+app.command("status")(status.status)
+app.add_typer(db.app, name="db")
 
 
 def main() -> None:

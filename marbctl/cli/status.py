@@ -1,0 +1,44 @@
+"""``marbctl status``: the experiments of a results database and how far each is."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from marbctl.store.migration import StoreError
+from marbctl.store.models import RUN_STATUSES
+from marbctl.store.storage import Storage
+
+
+def status(
+    db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
+) -> None:
+    """Show each experiment with its runs by status and its progress."""
+    try:
+        with Storage(db, create=False) as storage:
+            progress = storage.progress()
+    except StoreError as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1) from None
+    if not progress:
+        typer.echo(f"no experiments in {db}")
+        return
+    table = Table(title=str(db))
+    table.add_column("experiment")
+    table.add_column("runs", justify="right")
+    for name in RUN_STATUSES:
+        table.add_column(name, justify="right")
+    table.add_column("progress", justify="right")
+    for experiment in progress:
+        share = 100.0 * experiment.done / experiment.total if experiment.total else 100.0
+        table.add_row(
+            experiment.name,
+            str(experiment.total),
+            *(str(experiment.counts[name]) for name in RUN_STATUSES),
+            f"{share:.1f} %",
+        )
+    Console(width=120).print(table)

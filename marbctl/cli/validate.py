@@ -1,0 +1,67 @@
+"""``marbctl validate``: check an experiment file and show the size of the study."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from marbctl.experiment import (
+    ROBOT_STEPS_PER_SECOND,
+    ExperimentError,
+    estimate_seconds,
+    load_experiment,
+)
+from marbctl.runner import available_cores
+
+
+def _duration(seconds: float) -> str:
+    minutes = round(seconds / 60)
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if minutes < 90:
+        return f"{minutes} min"
+    return f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+def validate(
+    file: Annotated[Path, typer.Argument(help="Experiment file (TOML).")],
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", min=1, help="Workers for the estimate; default one per core."),
+    ] = None,
+) -> None:
+    """Check an experiment file; print its grid, runs, robot-steps and an estimated duration."""
+    try:
+        loaded = load_experiment(file)
+    except ExperimentError as error:
+        typer.echo(str(error), err=True)
+        raise typer.Exit(1) from None
+    experiment = loaded.experiment
+    workers = workers or available_cores()
+    cells = experiment.cells()
+    runs = len(cells) * experiment.seeds
+    steps = experiment.robot_steps()
+    typer.echo(f"{file}: valid")
+    typer.echo(f"name         {experiment.name}")
+    if experiment.description:
+        typer.echo(f"description  {experiment.description}")
+    for key, value in sorted(experiment.fixed.items()):
+        typer.echo(f"fixed        {key} = {json.dumps(value)}")
+    if not experiment.varied:
+        typer.echo("grid         (none: one cell)")
+    for index, (key, values) in enumerate(experiment.varied.items()):
+        label = "grid" if index == 0 else ""
+        shown = ", ".join(json.dumps(value) for value in values)
+        typer.echo(f"{label:<12} {key}: {shown} ({len(values)})")
+    typer.echo(f"cells        {len(cells)}")
+    typer.echo(f"seeds        {experiment.seeds} per cell (base_seed {experiment.base_seed})")
+    typer.echo(f"runs         {runs}")
+    typer.echo(f"robot-steps  {steps:,} (robots x cycles, summed over runs)")
+    typer.echo(
+        f"estimate     {_duration(estimate_seconds(steps, workers))} on {workers} workers, "
+        f"at {ROBOT_STEPS_PER_SECOND:,.0f} robot-steps/s per worker (measured on a 2-core "
+        "development machine; a guide, not a promise)"
+    )
