@@ -12,6 +12,7 @@ import json
 from bisect import bisect_right
 from collections.abc import Iterable, Sequence
 from enum import StrEnum
+from itertools import accumulate
 from typing import Any, Final, NoReturn
 
 from marbctl.model.condition import (
@@ -193,10 +194,11 @@ class Automaton(_Frozen):
     ``Automaton(states, initial)`` (checked) or :meth:`from_json`.
     """
 
-    __slots__ = ("states", "initial", "_derived", "_index")
+    __slots__ = ("states", "initial", "_derived", "_shape", "_index")
     states: tuple[State, ...]
     initial: int | None
     _derived: dict[str, Any] | None
+    _shape: Shape | None
     _index: dict[str, Any] | None
 
     def __init__(self, states: Iterable[State] = (), initial: int | None = None) -> None:
@@ -238,14 +240,6 @@ class Automaton(_Frozen):
             _set_derived(self, d)
         return d
 
-    def index(self) -> dict[str, Any]:
-        """The operators' lazily filled index of this automaton (``"ids"``: id -> position, ...)."""
-        ix = self._index
-        if ix is None:
-            ix = {"ids": {s.id: i for i, s in enumerate(self.states)}}
-            _set_index(self, ix)
-        return ix
-
     # Queries -----------------------------------------------------------------------------------
 
     def state(self, id: int) -> State:
@@ -255,12 +249,12 @@ class Automaton(_Frozen):
             KeyError: no state has this id.
         """
         try:
-            return self.states[self.index()["ids"][id]]
+            return self.states[positions(self)[id]]
         except KeyError:
             raise KeyError(f"no state with id {id!r}") from None
 
     def __contains__(self, id: object) -> bool:
-        return id in self.index()["ids"]
+        return id in positions(self)
 
     @property
     def ids(self) -> tuple[int, ...]:
@@ -365,20 +359,33 @@ class Automaton(_Frozen):
 _set_states = _setter(Automaton, "states")
 _set_initial = _setter(Automaton, "initial")
 _set_derived = _setter(Automaton, "_derived")
+_set_shape = _setter(Automaton, "_shape")
 _set_index = _setter(Automaton, "_index")
 
 
-def _init_automaton(a: Automaton, states: tuple[State, ...], initial: int | None) -> None:
+def _init_automaton(
+    a: Automaton, states: tuple[State, ...], initial: int | None, shape: Shape | None = None
+) -> None:
     _set_states(a, states)
     _set_initial(a, initial)
     _set_derived(a, None)
+    _set_shape(a, shape)
     _set_index(a, None)
 
 
-def new_automaton(states: tuple[State, ...], initial: int | None) -> Automaton:
-    """Build an automaton without checking it (for operators that keep automata valid)."""
+def new_automaton(
+    states: tuple[State, ...], initial: int | None, shape: Shape | None = None
+) -> Automaton:
+    """Build an automaton without checking it (for operators that keep automata valid).
+
+    Args:
+        states: the states in creation order.
+        initial: q0's id, None iff there are no states.
+        shape: the result's :class:`Shape` if the caller knows it (e.g. the shape of an automaton
+            with the same state ids and transition targets in the same order), to share it.
+    """
     a = _new(Automaton)
-    _init_automaton(a, states, initial)
+    _init_automaton(a, states, initial, shape)
     return a
 
 
@@ -386,28 +393,69 @@ EMPTY: Final = new_automaton((), None)
 """The empty automaton (no states, no initial state): the genome every robot starts with."""
 
 
-def transition_starts(a: Automaton) -> list[int]:
-    """Offsets of each state's first transition in the list of all transitions, plus the total.
+# Indexes the operators compute lazily. A Shape holds what depends only on the state ids and the
+# transition targets (in order): automata that differ only in labels and conditions, such as the
+# result of M6-M11 or a Cross child and its topology, share one Shape. The object index holds what
+# depends on conditions too.
 
-    ``starts[i]`` is the number of transitions of the states before position i, so the k-th
-    transition overall belongs to the state at ``bisect_right(starts, k) - 1``. Cached in the
-    automaton's index.
+
+class Shape:
+    """State id -> position, transition offsets and (lazily) incoming counts of an automaton.
+
+    Attributes:
+        ids: state id -> position in ``states``.
+        starts: ``starts[i]`` is the number of transitions of the states before position i; the
+            last entry is the total. The k-th transition overall belongs to the state at
+            ``bisect_right(starts, k) - 1``.
+        incoming: state id -> number of transitions into it (self-loops included), or None
+            until an operator needs it.
     """
-    ix = a.index()
-    starts: list[int] | None = ix.get("starts")
-    if starts is None:
-        starts = [0]
-        n = 0
-        for s in a.states:
-            n += len(s.transitions)
-            starts.append(n)
-        ix["starts"] = starts
-    return starts
+
+    __slots__ = ("ids", "starts", "incoming")
+
+    def __init__(
+        self, ids: dict[int, int], starts: list[int], incoming: dict[int, int] | None = None
+    ) -> None:
+        self.ids = ids
+        self.starts = starts
+        self.incoming = incoming
+
+
+def shape(a: Automaton) -> Shape:
+    """The automaton's :class:`Shape`, computed on first use."""
+    sh = a._shape
+    if sh is None:
+        states = a.states
+        sh = Shape(
+            {s.id: i for i, s in enumerate(states)},
+            [0, *accumulate(len(s.transitions) for s in states)],
+        )
+        _set_shape(a, sh)
+    return sh
+
+
+def index(a: Automaton) -> dict[str, Any]:
+    """The automaton's own index of condition-dependent facts (filled lazily)."""
+    d = a._index
+    if d is None:
+        d = {}
+        _set_index(a, d)
+    return d
+
+
+def positions(a: Automaton) -> dict[int, int]:
+    """State id -> position in ``a.states``."""
+    return (a._shape or shape(a)).ids
+
+
+def transition_starts(a: Automaton) -> list[int]:
+    """Offsets of each state's first transition among all transitions, plus the total."""
+    return (a._shape or shape(a)).starts
 
 
 def locate_transition(a: Automaton, k: int) -> tuple[int, int]:
     """The (state position, transition position) of the k-th transition in state order."""
-    starts = transition_starts(a)
+    starts = (a._shape or shape(a)).starts
     i = bisect_right(starts, k) - 1
     return i, k - starts[i]
 

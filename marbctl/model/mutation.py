@@ -23,12 +23,14 @@ from marbctl.model.automaton import (
     MAX_STATES,
     Automaton,
     Command,
+    Shape,
     State,
+    index,
     locate_transition,
     new_automaton,
     new_state,
     new_transition,
-    transition_starts,
+    shape,
 )
 from marbctl.model.condition import (
     FALSE,
@@ -102,19 +104,36 @@ def _fresh_operands(x: int) -> tuple[int, Operand, Operand]:
 # Automaton surgery -------------------------------------------------------------------------------
 
 
-def _with_state(a: Automaton, i: int, s: State) -> Automaton:
+def _with_state(a: Automaton, i: int, s: State, new_shape: Shape | None) -> Automaton:
+    """Replace the state at position i; ``new_shape`` is the result's shape index if known."""
     states = a.states
-    return new_automaton(states[:i] + (s,) + states[i + 1 :], a.initial)
+    return new_automaton(states[:i] + (s,) + states[i + 1 :], a.initial, new_shape)
 
 
 def _with_condition(a: Automaton, i: int, j: int, cond: Condition) -> Automaton:
     s = a.states[i]
     ts = s.transitions
     t = new_transition(cond, ts[j].to)
-    return _with_state(a, i, new_state(s.id, s.op, s.par, ts[:j] + (t,) + ts[j + 1 :]))
+    return _with_state(a, i, new_state(s.id, s.op, s.par, ts[:j] + (t,) + ts[j + 1 :]), shape(a))
+
+
+def _shape_with_transition(a: Automaton, i: int, to: int, change: int) -> Shape:
+    """The Shape after adding (change = 1) or removing (-1) a transition of state i to ``to``.
+
+    Derived from ``a``'s Shape rather than recomputed; the ids dict is shared (it never changes).
+    """
+    old = a._shape or shape(a)
+    starts = old.starts
+    new = Shape(old.ids, starts[: i + 1] + [n + change for n in starts[i + 1 :]])
+    if old.incoming is not None:
+        incoming = dict(old.incoming)
+        incoming[to] += change
+        new.incoming = incoming
+    return new
 
 
 def _without_state(a: Automaton, i: int, drop_incoming: bool) -> Automaton:
+    """Remove the state at position i with its transitions (and, if asked, those into it)."""
     states = a.states
     if len(states) == 1:
         return new_automaton((), None)
@@ -132,14 +151,14 @@ def _without_state(a: Automaton, i: int, drop_incoming: bool) -> Automaton:
 
 def _incoming(a: Automaton) -> dict[int, int]:
     """Number of transitions into each state id (self-loops included); cached in the index."""
-    ix = a.index()
-    counts: dict[int, int] | None = ix.get("incoming")
+    sh = a._shape or shape(a)
+    counts = sh.incoming
     if counts is None:
-        counts = dict.fromkeys(ix["ids"], 0)
+        counts = dict.fromkeys(sh.ids, 0)
         for s in a.states:
             for t in s.transitions:
                 counts[t.to] += 1
-        ix["incoming"] = counts
+        sh.incoming = counts
     return counts
 
 
@@ -301,14 +320,19 @@ def _m1_insert_state(a: Automaton, x: int) -> Automaton:
     states = a.states
     if len(states) >= MAX_STATES:
         return a
-    ids = a.index()["ids"]
+    old = a._shape or shape(a)
+    ids = old.ids
     new_id = 1
     while new_id in ids:
         new_id += 1
     x, c = divmod(x, len(COMMANDS))
     par = x % _N_VALUES + MIN_NUMBER
     s = new_state(new_id, COMMANDS[c], par, ())
-    return new_automaton(states + (s,), new_id if a.initial is None else a.initial)
+    starts = old.starts
+    new_shape = Shape({**ids, new_id: len(states)}, [*starts, starts[-1]])
+    if old.incoming is not None:
+        new_shape.incoming = {**old.incoming, new_id: 0}
+    return new_automaton(states + (s,), new_id if a.initial is None else a.initial, new_shape)
 
 
 def _m2_remove_unreferenced_state(a: Automaton, x: int) -> Automaton:
@@ -344,13 +368,15 @@ def _m4_insert_false_transition(a: Automaton, x: int) -> Automaton:
         return a
     x, i = divmod(x, n)
     s = states[i]
-    t = new_transition(FALSE, states[x % n].id)
-    return _with_state(a, i, new_state(s.id, s.op, s.par, s.transitions + (t,)))
+    to = states[x % n].id
+    t = new_transition(FALSE, to)
+    new_shape = _shape_with_transition(a, i, to, 1)
+    return _with_state(a, i, new_state(s.id, s.op, s.par, s.transitions + (t,)), new_shape)
 
 
 def _m5_remove_false_transition(a: Automaton, x: int) -> Automaton:
     """M5: remove a random transition whose condition is exactly ``false``."""
-    ix = a.index()
+    ix = index(a)
     found: list[tuple[int, int]] | None = ix.get("false")
     if found is None:
         found = [
@@ -365,7 +391,8 @@ def _m5_remove_false_transition(a: Automaton, x: int) -> Automaton:
     i, j = found[x % len(found)]
     s = a.states[i]
     ts = s.transitions
-    return _with_state(a, i, new_state(s.id, s.op, s.par, ts[:j] + ts[j + 1 :]))
+    new_shape = _shape_with_transition(a, i, ts[j].to, -1)
+    return _with_state(a, i, new_state(s.id, s.op, s.par, ts[:j] + ts[j + 1 :]), new_shape)
 
 
 def _m6_change_operation(a: Automaton, x: int) -> Automaton:
@@ -381,12 +408,12 @@ def _m6_change_operation(a: Automaton, x: int) -> Automaton:
     op = s.op if shifted > 1 else COMMANDS[x % len(COMMANDS)]
     if par == s.par and op is s.op:
         return a
-    return _with_state(a, i, new_state(s.id, op, par, s.transitions))
+    return _with_state(a, i, new_state(s.id, op, par, s.transitions), shape(a))
 
 
 def _pick_condition(a: Automaton, x: int) -> tuple[int, int, int, Condition] | None:
     """A uniformly random transition: (rest of x, state position, transition position, cond)."""
-    n = transition_starts(a)[-1]
+    n = (a._shape or shape(a)).starts[-1]
     if not n:
         return None
     x, k = divmod(x, n)

@@ -8,7 +8,7 @@ itself, so whatever was derived from it (compiled arrays, indexes) stays valid.
 from __future__ import annotations
 
 from bisect import bisect_right
-from collections.abc import Sequence
+from collections.abc import Sequence, Set
 from itertools import accumulate
 from typing import Literal
 
@@ -17,9 +17,11 @@ import numpy as np
 from marbctl.model.automaton import (
     Automaton,
     State,
+    Transition,
     new_automaton,
     new_state,
     new_transition,
+    shape,
 )
 from marbctl.model.condition import Condition
 
@@ -83,27 +85,6 @@ def clone_best(
     raise ValueError(f"unknown tie rule {tie!r} (expected 'self' or 'lowest_index')")
 
 
-def _edges(a: Automaton) -> dict[int, Condition]:
-    """Every transition's condition keyed by (source id, target id, k): the k-th parallel one.
-
-    The key is packed into one int (source + 256 * target + 65536 * k) because ids are below
-    256; cached in the automaton's index.
-    """
-    ix = a.index()
-    edges: dict[int, Condition] | None = ix.get("edges")
-    if edges is None:
-        edges = {}
-        for s in a.states:
-            src = s.id
-            for t in s.transitions:
-                key = src + (t.to << 8)
-                while key in edges:  # parallel transitions src -> to: the next k
-                    key += 65536
-                edges[key] = t.cond
-        ix["edges"] = edges
-    return edges
-
-
 def cross(
     parents: Sequence[Automaton], fitness: Sequence[float], rng: np.random.Generator
 ) -> Automaton:
@@ -111,16 +92,20 @@ def cross(
 
     The child's topology is a fitness-proportionally chosen parent's. For each of its states
     whose id exists in every parent, the operation (cmd, par) is taken from a
-    fitness-proportionally chosen parent; for the k-th transition id1 -> id2 of a state, if every
-    parent has a k-th transition id1 -> id2, its condition is taken from a fitness-proportionally
-    chosen parent. Fitness-proportional: negative fitness counts as 0; if all are 0, uniform.
+    fitness-proportionally chosen parent; for the k-th transition id1 -> id2 of such a state, if
+    every parent has a k-th transition id1 -> id2, its condition is taken from a
+    fitness-proportionally chosen parent. Fitness-proportional: negative fitness counts as 0; if
+    all are 0, uniform.
 
     Args:
         parents: the group's genomes (``parents[0]`` is the robot's own).
         fitness: the parents' fitness values, same length.
-        rng: one batch of uniform floats is drawn, of length 1 + the largest number of states
-            plus transitions of any parent: the topology, then the states in order, then the
-            transitions in order, each use the next value.
+        rng: exactly one 64-bit value of its bit stream is consumed. It picks the topology and
+            seeds a counter-based stream of uniforms (:func:`_uniform`): for the topology's
+            state at position i, uniform 1 + i picks the donor of its operation; uniform
+            1 + n_states + (the overall position of the transition) the donor of a condition.
+            Fixed positions keep the child a function of the generator's state and the parents'
+            values alone, while states that cannot change cost nothing.
 
     Returns:
         The child; the topology parent object itself when no label changed.
@@ -137,75 +122,127 @@ def cross(
     if total <= 0:
         weights = [1] * p
         total = p
-    cum = list(accumulate(weights))
-    last = p - 1
-    size = 1 + max(len(a.states) + a.n_transitions for a in parents)
-    u = rng.random(size).tolist()
+    pick = _Picker(list(accumulate(weights)), total, rng.bit_generator.random_raw())
 
-    def choose(v: float) -> int:
-        # min() guards against v * total rounding up to total.
-        return min(bisect_right(cum, v * total), last)
-
-    topology = parents[choose(u[0])]
-    if not topology.states:
+    topology = parents[pick(0)]
+    states = topology.states
+    others = [a for a in parents if a is not topology]
+    if not states or not others:
         return topology
-    used = 1
 
-    common = topology.index()["ids"].keys()
-    for a in parents:
-        if a is not topology:
-            common = common & a.index()["ids"].keys()
-
-    labels: dict[int, State] = {}
-    if common:
-        for s in topology.states:
-            if s.id in common:
-                donor = parents[choose(u[used])].state(s.id)
-                used += 1
-                if donor is not s and (donor.op is not s.op or donor.par != s.par):
-                    labels[s.id] = donor
-
-    conditions: dict[tuple[int, int], Condition] = {}
-    if topology.n_transitions:
-        others = [_edges(a) for a in parents if a is not topology]
-        parent_edges = [_edges(a) for a in parents]
-        for i, s in enumerate(topology.states):
-            if not s.transitions:
-                continue
-            seen: dict[int, int] = {}
-            for j, t in enumerate(s.transitions):
-                key = s.id + (t.to << 8)
-                k = seen.get(key, 0)
-                seen[key] = k + 1
-                key += k << 16
-                if all(key in e for e in others):
-                    cond = parent_edges[choose(u[used])][key]
-                    used += 1
-                    if cond is not t.cond and cond != t.cond:
-                        conditions[i, j] = cond
-
-    if not labels and not conditions:
+    # A state object present in every parent has the same labels everywhere: skip it. (Relatives
+    # share most state objects, since the operators rebuild only what they change.)
+    same = set(map(id, states))
+    top_shape = topology._shape or shape(topology)
+    common: Set[int] = top_shape.ids.keys()
+    for a in others:
+        same.intersection_update(map(id, a.states))
+        common = common & (a._shape or shape(a)).ids.keys()
+    if len(same) == len(states) or not common:
         return topology
-    return _child(topology, labels, conditions)
+
+    n = len(states)
+    starts = top_shape.starts
+    maps = [(a.states, (a._shape or shape(a)).ids) for a in parents]
+    changed: list[State] | None = None
+    for i, s in enumerate(states):
+        sid = s.id
+        if id(s) in same or sid not in common:
+            continue
+        versions = [st[m[sid]] for st, m in maps]
+        donor = versions[pick(1 + i)]
+        transitions = _crossed_transitions(s, versions, 1 + n + starts[i], pick)
+        if donor.op is s.op and donor.par == s.par and transitions is s.transitions:
+            continue
+        if changed is None:
+            changed = list(states)
+        changed[i] = new_state(sid, donor.op, donor.par, transitions)
+    if changed is None:
+        return topology
+    return new_automaton(tuple(changed), topology.initial, top_shape)
 
 
-def _child(
-    topology: Automaton, labels: dict[int, State], conditions: dict[tuple[int, int], Condition]
-) -> Automaton:
-    states = []
-    for i, s in enumerate(topology.states):
-        donor = labels.get(s.id)
-        transitions = s.transitions
-        if conditions:
-            changed = [
-                new_transition(conditions[i, j], t.to) if (i, j) in conditions else t
-                for j, t in enumerate(transitions)
-            ]
-            if any(c is not t for c, t in zip(changed, transitions, strict=True)):
-                transitions = tuple(changed)
-        if donor is None and transitions is s.transitions:
-            states.append(s)
-        else:
-            op, par = (s.op, s.par) if donor is None else (donor.op, donor.par)
-            states.append(new_state(s.id, op, par, transitions))
-    return new_automaton(tuple(states), topology.initial)
+_MASK64 = (1 << 64) - 1
+
+
+def _uniform(seed: int, i: int) -> float:
+    """The i-th uniform float in [0, 1) of the stream seeded with a 64-bit ``seed``.
+
+    SplitMix64's output function on ``seed + (i + 1) * golden gamma``: a counter-based generator,
+    so any value of the stream costs the same few integer operations, whichever were used before.
+    """
+    z = (seed + (i + 1) * 0x9E3779B97F4A7C15) & _MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+    return ((z ^ (z >> 31)) >> 11) * 2.0**-53
+
+
+class _Picker:
+    """Fitness-proportional choice of a parent index for the i-th decision of one Cross call."""
+
+    __slots__ = ("cum", "total", "last", "seed")
+
+    def __init__(self, cum: list[float], total: float, seed: int) -> None:
+        self.cum = cum
+        self.total = total
+        self.last = len(cum) - 1
+        self.seed = seed
+
+    def __call__(self, i: int) -> int:
+        v = (self.seed >> 11) * 2.0**-53 if i == 0 else _uniform(self.seed, i)
+        # Zero-weight parents add nothing to cum, so bisect_right never lands on them; min()
+        # guards against v * total rounding up to total.
+        return min(bisect_right(self.cum, v * self.total), self.last)
+
+
+def _keyed(transitions: tuple[Transition, ...]) -> dict[int, Condition]:
+    """Conditions keyed by target id + 256 * k for the k-th transition to that target."""
+    keyed: dict[int, Condition] = {}
+    for t in transitions:
+        key = t.to
+        while key in keyed:
+            key += 256
+        keyed[key] = t.cond
+    return keyed
+
+
+def _crossed_transitions(
+    s: State, versions: list[State], base: int, pick: _Picker
+) -> tuple[Transition, ...]:
+    """State s's transitions with each shared condition taken from a chosen parent's version.
+
+    ``versions[d]`` is parent d's state with s's id; decision ``base + j`` picks the donor of the
+    j-th transition's condition.
+    """
+    ts = s.transitions
+    if not ts:
+        return ts
+    keyed: list[dict[int, Condition] | None] = [
+        None if v.transitions is ts else _keyed(v.transitions) for v in versions
+    ]
+    present = [m.keys() for m in keyed if m is not None]
+    if not present:
+        return ts
+    shared: Set[int] = present[0]
+    for keys in present[1:]:
+        shared = shared & keys
+    if not shared:
+        return ts
+    changed: list[Transition] | None = None
+    seen: dict[int, int] = {}
+    for j, t in enumerate(ts):
+        to = t.to
+        k = seen.get(to, 0)
+        seen[to] = k + 1
+        key = to + (k << 8)
+        if key not in shared:
+            continue
+        m = keyed[pick(base + j)]
+        if m is None:
+            continue
+        cond = m[key]
+        if cond is not t.cond and cond != t.cond:
+            if changed is None:
+                changed = list(ts)
+            changed[j] = new_transition(cond, to)
+    return ts if changed is None else tuple(changed)
