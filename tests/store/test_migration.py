@@ -1,0 +1,115 @@
+"""Schema revisions: new stores at head, old ones refused, every past revision upgradable."""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+from pathlib import Path
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+
+from marbctl.store import migration
+from marbctl.store.connection import make_engine
+from marbctl.store.migration import (
+    NotAStoreError,
+    SchemaOutdatedError,
+    SchemaUnknownError,
+    head_revision,
+    known_revisions,
+    migrations_dir,
+    upgrade,
+)
+from marbctl.store.models import StoreBase
+from marbctl.store.storage import Storage
+
+REVISIONS = Path(__file__).resolve().parent / "revisions"
+TABLES = ("experiments", "coordinators", "runs", "snapshots", "automata")
+
+
+def revision_of(path: Path) -> str:
+    with sqlite3.connect(path) as connection:
+        return connection.execute("SELECT version_num FROM alembic_version").fetchone()[0]
+
+
+def counts(path: Path) -> dict[str, int]:
+    with sqlite3.connect(path) as connection:
+        return {t: connection.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0] for t in TABLES}
+
+
+def test_the_scripts_are_found_without_an_ini_file() -> None:
+    assert (migrations_dir() / "env.py").is_file()
+    assert known_revisions()[-1] == head_revision()
+
+
+def test_a_new_database_is_created_at_head(db_path: Path) -> None:
+    Storage(db_path).close()
+    assert revision_of(db_path) == head_revision()
+
+
+def test_the_migrations_build_exactly_the_models(db_path: Path) -> None:
+    Storage(db_path).close()
+    engine = make_engine(db_path)
+    with engine.connect() as connection:
+        differences = compare_metadata(MigrationContext.configure(connection), StoreBase.metadata)
+    engine.dispose()
+    assert differences == []
+
+
+def test_an_older_revision_is_refused_with_the_upgrade_command(
+    db_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    Storage(db_path).close()
+    current = head_revision()
+    monkeypatch.setattr(migration, "head_revision", lambda: "9999")
+    monkeypatch.setattr(migration, "known_revisions", lambda: [current, "9999"])
+    with pytest.raises(SchemaOutdatedError) as caught:
+        Storage(db_path)
+    assert f"marbctl db upgrade --db {db_path}" in str(caught.value)
+    assert f"schema revision {current}, this marbctl needs 9999" in str(caught.value)
+
+
+def test_an_unknown_revision_is_refused(db_path: Path) -> None:
+    Storage(db_path).close()
+    with sqlite3.connect(db_path) as connection:
+        connection.execute("UPDATE alembic_version SET version_num = 'fromthefuture'")
+    with pytest.raises(SchemaUnknownError, match="newer marbctl"):
+        Storage(db_path)
+
+
+def test_another_sqlite_database_is_refused(db_path: Path) -> None:
+    with sqlite3.connect(db_path) as connection:
+        connection.execute("CREATE TABLE stuff (x)")
+    with pytest.raises(NotAStoreError, match="not a marbctl results database"):
+        Storage(db_path)
+
+
+def test_there_is_a_database_of_every_past_revision() -> None:
+    files = {path.stem for path in REVISIONS.glob("*.db")}
+    past = set(known_revisions()[:-1])
+    missing = past - files
+    assert not missing, (
+        f"no database of revision(s) {sorted(missing)} in {REVISIONS}; before adding a revision, "
+        "write one with `python -m tests.store.make_revision_db tests/store/revisions/<head>.db`"
+    )
+    assert files <= set(known_revisions())
+
+
+@pytest.mark.parametrize("source", sorted(REVISIONS.glob("*.db")), ids=lambda p: p.stem)
+def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_path: Path) -> None:
+    path = tmp_path / source.name
+    shutil.copy(source, path)
+    assert revision_of(path) == source.stem
+    before = counts(path)
+    assert before["runs"] > 0 and before["snapshots"] > 0
+    old, new = upgrade(path)
+    assert (old, new) == (source.stem, head_revision())
+    assert counts(path) == before
+    with Storage(path) as storage:
+        (progress,) = storage.progress()
+        assert progress.done == 2
+        finished = storage.runs(storage.get_experiment(progress.name).experiment_id, "finished")
+        assert len(storage.snapshots(finished[0].run_id)) > 0
+    with sqlite3.connect(path) as connection:
+        assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0

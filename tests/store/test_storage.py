@@ -1,0 +1,265 @@
+"""The storage API: registration, claiming, storing, faults, views and connection settings."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import sys
+import threading
+from datetime import timedelta
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sqlalchemy import text
+from sqlalchemy.exc import IntegrityError
+
+from marbctl.store import connection as connection_module
+from marbctl.store.models import CoordinatorModel
+from marbctl.store.storage import (
+    ExperimentChangedError,
+    ExperimentNotFoundError,
+    RunNotFoundError,
+    Storage,
+    utcnow,
+)
+from tests.store.conftest import PROVENANCE, SMALL_TEXT, experiment_file, run_data
+
+
+def test_register_creates_every_run_pending_with_typed_columns(storage: Storage) -> None:
+    record, new = storage.register_experiment(experiment_file())
+    assert new
+    assert record.name == "small"
+    assert record.file_text == SMALL_TEXT
+    assert record.grid == {"memory_genome": [True, False], "parents": [1, 4]}
+    assert record.settings["robots"] == 3 and record.settings["task"] == "collision_avoidance"
+    runs = storage.runs(record.experiment_id)
+    assert len(runs) == 8
+    assert {r.status for r in runs} == {"pending"}
+    first = runs[0]
+    assert (first.cell, first.replicate) == (0, 0)
+    assert first.memory_genome is True and first.parents == 1
+    assert first.cell_values == {"memory_genome": True, "parents": 1}
+    assert first.settings["cycles"] == 2000
+    expected = {(r.cell.index, r.replicate): r.seed for r in experiment_file().experiment.runs()}
+    assert {(r.cell, r.replicate): r.seed for r in runs} == expected
+
+
+def test_registering_again_is_idempotent(storage: Storage) -> None:
+    first, _ = storage.register_experiment(experiment_file())
+    again, new = storage.register_experiment(experiment_file("# edited\n" + SMALL_TEXT))
+    assert not new
+    assert again.experiment_id == first.experiment_id
+    assert len(storage.runs(first.experiment_id)) == 8
+
+
+def test_a_changed_definition_is_refused_with_how_to_proceed(storage: Storage) -> None:
+    storage.register_experiment(experiment_file())
+    changed = experiment_file(SMALL_TEXT.replace("seeds = 2", "seeds = 3"), "other.toml")
+    with pytest.raises(ExperimentChangedError) as caught:
+        storage.register_experiment(changed)
+    message = str(caught.value)
+    assert "'small'" in message and "seeds 2 -> 3" in message and "other.toml" in message
+    assert "new `name`" in message and "--db" in message
+
+
+def test_lookups_of_missing_things_raise(storage: Storage) -> None:
+    with pytest.raises(ExperimentNotFoundError, match="no experiment 'nope'"):
+        storage.get_experiment("nope")
+    with pytest.raises(RunNotFoundError, match="no run 99"):
+        storage.get_run(99)
+
+
+def test_claims_are_exclusive_and_in_run_order(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    a = storage.add_coordinator("local")
+    b = storage.add_coordinator("local")
+    first = storage.claim_runs(record.experiment_id, a, 3)
+    second = storage.claim_runs(record.experiment_id, b, 10)
+    assert [r.run_id for r in first] == [1, 2, 3]
+    assert [r.run_id for r in second] == [4, 5, 6, 7, 8]
+    assert storage.claim_runs(record.experiment_id, a, 10) == []
+    assert all(r.status == "running" and r.attempts == 1 for r in first + second)
+    assert {r.coordinator_id for r in second} == {b}
+
+
+def test_concurrent_claims_from_threads_never_overlap(db_path: Path) -> None:
+    text_ = SMALL_TEXT.replace("seeds = 2", "seeds = 25")
+    with Storage(db_path) as setup:
+        record, _ = setup.register_experiment(experiment_file(text_))
+    claimed: list[list[int]] = []
+
+    def claim() -> None:
+        with Storage(db_path) as store:
+            me = store.add_coordinator("local")
+            mine: list[int] = []
+            while runs := store.claim_runs(record.experiment_id, me, 3):
+                mine.extend(r.run_id for r in runs)
+            claimed.append(mine)
+
+    threads = [threading.Thread(target=claim) for _ in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    every = [run for mine in claimed for run in mine]
+    assert sorted(every) == list(range(1, 101))
+
+
+def test_a_finished_run_round_trips(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    run = storage.claim_runs(record.experiment_id, me, 1)[0]
+    data = run_data(seed=5)
+    assert storage.finish_run(run.run_id, me, data)
+    stored = storage.get_run(run.run_id)
+    assert stored.status == "finished" and stored.duration_s == 0.25
+    assert stored.successful_robots == data.successful_robots
+    assert stored.mean_fitness == data.mean_fitness and stored.successful == data.successful
+    back = storage.snapshots(run.run_id)
+    assert back.dtype == data.snapshots.dtype
+    for name in data.snapshots.dtype.names or ():
+        np.testing.assert_array_equal(back[name], data.snapshots[name])  # NaN == NaN here
+    assert np.isnan(back["stored_fitness"][0])
+    automata = storage.automata(run.run_id)
+    assert len(automata) == 4
+    assert [(a.robot, a.kind) for a in automata][:2] == [(0, "final"), (0, "memory")]
+    assert automata[0].automaton().states == ()
+    assert [a.robot for a in storage.automata(run.run_id, "memory")] == [0]
+
+
+def test_finish_and_fail_need_the_run_to_be_held(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    other = storage.add_coordinator("local")
+    run = storage.claim_runs(record.experiment_id, me, 1)[0]
+    assert not storage.finish_run(run.run_id, other, run_data())
+    assert not storage.fail_run(run.run_id, other, "x", None, None)
+    assert storage.finish_run(run.run_id, me, run_data())
+    assert not storage.finish_run(run.run_id, me, run_data())  # no duplicate rows
+    assert len(storage.snapshots(run.run_id)) == 6
+
+
+def test_failed_killed_and_retried_runs(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    runs = storage.claim_runs(record.experiment_id, me, 3)
+    assert storage.fail_run(
+        runs[0].run_id, me, "Traceback (most recent call last): ...", 1.5, PROVENANCE
+    )
+    assert storage.kill_runs([runs[1].run_id, runs[2].run_id], me) == 2
+    failed = storage.get_run(runs[0].run_id)
+    assert failed.status == "failed" and failed.error.startswith("Traceback")
+    assert storage.status_counts(record.experiment_id) == {
+        "pending": 5,
+        "running": 0,
+        "finished": 0,
+        "failed": 1,
+        "killed": 2,
+    }
+    # Killed runs are claimed again; failed ones only after a reset.
+    again = storage.claim_runs(record.experiment_id, me, 10)
+    assert runs[1].run_id in {r.run_id for r in again}
+    assert runs[0].run_id not in {r.run_id for r in again}
+    assert storage.reset_failed(record.experiment_id) == 1
+    assert storage.get_run(runs[0].run_id).status == "pending"
+
+
+def _set_heartbeat(storage: Storage, coordinator: str, age_s: float) -> None:
+    with storage._write() as session:
+        row = session.get(CoordinatorModel, coordinator)
+        assert row is not None
+        row.heartbeat_at = utcnow() - timedelta(seconds=age_s)
+
+
+def test_stale_runs_of_a_silent_coordinator_are_released(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    silent = storage.add_coordinator("local")
+    alive = storage.add_coordinator("local")
+    storage.claim_runs(record.experiment_id, silent, 2)
+    storage.claim_runs(record.experiment_id, alive, 2)
+    _set_heartbeat(storage, silent, 120)
+    assert storage.release_stale_runs(record.experiment_id, stale_after_s=60) == 2
+    counts = storage.status_counts(record.experiment_id)
+    assert counts["running"] == 2 and counts["pending"] == 6
+    assert storage.release_stale_runs(record.experiment_id, stale_after_s=60) == 0
+
+
+def test_runs_of_a_dead_local_process_are_released_at_once(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead = storage.add_coordinator("local")
+    with storage._write() as session:
+        row = session.get(CoordinatorModel, dead)
+        assert row is not None
+        row.pid = int(gone.stdout)
+    storage.claim_runs(record.experiment_id, dead, 3)
+    assert storage.release_stale_runs(record.experiment_id, stale_after_s=3600) == 3
+
+
+def test_views_answer_the_common_questions(storage: Storage, db_path: Path) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    runs = storage.claim_runs(record.experiment_id, me, 8)
+    by_cell = {}
+    for run in runs:
+        data = run_data(seed=run.run_id)
+        storage.finish_run(run.run_id, me, data)
+        by_cell.setdefault(run.cell, []).append(data)
+    shell = sqlite3.connect(db_path)
+    rows = shell.execute(
+        "SELECT cell, runs, finished, successful_runs, robot_success_pct, mean_fitness "
+        "FROM cell_summary WHERE experiment = 'small' ORDER BY cell"
+    ).fetchall()
+    assert len(rows) == 4
+    for cell, runs_, finished, successful, robot_pct, mean in rows:
+        datas = by_cell[cell]
+        assert (runs_, finished) == (2, 2)
+        assert successful == sum(d.successful for d in datas)
+        assert robot_pct == pytest.approx(100 * sum(d.successful_robots for d in datas) / 6)
+        assert mean == pytest.approx(np.mean([d.mean_fitness for d in datas]))
+    sets = shell.execute("SELECT memory_genome, finished FROM set_summary ORDER BY 1").fetchall()
+    assert sets == [(0, 2), (1, 2)]  # p = 1 is left out, as in the paper's §5
+    progress = shell.execute("SELECT * FROM experiment_progress").fetchall()
+    assert progress == [("small", 8, 0, 0, 8, 0, 0, 100.0)]
+    finals = shell.execute("SELECT COUNT(*) FROM final_automata WHERE kind = 'final'").fetchone()
+    assert finals == (24,)
+    results = shell.execute("SELECT COUNT(*) FROM run_results WHERE status = 'finished'").fetchone()
+    assert results == (8,)
+    assert json.loads(shell.execute("SELECT cell_json FROM run_results").fetchone()[0])
+
+
+def test_progress_lists_every_experiment(storage: Storage) -> None:
+    storage.register_experiment(experiment_file())
+    other = SMALL_TEXT.replace('"small"', '"other"').replace("seeds = 2", "seeds = 1")
+    storage.register_experiment(experiment_file(other))
+    progress = storage.progress()
+    assert [(p.name, p.total, p.done) for p in progress] == [("small", 8, 0), ("other", 4, 0)]
+    assert [e.name for e in storage.experiments()] == ["small", "other"]
+
+
+def test_every_connection_has_wal_foreign_keys_and_a_busy_timeout(storage: Storage) -> None:
+    with storage._engine.connect() as connection:
+        assert connection.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+        assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
+        assert connection.execute(text("PRAGMA busy_timeout")).scalar() == 60_000
+    with pytest.raises(IntegrityError):
+        with storage._write() as session:
+            session.execute(text("INSERT INTO automata VALUES (999, 0, 'final', '{}', 0.0)"))
+
+
+def test_no_wal_on_a_network_file_system(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(connection_module, "file_system_type", lambda _path: "nfs4")
+    with Storage(tmp_path / "nfs.db") as store, store._engine.connect() as connection:
+        assert connection.execute(text("PRAGMA journal_mode")).scalar() == "delete"
+        assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
+
+
+def test_file_system_type_finds_the_mount(tmp_path: Path) -> None:
+    assert connection_module.file_system_type(tmp_path / "x.db") is not None
