@@ -249,9 +249,8 @@ def test_every_connection_has_wal_foreign_keys_and_a_busy_timeout(storage: Stora
         assert connection.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
         assert connection.execute(text("PRAGMA busy_timeout")).scalar() == 60_000
-    with pytest.raises(IntegrityError):
-        with storage._write() as session:
-            session.execute(text("INSERT INTO automata VALUES (999, 0, 'final', '{}', 0.0)"))
+    with pytest.raises(IntegrityError), storage._write() as session:
+        session.execute(text("INSERT INTO automata VALUES (999, 0, 'final', '{}', 0.0)"))
 
 
 def test_no_wal_on_a_network_file_system(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
