@@ -1,0 +1,58 @@
+"""Hypothesis strategies for conditions and automata, shared by the genome's tests."""
+
+from __future__ import annotations
+
+from hypothesis import settings
+from hypothesis import strategies as st
+
+from marbctl.model import (
+    COMMANDS,
+    FALSE,
+    SENSORS,
+    TRUE,
+    And,
+    Automaton,
+    Compare,
+    Condition,
+    Or,
+    State,
+    Transition,
+)
+from marbctl.model.condition import OPERATORS
+
+operands = st.one_of(st.integers(1, 255), st.sampled_from(SENSORS))
+leaves: st.SearchStrategy[Condition] = st.one_of(
+    st.sampled_from([TRUE, FALSE]),
+    st.builds(Compare, st.sampled_from(OPERATORS), operands, operands),
+)
+conditions: st.SearchStrategy[Condition] = st.recursive(
+    leaves,
+    lambda inner: st.one_of(st.builds(And, inner, inner), st.builds(Or, inner, inner)),
+    max_leaves=8,
+)
+small_conditions: st.SearchStrategy[Condition] = st.recursive(
+    leaves,
+    lambda inner: st.one_of(st.builds(And, inner, inner), st.builds(Or, inner, inner)),
+    max_leaves=4,
+)
+sensor_values = st.lists(st.integers(0, 255), min_size=7, max_size=7)
+"""Seven sensor readings h1..h7."""
+
+
+@st.composite
+def automata(draw: st.DrawFn, max_states: int = 5, min_states: int = 0) -> Automaton:
+    """Arbitrary valid automata: distinct ids in 1..255 in any order, any initial state."""
+    ids = draw(st.lists(st.integers(1, 255), min_size=min_states, max_size=max_states, unique=True))
+    states = []
+    for sid in ids:
+        transitions = draw(
+            st.lists(st.builds(Transition, small_conditions, st.sampled_from(ids)), max_size=3)
+        )
+        op = draw(st.sampled_from(COMMANDS))
+        states.append(State(sid, op, draw(st.integers(1, 255)), transitions))
+    initial = draw(st.sampled_from(ids)) if ids else None
+    return Automaton(states, initial)
+
+
+few_examples = settings(max_examples=40, deadline=None)
+"""For the property tests over whole automata, which are slow to generate."""
