@@ -52,4 +52,20 @@ __all__ = [
     "cross",
     "mutate",
     "parse_condition",
+    "run_simulation",
+    "sense",
 ]
+
+
+def __getattr__(name: str) -> object:
+    # The engine and the sensor model load numba; import them on first use so that the CLI and
+    # the genome stay quick to import.
+    if name == "run_simulation":
+        from marbctl.engine.evolution import run_simulation
+
+        return run_simulation
+    if name == "sense":
+        from marbctl.world.sensors import sense
+
+        return sense
+    raise AttributeError(f"module 'marbctl' has no attribute {name!r}")

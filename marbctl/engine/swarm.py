@@ -1,0 +1,177 @@
+"""The swarm's state between kernel calls: per-robot arrays, genomes and their compiled slots.
+
+Both a whole run (:mod:`marbctl.engine.evolution`) and a replay (:mod:`marbctl.engine.replay`)
+drive the kernel through this class; it owns the rule of a genome change (docs/model.md: the
+robot keeps its state if the id still exists, else it goes to q0 as a change of state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from marbctl.engine import kernel as k
+from marbctl.engine.compile import Pool
+from marbctl.engine.settings import Settings
+from marbctl.model.automaton import EMPTY, Automaton
+from marbctl.world.field import Field
+from marbctl.world.sensors import sensor_tables
+
+
+def kernel_config(settings: Settings, field: Field) -> np.ndarray:
+    """The kernel's integer configuration vector for these settings, (CFG_SIZE,) int64."""
+    cfg = np.zeros(k.CFG_SIZE, dtype=np.int64)
+    cfg[k.CFG_T_SNAP] = settings.t_snap
+    cfg[k.CFG_T_EVAP] = settings.t_evap
+    cfg[k.CFG_EVERY_STEP] = settings.action_restart == "every_step"
+    cfg[k.CFG_COLLISION] = {
+        "blocked_cycle": k.COLLISION_BLOCKED,
+        "contact": k.COLLISION_CONTACT,
+        "snapshot": k.COLLISION_SNAPSHOT,
+    }[settings.collision_count]
+    cfg[k.CFG_MOVED] = settings.move_credit == "moved"
+    cfg[k.CFG_SLIDE] = settings.contact == "slide"
+    cfg[k.CFG_INT] = settings.fitness_arithmetic == "int"
+    cfg[k.CFG_MOVE_STATE] = settings.move_op == "state"
+    cfg[k.CFG_GATE_TASK] = settings.task == "gate_passing"
+    cfg[k.CFG_RAYS] = settings.sensor_mode == "rays"
+    cfg[k.CFG_PRINTED] = settings.sensor_formula == "printed"
+    cfg[k.CFG_MEMORY] = settings.memory_genome
+    cfg[k.CFG_HAS_GATE] = field.gate is not None
+    return cfg
+
+
+class Swarm:
+    """All robots of one world: poses, control state, fitness, counters and genomes.
+
+    Attributes:
+        poses: (robots, 3) float64 x mm, y mm, heading degrees.
+        genomes: each robot's current automaton.
+        fitness: (robots,) float64.
+        stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
+        collisions, gate_passes, moving: (robots,) int64 cumulative counters.
+    """
+
+    def __init__(
+        self,
+        field: Field,
+        poses: np.ndarray,
+        settings: Settings,
+        genomes: Sequence[Automaton] | None = None,
+    ) -> None:
+        self.field = field
+        self.settings = settings
+        n = poses.shape[0]
+        self.n = n
+        self.poses = np.array(poses, dtype=np.float64).reshape(n, 3)
+        self.cfg = kernel_config(settings, field)
+        self.segments = np.ascontiguousarray(field.segments, dtype=np.float64)
+        gate = field.gate
+        self.gate = np.array(
+            [gate.x, gate.y_low, gate.y_high] if gate is not None else [0.0, 0.0, 0.0]
+        )
+        self.edges, self.rays = sensor_tables(settings)
+        self.pool = Pool()
+        # Pool index of each robot's state ids (-1: no such state), q0's id (0: empty).
+        self.rmap = np.full((n, 256), -1, dtype=np.int32)
+        self.initial = np.zeros(n, dtype=np.int32)
+        self._ids: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * n
+        self.state = np.zeros(n, dtype=np.int32)
+        self.fresh = np.ones(n, dtype=np.bool_)
+        self.act_kind = np.zeros(n, dtype=np.int64)
+        self.act_left = np.zeros(n, dtype=np.int64)
+        self.fitness = np.zeros(n)
+        self.stored = np.zeros(n)
+        self.has_stored = np.zeros(n, dtype=np.bool_)
+        self.stored_now = np.zeros(n, dtype=np.bool_)
+        self.coll_snap = np.zeros(n, dtype=np.int64)
+        self.gate_snap = np.zeros(n, dtype=np.bool_)
+        self.blocked_prev = np.zeros(n, dtype=np.bool_)
+        self.collisions = np.zeros(n, dtype=np.int64)
+        self.gate_passes = np.zeros(n, dtype=np.int64)
+        self.moving = np.zeros(n, dtype=np.int64)
+        self.genomes: list[Automaton] = [EMPTY] * n
+        # Placeholders of the recording arrays' types, so one compiled kernel serves both uses.
+        self._no_poses = np.zeros((0, 0, 0))
+        self._no_sensors = np.zeros((0, 0, 0), dtype=np.uint8)
+        self._no_states = np.zeros((0, 0), dtype=np.int32)
+        if genomes is not None:
+            if len(genomes) != n:
+                raise ValueError(f"expected {n} automata, one per pose, got {len(genomes)}")
+            for i, a in enumerate(genomes):
+                self.set_genome(i, a)
+
+    def set_genome(self, robot: int, a: Automaton) -> None:
+        """Give a robot a new genome; the same object is no change at all.
+
+        The robot keeps its state if that id exists in ``a`` (its running action goes on);
+        otherwise its state becomes q0 of ``a`` and the next step counts as a change of state. An
+        empty automaton leaves the robot with no state and no running action.
+        """
+        if a is self.genomes[robot]:
+            return
+        self.genomes[robot] = a
+        ids, entries = self.pool.automaton(a)
+        row = self.rmap[robot]
+        row[self._ids[robot]] = -1
+        row[ids] = entries
+        self._ids[robot] = ids
+        if a.initial is None:
+            self.initial[robot] = 0
+            self.state[robot] = 0
+            self.fresh[robot] = True
+            self.act_kind[robot] = k.ACT_NONE
+            self.act_left[robot] = 0
+            return
+        self.initial[robot] = a.initial
+        q = self.state[robot]
+        if q == 0 or row[q] < 0:
+            self.state[robot] = a.initial
+            self.fresh[robot] = True
+
+    def run(
+        self,
+        t_start: int,
+        t_end: int,
+        rec_poses: np.ndarray | None = None,
+        rec_sensors: np.ndarray | None = None,
+        rec_states: np.ndarray | None = None,
+    ) -> None:
+        """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles)."""
+        record = rec_poses is not None
+        pool = self.pool
+        k.run_cycles(
+            t_start,
+            t_end,
+            self.cfg,
+            float(self.settings.evaporation),
+            self.segments,
+            self.gate,
+            self.edges,
+            self.rays,
+            pool.states,
+            pool.transitions,
+            pool.code,
+            self.rmap,
+            self.initial,
+            self.poses,
+            self.state,
+            self.fresh,
+            self.act_kind,
+            self.act_left,
+            self.fitness,
+            self.stored,
+            self.has_stored,
+            self.stored_now,
+            self.coll_snap,
+            self.gate_snap,
+            self.blocked_prev,
+            self.collisions,
+            self.gate_passes,
+            self.moving,
+            record,
+            rec_poses if rec_poses is not None else self._no_poses,
+            rec_sensors if rec_sensors is not None else self._no_sensors,
+            rec_states if rec_states is not None else self._no_states,
+        )

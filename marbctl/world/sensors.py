@@ -1,0 +1,482 @@
+"""The sensor model of MODEL.md §3: seven cones, the closest wall or robot in each, d(x).
+
+The geometry is written once, as numba functions that the compiled kernel calls inside its cycle
+loop and that :func:`sense` calls from Python, so both always give the same readings. The exact
+formulas (and the order of floating-point operations that makes them reproducible elsewhere) are
+in docs/model.md, "The engine".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from marbctl.engine.settings import Settings
+from marbctl.world.field import Field
+
+#: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``).
+ROBOT_RADIUS_MM = 13.0
+#: Distance of the sensors from the robot's centre, the ``r`` of d(x), mm.
+SENSOR_OFFSET_MM = 13.0
+#: Objects at this distance or farther read 0 under every formula (d(x) < 1 beyond 300 mm), so
+#: they are never examined; also the length of every ray in rays mode, mm.
+MAX_RANGE_MM = 320.0
+#: Degrees to radians, the one constant both engines multiply headings by.
+DEG = math.pi / 180.0
+
+#: Cone axes relative to the heading for sensors 1..7, degrees counter-clockwise.
+CONE_CENTRES_DEG = np.array([0.0, 0.0, 60.0, 120.0, 180.0, 240.0, 300.0])
+#: Half opening angles of the cones, degrees (sensor 1: 20° opening, the others 60°).
+CONE_HALF_WIDTHS_DEG = np.array([10.0, 30.0, 30.0, 30.0, 30.0, 30.0, 30.0])
+#: The ``b`` of d(x) per sensor: sensor 1 reaches farther.
+CONE_B = np.array([0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0])
+#: The ``a`` of d(x) for walls and robots (their reflectivity).
+A_WALL = 1.0
+A_ROBOT = 2.0
+
+SENSORS = 7
+#: The eight distinct cone edges, degrees from the heading: sensors 2..7 share their edges at
+#: -30, 30, ..., 270; sensor 1's are -10 and 10.
+EDGE_OFFSETS_DEG = np.array([-30.0, 30.0, 90.0, 150.0, 210.0, 270.0, -10.0, 10.0])
+# Each sensor's right (clockwise) and left edge, as indices into EDGE_OFFSETS_DEG.
+_RIGHT = np.array([6, 0, 1, 2, 3, 4, 5])
+_LEFT = np.array([7, 1, 2, 3, 4, 5, 0])
+_R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
+_DEFAULTS = Settings.model_validate({})
+_RANGE2 = MAX_RANGE_MM * MAX_RANGE_MM
+
+
+def _reading(x: float, a: float, b: float, printed: bool) -> int:
+    if printed:
+        e = (SENSOR_OFFSET_MM - (x - a * b)) / 150.0
+    else:
+        e = (SENSOR_OFFSET_MM - x * a * b) / 150.0
+    return max(0, min(255, math.floor(255.0 * math.pow(51.0, e))))
+
+
+def _zero_distances() -> np.ndarray:
+    # zero[f, k, s]: from this distance on, an object of kind k (0 wall, 1 robot) reads 0 on
+    # sensor s under formula f (0 product, 1 printed). d(x) < 1 iff the exponent is below
+    # -log_51(255); the small margin keeps the bound on the safe side of rounding, and the check
+    # below proves it (d is monotone in x).
+    span = SENSOR_OFFSET_MM + 150.0 * math.log(255.0) / math.log(51.0)
+    zero = np.empty((2, 2, SENSORS))
+    for k, a in enumerate((A_WALL, A_ROBOT)):
+        for s in range(SENSORS):
+            b = float(CONE_B[s])
+            for f, x in enumerate((span / (a * b), span + a * b)):
+                x += 1e-6
+                if _reading(x, a, b, f == 1) != 0 or _reading(x - 1e-3, a, b, f == 1) == 0:
+                    raise AssertionError(f"zero bound {x} of sensor {s + 1} is not tight")
+                zero[f, k, s] = x
+    return zero
+
+
+_ZERO_AT = _zero_distances()
+
+
+def ray_angles(settings: Settings | None = None) -> np.ndarray:
+    """The ray offsets of rays mode, relative to the heading.
+
+    Args:
+        settings: the run's settings (``sensor_rays`` rays per cone); default settings if None.
+
+    Returns:
+        (7, sensor_rays) float64, degrees counter-clockwise from the heading; each row spreads
+        evenly from the cone's right edge to its left edge, both included.
+    """
+    n = (settings or _DEFAULTS).sensor_rays
+    k = np.arange(n, dtype=np.float64)
+    low = CONE_CENTRES_DEG - CONE_HALF_WIDTHS_DEG
+    return low[:, None] + (2.0 * CONE_HALF_WIDTHS_DEG)[:, None] * k[None, :] / (n - 1)
+
+
+def offset_vectors(offsets_deg: np.ndarray) -> np.ndarray:
+    """The (cos, sin) of offsets, the constants a heading vector is rotated by.
+
+    Args:
+        offsets_deg: any shape, degrees.
+
+    Returns:
+        offsets_deg.shape + (2,) float64.
+    """
+    flat = np.asarray(offsets_deg, dtype=np.float64).ravel()
+    out = np.empty((flat.size, 2))
+    for i, o in enumerate(flat):
+        out[i, 0] = math.cos(float(o) * DEG)
+        out[i, 1] = math.sin(float(o) * DEG)
+    return out.reshape(np.shape(offsets_deg) + (2,))
+
+
+def cone_edges() -> np.ndarray:
+    """The (cos, sin) of the eight distinct cone edge offsets EDGE_OFFSETS_DEG, shape (8, 2)."""
+    return offset_vectors(EDGE_OFFSETS_DEG)
+
+
+def ray_directions(heading_deg: float, settings: Settings | None = None) -> np.ndarray:
+    """Unit direction of every ray of a robot with this heading, as both engines compute it.
+
+    Args:
+        heading_deg: the robot's heading, degrees counter-clockwise from +x.
+        settings: the run's settings (``sensor_rays``); default settings if None.
+
+    Returns:
+        (7, sensor_rays, 2) float64 unit vectors in field coordinates.
+    """
+    cs = offset_vectors(ray_angles(settings))
+    ch = math.cos(heading_deg * DEG)
+    sh = math.sin(heading_deg * DEG)
+    out = np.empty_like(cs)
+    _rotate_all(ch, sh, cs, out)
+    return out
+
+
+@njit(cache=True)
+def _rotate_all(ch: float, sh: float, cs: np.ndarray, out: np.ndarray) -> None:
+    for s in range(cs.shape[0]):
+        for k in range(cs.shape[1]):
+            co = cs[s, k, 0]
+            so = cs[s, k, 1]
+            out[s, k, 0] = ch * co - sh * so
+            out[s, k, 1] = sh * co + ch * so
+
+
+@njit(cache=True)
+def sensor_value(x: float, a: float, b: float, printed: bool) -> int:
+    """d(x) of MODEL.md §3, clamped to 0..255.
+
+    Args:
+        x: distance from the robot's centre to the closest point, mm (inf: nothing seen).
+        a: 1 for a wall, 2 for a robot.
+        b: 0.75 for sensor 1, 1 for sensors 2..7.
+        printed: use the paper's printed ``x - a·b`` instead of the product ``x·a·b``.
+
+    Returns:
+        The reading, 0..255.
+    """
+    if x >= MAX_RANGE_MM:
+        return 0
+    if printed:
+        e = (SENSOR_OFFSET_MM - (x - a * b)) / 150.0
+    else:
+        e = (SENSOR_OFFSET_MM - x * a * b) / 150.0
+    v = math.floor(255.0 * math.pow(51.0, e))
+    if v > 255:
+        return 255
+    if v < 0:
+        return 0
+    return int(v)
+
+
+@njit(cache=True)
+def segment_distance2(px: float, py: float, x1: float, y1: float, x2: float, y2: float) -> float:
+    """Squared distance from point (px, py) to the segment (x1, y1)-(x2, y2), mm²."""
+    dx = x2 - x1
+    dy = y2 - y1
+    t = ((px - x1) * dx + (py - y1) * dy) / (dx * dx + dy * dy)
+    if t < 0.0:
+        t = 0.0
+    elif t > 1.0:
+        t = 1.0
+    qx = x1 + t * dx
+    qy = y1 + t * dy
+    return (px - qx) * (px - qx) + (py - qy) * (py - qy)
+
+
+@njit(cache=True)
+def ray_segment_distance(
+    ax: float, ay: float, dx: float, dy: float, ux: float, uy: float
+) -> float:
+    """Hit distance of a ray from the origin along unit (ux, uy), length MAX_RANGE_MM.
+
+    Args:
+        ax, ay: segment start relative to the ray's origin, mm.
+        dx, dy: segment end minus start, mm.
+        ux, uy: the ray's unit direction.
+
+    Returns:
+        The distance to the hit, mm, or inf if the ray misses.
+    """
+    den = ux * dy - uy * dx
+    if den == 0.0:
+        return np.inf
+    t = (ax * dy - ay * dx) / den
+    s = (ax * uy - ay * ux) / den
+    if s < 0.0 or s > 1.0 or t < 0.0 or t > MAX_RANGE_MM:
+        return np.inf
+    return t
+
+
+@njit(cache=True)
+def ray_disc_distance(cx: float, cy: float, ux: float, uy: float) -> float:
+    """Hit distance of a ray from the origin along (ux, uy) with a robot disc centred at (cx, cy).
+
+    Returns:
+        The distance to the first hit, mm, or inf if the ray misses within MAX_RANGE_MM.
+    """
+    p = ux * cx + uy * cy
+    h = ux * cy - uy * cx
+    if h * h > _R2:
+        return np.inf
+    t = p - math.sqrt(_R2 - h * h)
+    if t < 0.0 or t > MAX_RANGE_MM:
+        return np.inf
+    return t
+
+
+# Rows of sense_robot's work array (7 sensors or 8 edges wide).
+_DIST, _KIND, _LIMIT, _EX, _EY, _CA, _CB = range(7)
+
+
+@njit(cache=True)
+def sense_robot(
+    i: int,
+    poses: np.ndarray,
+    ch: np.ndarray,
+    sh: np.ndarray,
+    segments: np.ndarray,
+    edges: np.ndarray,
+    rays: np.ndarray,
+    use_rays: bool,
+    printed: bool,
+    work: np.ndarray,
+    ray_work: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """The seven readings of robot ``i`` in the world of all ``poses``.
+
+    Walls come first, then robots; a robot is examined for a cone only where it could change the
+    reading (closer than the cone's wall and, where that wall reads 0, closer than the distance
+    at which a robot reads 0), which keeps the cost down to the few robots close by. Written
+    without array slices: a slice costs reference counting in the innermost loops.
+
+    Args:
+        i: the robot.
+        poses: (robots, 3) x mm, y mm, heading degrees.
+        ch, sh: (robots,) cos and sin of each heading.
+        segments: (n, 4) wall segments, mm.
+        edges: (8, 2) cos/sin of the eight distinct cone edge offsets (EDGE_OFFSETS_DEG).
+        rays: (7, n_rays, 2) cos/sin of the ray offsets (rays mode).
+        use_rays: rays mode instead of exact cones.
+        printed: the printed formula.
+        work: (7, 8) float64 work space.
+        ray_work: (2, 7 * n_rays) float64 work space (rays mode).
+        out: (robots, 7) integer readings; row i receives robot i's, 0..255.
+    """
+    px = poses[i, 0]
+    py = poses[i, 1]
+    hx = ch[i]
+    hy = sh[i]
+    f = 1 if printed else 0
+    nr = rays.shape[1]
+    for e in range(8):
+        work[_EX, e] = hx * edges[e, 0] - hy * edges[e, 1]
+        work[_EY, e] = hy * edges[e, 0] + hx * edges[e, 1]
+    if use_rays:
+        for s in range(SENSORS):
+            for r in range(nr):
+                ray_work[0, s * nr + r] = hx * rays[s, r, 0] - hy * rays[s, r, 1]
+                ray_work[1, s * nr + r] = hy * rays[s, r, 0] + hx * rays[s, r, 1]
+    for s in range(SENSORS):
+        work[_DIST, s] = np.inf
+        work[_KIND, s] = A_WALL
+    for k in range(segments.shape[0]):
+        x1 = segments[k, 0]
+        y1 = segments[k, 1]
+        x2 = segments[k, 2]
+        y2 = segments[k, 3]
+        lower2 = segment_distance2(px, py, x1, y1, x2, y2)
+        if lower2 >= _RANGE2:
+            continue
+        lower = math.sqrt(lower2)
+        ax = x1 - px
+        ay = y1 - py
+        bx = x2 - px
+        by = y2 - py
+        dx = bx - ax
+        dy = by - ay
+        if use_rays:
+            for s in range(SENSORS):
+                if lower >= work[_DIST, s]:
+                    continue
+                for r in range(nr):
+                    t = ray_segment_distance(
+                        ax, ay, dx, dy, ray_work[0, s * nr + r], ray_work[1, s * nr + r]
+                    )
+                    if t < work[_DIST, s]:
+                        work[_DIST, s] = t
+            continue
+        for e in range(8):
+            work[_CA, e] = work[_EX, e] * ay - work[_EY, e] * ax
+            work[_CB, e] = work[_EX, e] * by - work[_EY, e] * bx
+        for s in range(SENSORS):
+            if lower >= work[_DIST, s]:
+                continue
+            r1 = _RIGHT[s]
+            l1 = _LEFT[s]
+            d = _clipped_distance(
+                ax, ay, dx, dy, work[_CA, r1], work[_CB, r1], work[_CA, l1], work[_CB, l1]
+            )
+            if d < work[_DIST, s]:
+                work[_DIST, s] = d
+    reach = 0.0
+    for s in range(SENSORS):
+        dw = work[_DIST, s]
+        lim = dw if dw < _ZERO_AT[f, 0, s] else min(dw, _ZERO_AT[f, 1, s])
+        work[_LIMIT, s] = lim
+        if lim > reach:
+            reach = lim
+    reach2 = (reach + ROBOT_RADIUS_MM) * (reach + ROBOT_RADIUS_MM)
+    for j in range(poses.shape[0]):
+        if j == i:
+            continue
+        cx = poses[j, 0] - px
+        cy = poses[j, 1] - py
+        d2 = cx * cx + cy * cy
+        if d2 >= reach2:
+            continue
+        lower = math.sqrt(d2) - ROBOT_RADIUS_MM
+        if use_rays:
+            for s in range(SENSORS):
+                if lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
+                    continue
+                for r in range(nr):
+                    t = ray_disc_distance(cx, cy, ray_work[0, s * nr + r], ray_work[1, s * nr + r])
+                    if t < work[_DIST, s]:
+                        work[_DIST, s] = t
+                        work[_KIND, s] = A_ROBOT
+            continue
+        for e in range(8):
+            work[_CA, e] = work[_EX, e] * cy - work[_EY, e] * cx
+        for s in range(SENSORS):
+            if lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
+                continue
+            r1 = _RIGHT[s]
+            l1 = _LEFT[s]
+            if work[_CA, r1] >= 0.0 and work[_CA, l1] <= 0.0:
+                d = lower
+            else:
+                d = np.inf
+                h = work[_CA, r1]
+                p = work[_EX, r1] * cx + work[_EY, r1] * cy
+                if p > 0.0 and h * h <= _R2:
+                    d = p - math.sqrt(_R2 - h * h)
+                h = work[_CA, l1]
+                p = work[_EX, l1] * cx + work[_EY, l1] * cy
+                if p > 0.0 and h * h <= _R2:
+                    t = p - math.sqrt(_R2 - h * h)
+                    if t < d:
+                        d = t
+            if d < work[_DIST, s]:
+                work[_DIST, s] = d
+                work[_KIND, s] = A_ROBOT
+    for s in range(SENSORS):
+        d = work[_DIST, s]
+        a = work[_KIND, s]
+        if d >= _ZERO_AT[f, 0 if a == A_WALL else 1, s]:
+            out[i, s] = 0
+        else:
+            out[i, s] = sensor_value(d, a, CONE_B[s], printed)
+
+
+@njit(cache=True)
+def _clipped_distance(
+    ax: float, ay: float, dx: float, dy: float,
+    fa: float, fb: float, ga: float, gb: float,
+) -> float:
+    # The segment a + t d, t in [0, 1], against the wedge: f(t) = cross(u1, a + t d) >= 0 and
+    # g(t) = cross(u2, a + t d) <= 0 are linear in t with the given end values.
+    if (fa < 0.0 and fb < 0.0) or (ga > 0.0 and gb > 0.0):
+        return np.inf
+    t0 = 0.0
+    t1 = 1.0
+    if fa < 0.0:
+        t0 = fa / (fa - fb)
+    elif fb < 0.0:
+        t1 = fa / (fa - fb)
+    if ga > 0.0:
+        t0 = max(t0, ga / (ga - gb))
+    elif gb > 0.0:
+        t1 = min(t1, ga / (ga - gb))
+    if t0 > t1:
+        return np.inf
+    t = -(ax * dx + ay * dy) / (dx * dx + dy * dy)
+    if t < t0:
+        t = t0
+    elif t > t1:
+        t = t1
+    qx = ax + t * dx
+    qy = ay + t * dy
+    return math.sqrt(qx * qx + qy * qy)
+
+
+@njit(cache=True)
+def heading_vectors(poses: np.ndarray, ch: np.ndarray, sh: np.ndarray) -> None:
+    """Fill ch, sh (robots,) with cos and sin of each pose's heading."""
+    for i in range(poses.shape[0]):
+        ch[i] = math.cos(poses[i, 2] * DEG)
+        sh[i] = math.sin(poses[i, 2] * DEG)
+
+
+@njit(cache=True)
+def sense_all(
+    poses: np.ndarray,
+    segments: np.ndarray,
+    edges: np.ndarray,
+    rays: np.ndarray,
+    use_rays: bool,
+    printed: bool,
+    out: np.ndarray,
+) -> None:
+    """Readings of every robot, out (robots, 7) integer."""
+    n = poses.shape[0]
+    ch = np.empty(n)
+    sh = np.empty(n)
+    heading_vectors(poses, ch, sh)
+    work = np.empty((7, 8))
+    ray_work = np.empty((2, SENSORS * rays.shape[1]))
+    for i in range(n):
+        sense_robot(i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work, out)
+
+
+def sensor_tables(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+    """The constant direction tables of the sensor model for these settings.
+
+    Returns:
+        edges (8, 2) and rays (7, sensor_rays, 2): cos/sin of the cone edge and ray offsets.
+    """
+    return cone_edges(), offset_vectors(ray_angles(settings))
+
+
+def sense(
+    field: Field, poses: np.ndarray | list[tuple[float, float, float]],
+    settings: Settings | None = None,
+) -> list[tuple[int, ...]]:
+    """The sensor readings h1..h7 of every robot of a swarm.
+
+    Args:
+        field: the world's walls.
+        poses: (robots, 3) x mm, y mm, heading degrees (origin at the field's lower-left corner,
+            heading 0 along +x, counter-clockwise); every pose is a robot, so robots see each
+            other.
+        settings: ``sensor_mode``, ``sensor_rays`` and ``sensor_formula``; defaults if None.
+
+    Returns:
+        One tuple of seven readings 0..255 per robot.
+    """
+    settings = settings or _DEFAULTS
+    array = np.ascontiguousarray(np.asarray(poses, dtype=np.float64).reshape(-1, 3))
+    edges, rays = sensor_tables(settings)
+    out = np.zeros((array.shape[0], SENSORS), dtype=np.int64)
+    sense_all(
+        array,
+        np.ascontiguousarray(field.segments, dtype=np.float64),
+        edges,
+        rays,
+        settings.sensor_mode == "rays",
+        settings.sensor_formula == "printed",
+        out,
+    )
+    return [tuple(int(v) for v in row) for row in out]

@@ -1,0 +1,108 @@
+"""Whole runs: determinism, the schedule's bookkeeping, every setting, selection."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from marbctl.engine.evolution import parent_groups, run_simulation
+from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
+from marbctl.engine.settings import Settings
+
+SHORT = Settings(robots=10, cycles=2000, record_interval=500)
+
+
+def _same(a: RunResult, b: RunResult) -> None:
+    np.testing.assert_array_equal(a.fitness, b.fitness)
+    # Bytes, not values: NaN (nothing stored) must compare equal to itself.
+    assert a.snapshots.tobytes() == b.snapshots.tobytes()
+    assert a.genomes == b.genomes
+    assert a.memory_genomes == b.memory_genomes
+
+
+def test_same_seed_same_run_bit_for_bit() -> None:
+    _same(run_simulation(SHORT, 7), run_simulation(SHORT, 7))
+
+
+def test_different_seeds_differ() -> None:
+    a = run_simulation(SHORT, 1)
+    b = run_simulation(SHORT, 2)
+    assert not np.array_equal(a.snapshots["x"], b.snapshots["x"])
+
+
+def test_a_run_in_another_process_is_identical() -> None:
+    here = run_simulation(SHORT, 11)
+    script = (
+        "import sys, numpy as np\n"
+        "from marbctl.engine.evolution import run_simulation\n"
+        "from marbctl.engine.settings import Settings\n"
+        "r = run_simulation(Settings(robots=10, cycles=2000, record_interval=500), 11)\n"
+        "sys.stdout.buffer.write(r.snapshots.tobytes())\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], check=True, capture_output=True, timeout=120
+    ).stdout
+    assert out == here.snapshots.tobytes()
+
+
+def test_result_shapes_and_records() -> None:
+    r = run_simulation(SHORT, 3)
+    assert r.fitness.shape == (10,)
+    assert len(r.genomes) == len(r.memory_genomes) == 10
+    assert r.snapshots.dtype == SNAPSHOT_DTYPE
+    np.testing.assert_array_equal(np.unique(r.snapshots["cycle"]), [500, 1000, 1500, 2000])
+    last = r.snapshots[r.snapshots["cycle"] == 2000]
+    np.testing.assert_array_equal(last["fitness"], r.fitness)
+    np.testing.assert_array_equal(last["collisions"], r.collisions)
+    np.testing.assert_array_equal(last["moving_cycles"], r.moving_cycles)
+    np.testing.assert_array_equal(last["states"], [len(a.states) for a in r.genomes])
+    # Counters are cumulative.
+    by_robot = r.snapshots.reshape(4, 10)
+    assert np.all(np.diff(by_robot["collisions"], axis=0) >= 0)
+    assert np.all(np.diff(by_robot["moving_cycles"], axis=0) >= 0)
+    # Stored fitness is NaN exactly where nothing is stored.
+    stored = [g is not None for g in r.memory_genomes]
+    np.testing.assert_array_equal(~np.isnan(r.memory_fitness), stored)
+
+
+def test_parent_groups_are_self_then_nearest_ties_by_index() -> None:
+    poses = np.array(
+        [[0.0, 0.0, 0.0], [30.0, 0.0, 0.0], [-30.0, 0.0, 0.0], [0.0, 100.0, 0.0]]
+    )
+    groups = parent_groups(poses, 3)
+    np.testing.assert_array_equal(groups[0], [0, 1, 2])
+    np.testing.assert_array_equal(groups[1], [1, 0, 2])
+    np.testing.assert_array_equal(groups[3], [3, 0, 1])
+    assert parent_groups(poses, 10).shape == (4, 4)
+
+
+ALTERNATIVES = [
+    {"action_restart": "every_step"},
+    {"collision_count": "contact"},
+    {"collision_count": "snapshot"},
+    {"move_credit": "moved"},
+    {"contact": "slide"},
+    {"fitness_arithmetic": "float"},
+    {"tie": "lowest_index"},
+    {"move_op": "state"},
+    {"memory_restore": "before_reproduction"},
+    {"sensor_formula": "printed"},
+    {"sensor_mode": "rays"},
+    {"recombination": "cross"},
+    {"task": "gate_passing"},
+    {"field": "complex"},
+    {"memory_genome": False},
+    {"parents": 1},
+]
+
+
+@pytest.mark.parametrize("change", ALTERNATIVES, ids=lambda c: "-".join(map(str, c.values())))
+def test_every_alternative_runs(change: dict[str, object]) -> None:
+    settings = SHORT.model_copy(update=change)
+    r = run_simulation(settings, 5)
+    assert r.settings == settings
+    assert r.snapshots.shape == (40,)
+    assert np.all(np.isfinite(r.fitness))

@@ -1,0 +1,120 @@
+"""The sensor model: the example of the specification, formulas, and exact cones against rays."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from marbctl.engine.settings import Settings
+from marbctl.world.field import load_field
+from marbctl.world.sensors import (
+    MAX_RANGE_MM,
+    ray_angles,
+    ray_directions,
+    sense,
+    sensor_value,
+)
+
+EMPTY = load_field("empty")
+GATE = load_field("gate")
+
+
+def test_single_robot_in_the_empty_field_reads_the_example() -> None:
+    assert sense(EMPTY, [(100.0, 490.0, 0.0)]) == [(0, 0, 0, 17, 26, 17, 0)]
+
+
+def test_rays_mode_gives_the_example_too() -> None:
+    rays = Settings(sensor_mode="rays", sensor_rays=9)
+    assert sense(EMPTY, [(100.0, 490.0, 0.0)], rays) == [(0, 0, 0, 17, 26, 17, 0)]
+
+
+def test_robots_see_each_other_with_a_equal_2() -> None:
+    # Centres 40 mm apart, facing each other: the closest point is 27 mm ahead.
+    readings = sense(EMPTY, [(100.0, 490.0, 0.0), (140.0, 490.0, 180.0)])
+    assert readings[0][0] == math.floor(255 * 51 ** ((13 - 27 * 2 * 0.75) / 150))
+    assert readings[0][1] == math.floor(255 * 51 ** ((13 - 27 * 2 * 1.0) / 150))
+    assert readings[1][:2] == readings[0][:2]
+
+
+def test_heading_rotates_the_readings() -> None:
+    # Turned by 180°, the left wall lies ahead: sensor 2 sees it at 100 mm, sensor 5 sees nothing.
+    back = sense(EMPTY, [(100.0, 490.0, 180.0)])[0]
+    assert back == (math.floor(255 * 51 ** ((13 - 75) / 150)), 26, 17, 0, 0, 0, 17)
+
+
+def test_sensor_value_formulas() -> None:
+    assert sensor_value(13.0, 1.0, 1.0, False) == 255
+    assert sensor_value(0.0, 2.0, 1.0, False) == 255
+    assert sensor_value(100.0, 1.0, 1.0, False) == 26
+    assert sensor_value(100.0, 1.0, 1.0, True) == math.floor(255 * 51 ** ((13 - 99) / 150))
+    assert sensor_value(np.inf, 1.0, 1.0, False) == 0
+    assert sensor_value(230.0, 1.0, 1.0, False) == 0
+    assert sensor_value(230.0, 1.0, 0.75, False) > 0
+
+
+def test_ray_angles_spread_over_each_cone_edges_included() -> None:
+    angles = ray_angles(Settings(sensor_rays=5))
+    assert angles.shape == (7, 5)
+    np.testing.assert_array_equal(angles[0], [-10.0, -5.0, 0.0, 5.0, 10.0])
+    np.testing.assert_array_equal(angles[6], [270.0, 285.0, 300.0, 315.0, 330.0])
+    directions = ray_directions(90.0, Settings(sensor_rays=5))
+    assert directions.shape == (7, 5, 2)
+    np.testing.assert_allclose(np.hypot(directions[..., 0], directions[..., 1]), 1.0)
+    np.testing.assert_allclose(directions[1, 2], [0.0, 1.0], atol=1e-15)
+    assert MAX_RANGE_MM > 300.0
+
+
+def _separated(swarm: list[tuple[float, float, float]]) -> bool:
+    xy = np.array([p[:2] for p in swarm])
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    return bool(np.all(d > 26.0))
+
+
+anywhere = st.tuples(st.floats(14.0, 1426.0), st.floats(14.0, 966.0), st.floats(0.0, 359.99))
+# Farther than MAX_RANGE_MM from every wall of the empty field, so only robots are seen.
+middle = st.tuples(st.floats(340.0, 1100.0), st.floats(340.0, 640.0), st.floats(0.0, 359.99))
+RAYS_3 = Settings(sensor_mode="rays", sensor_rays=3)
+RAYS_64 = Settings(sensor_mode="rays", sensor_rays=64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(anywhere)
+def test_walls_exact_cone_is_never_farther_than_a_ray_and_dense_rays_approach_it(
+    pose: tuple[float, float, float],
+) -> None:
+    # Same kind of object: a closer point reads at least as high, so "never farther" is
+    # "never lower".
+    exact = np.array(sense(EMPTY, [pose]))
+    few = np.array(sense(EMPTY, [pose], RAYS_3))
+    dense = np.array(sense(EMPTY, [pose], RAYS_64))
+    assert np.all(exact >= dense)
+    assert np.all(exact >= few)
+    assert np.all(exact - dense <= 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(middle, min_size=2, max_size=6))
+def test_robots_exact_cone_is_never_farther_than_a_ray(
+    swarm: list[tuple[float, float, float]],
+) -> None:
+    if not _separated(swarm):
+        return
+    exact = np.array(sense(EMPTY, swarm))
+    few = np.array(sense(EMPTY, swarm, RAYS_3))
+    dense = np.array(sense(EMPTY, swarm, RAYS_64))
+    assert np.all(exact >= few)
+    assert np.all(exact >= dense)
+    assert np.all(exact - dense <= 3)
+
+
+def test_a_robot_between_sensor_and_wall_hides_the_wall() -> None:
+    # Robot 0 faces the right wall 100 mm away; robot 1 sits 60 mm ahead, closer than the wall,
+    # so it decides the reading, with a = 2.
+    alone = sense(EMPTY, [(1340.0, 490.0, 0.0)])[0]
+    hidden = sense(EMPTY, [(1340.0, 490.0, 0.0), (1400.0, 490.0, 90.0)])[0]
+    assert alone[1] == 26
+    assert hidden[1] == math.floor(255 * 51 ** ((13 - 47 * 2) / 150))
