@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 import marbctl
-from marbctl.cli import db, run, status, validate
+from marbctl.cli import db, report, run, show, status, validate
 
 app = typer.Typer(
     name="marbctl",
@@ -38,6 +38,8 @@ app.command("validate")(validate.validate)
 app.command("run")(run.run)
 app.command("status")(status.status)
 app.add_typer(db.app, name="db")
+app.command("report")(report.report)
+app.command("show-automaton")(show.show_automaton)
 
 
 def main() -> None:

@@ -20,6 +20,8 @@ sensors, so a satisfiable condition is never painted gray.
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
@@ -47,6 +49,21 @@ EXACT_SENSORS: Final = 3
 _VALUES: Final = np.arange(MAX_NUMBER + 1, dtype=np.int16)
 
 GRAY: Final = "#9e9e9e"
+
+#: What to install for svg/png output.
+GRAPHVIZ_HINT: Final = (
+    "Graphviz's `dot` is not on PATH: install the graphviz package (apt install graphviz, "
+    "brew install graphviz or conda install graphviz), or write --format dot and render it "
+    "elsewhere"
+)
+
+
+class GraphvizNotFoundError(RuntimeError):
+    """Graphviz's ``dot`` program is needed for svg/png output and is not installed."""
+
+
+class GraphvizError(RuntimeError):
+    """Graphviz's ``dot`` failed on a graph."""
 
 
 class Reason(StrEnum):
@@ -435,3 +452,28 @@ def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> st
             f"stroke:{GRAY},color:{GRAY},stroke-dasharray:4 3"
         )
     return "\n".join(lines) + "\n"
+
+
+def render_image(dot: str, fmt: str) -> bytes:
+    """Lay out DOT text with Graphviz's ``dot`` and return the image.
+
+    Args:
+        dot: the graph, e.g. from :func:`render_dot`.
+        fmt: "svg" or "png".
+
+    Raises:
+        GraphvizNotFoundError: ``dot`` is not on PATH.
+        GraphvizError: ``dot`` failed.
+        ValueError: another format.
+    """
+    if fmt not in ("svg", "png"):
+        raise ValueError(f"format: expected 'svg' or 'png', got {fmt!r}")
+    program = shutil.which("dot")
+    if program is None:
+        raise GraphvizNotFoundError(GRAPHVIZ_HINT)
+    done = subprocess.run([program, f"-T{fmt}"], input=dot.encode("utf-8"), capture_output=True,
+                          check=False, timeout=60)
+    if done.returncode != 0:
+        message = done.stderr.decode("utf-8", "replace").strip()
+        raise GraphvizError(f"{program} -T{fmt} failed (exit {done.returncode}): {message}")
+    return done.stdout

@@ -1,0 +1,146 @@
+"""``marbctl show-automaton``: an automaton from a file or the store, as text, JSON or a graph."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from marbctl.model.automaton import Automaton, AutomatonError
+from marbctl.report.automaton_view import (
+    GraphvizError,
+    GraphvizNotFoundError,
+    analyze,
+    render_dot,
+    render_image,
+    render_mermaid,
+    render_text,
+    simplify,
+)
+from marbctl.report.source import ReportSourceError, stored_genome
+from marbctl.store.migration import StoreError
+from marbctl.store.storage import Storage
+
+
+class ShowFormat(StrEnum):
+    """How the automaton is shown."""
+
+    text = "text"
+    json = "json"
+    dot = "dot"
+    mermaid = "mermaid"
+    svg = "svg"
+    png = "png"
+
+
+class SourceError(ValueError):
+    """A FILE or RUN ROBOT argument that names no automaton."""
+
+
+def load_automaton(target: str, robot: int | None, memory: bool, db: Path
+                   ) -> tuple[Automaton, str, str]:
+    """The automaton a FILE or RUN ROBOT argument names.
+
+    Returns:
+        The automaton, a one-line description of where it came from, and a file stem for
+        images.
+
+    Raises:
+        SourceError: the file is missing or invalid, or RUN is not a number.
+        StoreError: the database cannot be read, or has no such run.
+        ReportSourceError: the run has no such robot or automaton.
+    """
+    if robot is None:
+        if memory:
+            raise SourceError("--memory needs RUN ROBOT, not a FILE")
+        path = Path(target)
+        if not path.is_file():
+            raise SourceError(f"no automaton file {target!r} (to read the store, give RUN ROBOT)")
+        try:
+            automaton = Automaton.from_json(path.read_text(encoding="utf-8"))
+        except AutomatonError as error:
+            raise SourceError(f"{path}: {error}") from None
+        return automaton, str(path), path.stem
+    try:
+        run_id = int(target)
+    except ValueError:
+        raise SourceError(f"RUN must be a run id (an integer), got {target!r}") from None
+    with Storage(db, create=False) as storage:
+        genome = stored_genome(storage, run_id, robot, memory)
+    run = genome.run
+    where = (
+        f"run {run_id} robot {robot} ({genome.kind}, fitness {genome.fitness:g}): "
+        f"{'MG' if run.memory_genome else 'no MG'}, {run.task}, {run.recombination}, "
+        f"p = {run.parents}, seed {run.seed}"
+    )
+    return genome.automaton, where, f"run{run_id}_robot{robot}{'_memory' if memory else ''}"
+
+
+def show_automaton(
+    target: Annotated[str, typer.Argument(help="An automaton JSON file, or a run id (RUN).")],
+    robot: Annotated[
+        int | None, typer.Argument(help="With RUN: the robot (0-based) whose genome to show.")
+    ] = None,
+    memory: Annotated[
+        bool, typer.Option("--memory", help="Show the robot's stored Memory Genome.")
+    ] = False,
+    fmt: Annotated[
+        ShowFormat, typer.Option("--format", help="text, json, dot, mermaid, svg or png.")
+    ] = ShowFormat.text,
+    simplified: Annotated[
+        bool,
+        typer.Option(
+            "--simplify",
+            help="Show the equivalent smaller automaton (dead parts and constants removed).",
+        ),
+    ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Write to this file (svg/png default: STEM.svg / STEM.png)."),
+    ] = None,
+    db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
+) -> None:
+    """Show an automaton from a file or the store as text, JSON, DOT, Mermaid, SVG or PNG.
+
+    States carry their operations, transitions their conditions (true/false as t/f) in their
+    order, the initial state is marked, and the parts that can never act (unreachable states,
+    transitions that never fire) are marked or painted gray, as in the paper's Fig. 16. svg and
+    png need Graphviz's `dot`.
+    """
+    try:
+        automaton, where, stem = load_automaton(target, robot, memory, db)
+    except (SourceError, StoreError, ReportSourceError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1) from None
+    if simplified:
+        before = (len(automaton.states), automaton.n_transitions)
+        automaton = simplify(automaton)
+        where += (f"; simplified from {before[0]} states and {before[1]} transitions to "
+                  f"{len(automaton.states)} and {automaton.n_transitions}")
+    if fmt in (ShowFormat.svg, ShowFormat.png):
+        try:
+            image = render_image(render_dot(automaton), fmt.value)
+        except (GraphvizNotFoundError, GraphvizError) as error:
+            typer.echo(f"error: {error}", err=True)
+            raise typer.Exit(1) from None
+        path = out or Path(f"{stem}.{fmt.value}")
+        path.write_bytes(image)
+        typer.echo(f"wrote {path}")
+        return
+    if fmt is ShowFormat.text:
+        analysis = analyze(automaton)
+        text = f"{where}\n{render_text(automaton, analysis)}\n"
+    elif fmt is ShowFormat.json:
+        text = json.dumps(automaton.to_json(), indent=2) + "\n"
+    elif fmt is ShowFormat.dot:
+        text = render_dot(automaton)
+    else:
+        text = render_mermaid(automaton)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        out.write_text(text, encoding="utf-8")
+        typer.echo(f"wrote {out}")

@@ -1,0 +1,375 @@
+"""A whole report: tables, findings, behaviour groups and figures, as text, Markdown, JSON or CSV.
+
+:func:`build_report` is pure (records in, a :class:`Report` out); the renderers turn a report
+into a rich terminal view, a Markdown document with the figures embedded, a JSON document or the
+per-cell CSV for other tools.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from marbctl.report.findings import Finding, findings
+from marbctl.report.groups import GROUP_LABELS, Group
+from marbctl.report.tables import (
+    PUBLISHED_OVERALL,
+    Cell,
+    Proportion,
+    RunRecord,
+    SetKey,
+    SuccessTables,
+    Summary,
+    success_tables,
+)
+
+#: Per-cell columns of the CSV and of the JSON "cells" list, in order.
+CELL_COLUMNS = (
+    "variant", "set", "memory_genome", "task", "recombination", "parents",
+    "runs_total", "runs", "successful_runs", "run_pct", "run_low", "run_high",
+    "robots", "successful_robots", "robot_pct", "robot_low", "robot_high", "mean_fitness",
+    *(f"group_{g.value}" for g in Group),
+)
+
+
+@dataclass(frozen=True)
+class Report:
+    """One experiment's report.
+
+    Attributes:
+        name: the experiment's name.
+        description: its description.
+        settings: the settings every run shares (the values of MODEL.md's decisions included).
+        grid: the varied settings and their values.
+        tables: the success tables.
+        findings: per variant ("" for none), the paper's four findings on its runs.
+        groups: per cell, the count of final robots in each behaviour group (cells of finished
+            runs only).
+        figures: caption -> paths of the figure's files, relative to the report's directory.
+    """
+
+    name: str
+    description: str
+    settings: Mapping[str, Any]
+    grid: Mapping[str, list[Any]]
+    tables: SuccessTables
+    findings: dict[str, list[Finding]]
+    groups: dict[Cell, dict[Group, int]] = field(default_factory=dict)
+    figures: dict[str, list[Path]] = field(default_factory=dict)
+
+    @property
+    def variants(self) -> list[str]:
+        """The variants, in the order of the tables."""
+        return list(dict.fromkeys(row.key.variant for row in self.tables.sets)) or [""]
+
+    def set_groups(self, key: SetKey) -> dict[Group, int]:
+        """Group counts of a set pooled over p >= 2."""
+        total = dict.fromkeys(Group, 0)
+        for cell, counts in self.groups.items():
+            if cell.set_key == key and cell.parents >= 2:
+                for g, n in counts.items():
+                    total[g] += n
+        return total
+
+
+def build_report(
+    name: str,
+    description: str,
+    settings: Mapping[str, Any],
+    grid: Mapping[str, list[Any]],
+    runs: Iterable[RunRecord],
+    groups: Mapping[Cell, Mapping[Group, int]] | None = None,
+) -> Report:
+    """Tables and findings of an experiment's runs (finished or not)."""
+    all_runs = list(runs)
+    by_variant: dict[str, list[RunRecord]] = defaultdict(list)
+    for run in all_runs:
+        by_variant[run.variant].append(run)
+    return Report(
+        name=name,
+        description=description,
+        settings=dict(settings),
+        grid=dict(grid),
+        tables=success_tables(all_runs),
+        findings={v: findings(rs) for v, rs in sorted(by_variant.items())},
+        groups={c: dict(g) for c, g in (groups or {}).items()},
+    )
+
+
+# Plain data ------------------------------------------------------------------------------------
+
+
+def _num(value: float, digits: int = 2) -> float | None:
+    return None if math.isnan(value) else round(value, digits)
+
+
+def _pct(p: Proportion) -> tuple[float | None, float | None, float | None]:
+    return (_num(100 * p.estimate), _num(100 * p.low), _num(100 * p.high))
+
+
+def cell_rows(report: Report) -> list[dict[str, Any]]:
+    """The per-cell numbers as dicts with the keys of :data:`CELL_COLUMNS`."""
+    rows = []
+    for row in report.tables.cells:
+        cell, s = row.cell, row.summary
+        counts = report.groups.get(cell, {})
+        rows.append({
+            "variant": cell.variant,
+            "set": cell.set_key.paper_set,
+            "memory_genome": cell.memory_genome,
+            "task": cell.task,
+            "recombination": cell.recombination,
+            "parents": cell.parents,
+            "runs_total": s.runs_total,
+            "runs": s.runs,
+            "successful_runs": s.successful_runs,
+            **dict(zip(("run_pct", "run_low", "run_high"), _pct(s.run_rate), strict=True)),
+            "robots": s.robots,
+            "successful_robots": s.successful_robots,
+            **dict(zip(("robot_pct", "robot_low", "robot_high"), _pct(s.robot_rate),
+                       strict=True)),
+            "mean_fitness": _num(s.mean_fitness, 4),
+            **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
+        })
+    return rows
+
+
+def _summary_dict(s: Summary) -> dict[str, Any]:
+    return {
+        "runs_total": s.runs_total,
+        "runs": s.runs,
+        "successful_runs": s.successful_runs,
+        "run_pct": _pct(s.run_rate),
+        "robots": s.robots,
+        "successful_robots": s.successful_robots,
+        "robot_pct": _pct(s.robot_rate),
+        "mean_fitness": _num(s.mean_fitness, 4),
+    }
+
+
+def to_json(report: Report) -> dict[str, Any]:
+    """The report as JSON types: progress, per-cell and per-set numbers, findings, figures."""
+    done, total = report.tables.progress
+    sets = []
+    for row in report.tables.sets:
+        diff = row.differences
+        sets.append({
+            "variant": row.key.variant,
+            "set": row.key.paper_set,
+            "memory_genome": row.key.memory_genome,
+            "task": row.key.task,
+            "recombination": row.key.recombination,
+            **_summary_dict(row.summary),
+            "published_robot_pct": row.published[0] if row.published else None,
+            "published_run_pct": row.published[1] if row.published else None,
+            "difference_robot_pct": _num(diff[0]) if diff else None,
+            "difference_run_pct": _num(diff[1]) if diff else None,
+            "groups": {g.value: n for g, n in report.set_groups(row.key).items()},
+        })
+    overall_diff = report.tables.overall_differences
+    return {
+        "experiment": report.name,
+        "description": report.description,
+        "progress": {"finished": done, "runs": total},
+        "paper_design": report.tables.paper_design,
+        "settings": dict(report.settings),
+        "grid": dict(report.grid),
+        "cells": cell_rows(report),
+        "sets": sets,
+        "overall": {
+            **_summary_dict(report.tables.overall),
+            "published_robot_pct": PUBLISHED_OVERALL[0] if report.tables.paper_design else None,
+            "published_run_pct": PUBLISHED_OVERALL[1] if report.tables.paper_design else None,
+            "difference_robot_pct": _num(overall_diff[0]) if overall_diff else None,
+            "difference_run_pct": _num(overall_diff[1]) if overall_diff else None,
+        },
+        "findings": {
+            variant: [
+                {
+                    "number": f.number,
+                    "claim": f.claim,
+                    "verdict": f.verdict.value,
+                    "summary": f.summary,
+                    "comparisons": [c.describe() for c in f.comparisons],
+                    "details": list(f.details),
+                }
+                for f in fs
+            ]
+            for variant, fs in report.findings.items()
+        },
+        "figures": {caption: [str(p) for p in paths] for caption, paths in
+                    report.figures.items()},
+    }
+
+
+def to_csv(report: Report) -> str:
+    """The per-cell numbers as CSV with a header row (:data:`CELL_COLUMNS`)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CELL_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in cell_rows(report):
+        writer.writerow({k: "" if v is None else v for k, v in row.items()})
+    return buffer.getvalue()
+
+
+# Markdown and terminal -------------------------------------------------------------------------
+
+
+def _progress_line(report: Report) -> str:
+    done, total = report.tables.progress
+    share = 100.0 * done / total if total else 0.0
+    line = f"{done} of {total} runs finished ({share:.1f} %)."
+    if done < total:
+        line += " The experiment is not finished: every number covers the finished runs only."
+    return line
+
+
+def _fitness(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:.2f}"
+
+
+def _diff(value: float | None) -> str:
+    return "" if value is None else f"{value:+.1f}"
+
+
+def _set_cells(report: Report) -> list[list[str]]:
+    rows = []
+    for row in report.tables.sets:
+        s, key, diff = row.summary, row.key, row.differences
+        published = row.published
+        rows.append([
+            str(key.paper_set or ""),
+            key.label,
+            f"{s.runs}/{s.runs_total}",
+            s.run_rate.percent(),
+            s.robot_rate.percent(),
+            _fitness(s.mean_fitness),
+            f"{published[1]:.1f}" if published else "",
+            f"{published[0]:.1f}" if published else "",
+            _diff(diff[1] if diff else None),
+            _diff(diff[0] if diff else None),
+        ])
+    overall = report.tables.overall
+    overall_diff = report.tables.overall_differences
+    paper = report.tables.paper_design
+    rows.append([
+        "", "all sets", f"{overall.runs}/{overall.runs_total}", overall.run_rate.percent(),
+        overall.robot_rate.percent(), _fitness(overall.mean_fitness),
+        f"{PUBLISHED_OVERALL[1]:.1f}" if paper else "", f"{PUBLISHED_OVERALL[0]:.1f}" if paper
+        else "", _diff(overall_diff[1] if overall_diff else None),
+        _diff(overall_diff[0] if overall_diff else None),
+    ])
+    return rows
+
+
+SET_HEADER = ["set", "Memory Genome, task, recombination", "runs", "successful runs %",
+              "successful robots %", "mean fitness", "paper runs %", "paper robots %",
+              "Δ runs", "Δ robots"]
+
+CELL_HEADER = ["set", "p", "runs", "successful runs %", "successful robots %", "mean fitness",
+               *(GROUP_LABELS[g] for g in Group)]
+
+
+def _cell_cells(report: Report) -> list[list[str]]:
+    rows = []
+    for row in report.tables.cells:
+        s, cell = row.summary, row.cell
+        counts = report.groups.get(cell)
+        rows.append([
+            cell.set_key.label, str(cell.parents), f"{s.runs}/{s.runs_total}",
+            s.run_rate.percent(), s.robot_rate.percent(), _fitness(s.mean_fitness),
+            *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
+        ])
+    return rows
+
+
+def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows]
+    return lines
+
+
+INTERVALS_NOTE = (
+    "Intervals are 95 %: Wilson score intervals for successful runs; for successful robots a "
+    "percentile bootstrap over runs (2000 resamples), because the robots of one run are not "
+    "independent. Success: final fitness > 0 (robots), at least one successful robot (runs); "
+    "mean fitness counts negative fitness as 0. Sets pool p = 2..10, as the paper's §5 does."
+)
+
+
+def to_markdown(report: Report) -> str:
+    """The report as a Markdown document; figure paths are relative to its directory."""
+    lines = [f"# Report: {report.name}", ""]
+    if report.description:
+        lines += [report.description, ""]
+    lines += [_progress_line(report), ""]
+    lines += ["## Success per set (p >= 2)", ""]
+    lines += _markdown_table(SET_HEADER, _set_cells(report))
+    lines += ["", INTERVALS_NOTE, ""]
+    if report.tables.paper_design:
+        lines += ["The paper's figures (§5, §6) are beside ours; Δ is ours minus the paper's, "
+                  "in percentage points.", ""]
+    lines += ["## Findings", ""]
+    for variant, fs in report.findings.items():
+        if variant:
+            lines += [f"### Variant {variant}", ""]
+        for f in fs:
+            lines += [f"**{f.number}. {f.claim}** *{f.verdict.value}*: {f.summary}.", ""]
+            lines += [f"- {c.describe()}" for c in f.comparisons]
+            lines += [f"- {d}" for d in f.details]
+            if f.comparisons or f.details:
+                lines.append("")
+    lines += ["## Per cell", ""]
+    lines += _markdown_table(CELL_HEADER, _cell_cells(report))
+    lines += ["", "Behaviour groups count the final robots of finished runs (docs/report.md "
+              "gives the rule).", ""]
+    if report.figures:
+        lines += ["## Figures", ""]
+        for caption, paths in report.figures.items():
+            png = next((p for p in paths if p.suffix == ".png"), paths[0])
+            lines += [f"![{caption}]({png.as_posix()})", "", f"*{caption}*", ""]
+    lines += ["## Settings", "", "Shared by every run:", ""]
+    lines += _markdown_table(["setting", "value"],
+                             [[k, str(v)] for k, v in sorted(report.settings.items())])
+    if report.grid:
+        lines += ["", "Varied:", ""]
+        lines += _markdown_table(["setting", "values"],
+                                 [[k, ", ".join(map(str, v))] for k, v in report.grid.items()])
+    return "\n".join(lines) + "\n"
+
+
+def print_report(report: Report, console: Console) -> None:
+    """The terminal view: rich tables of sets, findings and cells."""
+    console.print(f"[bold]{report.name}[/bold]  {report.description}")
+    console.print(_progress_line(report))
+    sets = Table(title="Success per set (p >= 2)", title_justify="left")
+    for name in SET_HEADER:
+        sets.add_column(name, justify="left" if name.startswith("Memory") else "right")
+    for row in _set_cells(report):
+        sets.add_row(*row)
+    console.print(sets)
+    console.print(INTERVALS_NOTE, style="dim")
+    for variant, fs in report.findings.items():
+        console.print(f"\n[bold]Findings{f' ({variant})' if variant else ''}[/bold]")
+        for f in fs:
+            console.print(f"{f.number}. {f.claim} [bold]{f.verdict.value}[/bold]: {f.summary}")
+            for c in f.comparisons:
+                console.print(f"   - {c.describe()}", style="dim")
+    cells = Table(title="Per cell", title_justify="left")
+    for name in CELL_HEADER:
+        cells.add_column(name, justify="left" if name == "set" else "right")
+    for row in _cell_cells(report):
+        cells.add_row(*row)
+    console.print(cells)
+    for caption, paths in report.figures.items():
+        console.print(f"{caption}: {', '.join(str(p) for p in paths)}")
+

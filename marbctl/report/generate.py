@@ -1,0 +1,131 @@
+"""``marbctl report`` as one library call: read the store, build the report, draw the figures."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+from marbctl.report.document import Report, build_report
+from marbctl.report.figures import (
+    fitness_over_time_figure,
+    grouped_bars_figure,
+    parent_count_figure,
+    save,
+)
+from marbctl.report.groups import Group, count_groups
+from marbctl.report.source import (
+    ExperimentData,
+    ReportSourceError,
+    cell_matches,
+    choose_experiment,
+    fitness_series,
+    load_experiment_data,
+    parse_cell_filter,
+    run_groups,
+)
+from marbctl.report.tables import RECOMBINATIONS, Cell
+from marbctl.store.storage import Storage
+
+#: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
+DEFAULT_TIME_PARENTS = 6
+
+
+def generate_report(
+    db: Path,
+    experiment: str | None = None,
+    figures_dir: Path | None = None,
+    figures_prefix: Path = Path("figures"),
+    cells: Sequence[str] = (),
+) -> Report:
+    """Read an experiment from the store and build its report, drawing figures if asked.
+
+    Args:
+        db: the results database.
+        experiment: the experiment's name; None for the database's only experiment.
+        figures_dir: where to write the figures (PNG and SVG); None draws none.
+        figures_prefix: how the report refers to ``figures_dir`` (relative to the report).
+        cells: cell selections ("parents=6,task=gate_passing") for the fitness-over-time
+            figures; none draws one per set at p = 6 (or the largest p below it).
+
+    Raises:
+        StoreError: the database cannot be opened.
+        ReportSourceError: no such experiment, or a selection that matches no cell.
+    """
+    with Storage(db, create=False) as storage:
+        record = choose_experiment(storage, experiment)
+        data = load_experiment_data(storage, record)
+        groups = _groups(storage, data)
+        report = build_report(record.name, record.description, record.settings, record.grid,
+                              data.runs, groups)
+        if figures_dir is not None:
+            _figures(storage, data, report, figures_dir, figures_prefix, cells)
+    return report
+
+
+def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, int]]:
+    found: dict[Cell, list[Group]] = defaultdict(list)
+    for stored, run in zip(data.stored, data.runs, strict=True):
+        if run.finished:
+            found[run.cell].extend(run_groups(storage, stored))
+    return {cell: count_groups(gs) for cell, gs in found.items()}
+
+
+def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
+    present = sorted({r.cell for r in data.runs if r.finished})
+    if selections:
+        chosen: list[Cell] = []
+        for text in selections:
+            wanted = parse_cell_filter(text)
+            matched = [c for c in present if cell_matches(c, wanted)]
+            if not matched:
+                raise ReportSourceError(f"cell selection {text!r} matches no finished cell")
+            chosen += [c for c in matched if c not in chosen]
+        return chosen
+    by_set: dict[object, list[Cell]] = defaultdict(list)
+    for cell in present:
+        by_set[cell.set_key].append(cell)
+    picks = []
+    for cells in by_set.values():
+        below = [c for c in cells if c.parents <= DEFAULT_TIME_PARENTS]
+        picks.append(max(below or cells, key=lambda c: c.parents))
+    return picks
+
+
+def _figures(storage: Storage, data: ExperimentData, report: Report, out: Path,
+             prefix: Path, selections: Sequence[str]) -> None:
+    def add(caption: str, paths: list[Path]) -> None:
+        report.figures[caption] = [prefix / p.name for p in paths]
+
+    for variant in report.variants:
+        suffix = f"_{_slug(variant)}" if variant else ""
+        where = f" ({variant})" if variant else ""
+        for recombination in RECOMBINATIONS:
+            if any(row.cell.recombination == recombination and row.cell.variant == variant
+                   for row in report.tables.cells):
+                stem = f"parents_{recombination}{suffix}"
+                figure = parent_count_figure(report.tables, recombination, variant)
+                add(f"Mean fitness and successful robots against parents, {recombination}"
+                    f"{where} (Fig. {'8, 9' if recombination == 'trivial' else '10, 11'})",
+                    save(figure, out, stem))
+        for factor, number in (("memory_genome", 4), ("recombination", 7)):
+            stem = f"bars_{factor}{suffix}"
+            figure = grouped_bars_figure(report.tables, factor, variant)
+            label = "Memory Genome" if factor == "memory_genome" else "Cross vs trivial"
+            add(f"Final populations by {label}{where} (Fig. {number})", save(figure, out, stem))
+    for cell in _time_cells(data, selections):
+        series = fitness_series(storage, data.stored_of(cell))
+        if not series:
+            continue
+        title = f"{cell.set_key.label}, p = {cell.parents}"
+        stem = "fitness_" + _slug(
+            f"{'mg' if cell.memory_genome else 'nomg'}_{cell.task}_{cell.recombination}_"
+            f"p{cell.parents}_{cell.variant}"
+        )
+        add(f"Population fitness over time: {title} (Fig. 5, 6)",
+            save(fitness_over_time_figure(series, title), out, stem))
+
+
+def _slug(text: str) -> str:
+    keep = "".join(ch if ch.isalnum() else "_" for ch in text.lower())
+    return "_".join(filter(None, keep.split("_")))

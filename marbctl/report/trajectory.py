@@ -1,0 +1,160 @@
+"""Drawing replays like the paper's Fig. 12-15: the field, its walls and gate, the start, the path.
+
+:func:`trajectory_figure` draws a still picture (saved as PNG or SVG), :func:`save_animation`
+a GIF of the swarm moving (matplotlib's PillowWriter; Pillow comes with matplotlib).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.artist import Artist
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from marbctl.world.field import Field
+
+ROBOT_RADIUS_MM = 13.0
+
+#: Path colours; the first robot, the one a replay is usually about, is drawn darkest.
+_COLOURS = ("#1f3b73", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+            "#17becf")
+
+#: Frames of an animation by default at most; longer replays skip cycles between frames. Each
+#: frame is a full Agg render (about 30 ms), so 200 frames take a few seconds.
+MAX_FRAMES = 200
+
+
+class TrajectoryFormatError(ValueError):
+    """An output path whose suffix is not a picture or animation format."""
+
+
+def _check_poses(poses: np.ndarray) -> np.ndarray:
+    array = np.asarray(poses, dtype=np.float64)
+    if array.ndim != 3 or array.shape[2] != 3 or array.shape[0] < 1:
+        raise ValueError(f"poses: expected shape (cycles + 1, robots, 3), got {array.shape}")
+    return array
+
+
+def draw_field(axes: Axes, field: Field) -> None:
+    """The field's walls (black) and the gate's opening (green, dotted) on ``axes``, in mm."""
+    segments = list(field.segments.reshape(-1, 2, 2))
+    axes.add_collection(LineCollection(segments, colors="black", linewidths=2.0))
+    if field.gate is not None:
+        gate = field.gate
+        axes.plot([gate.x, gate.x], [gate.y_low, gate.y_high], color="#2ca02c", linestyle=":",
+                  linewidth=1.5, label="gate")
+    margin = 20.0
+    axes.set_xlim(-margin, field.width + margin)
+    axes.set_ylim(-margin, field.height + margin)
+    axes.set_aspect("equal")
+    axes.set_xlabel("x (mm)")
+    axes.set_ylabel("y (mm)")
+
+
+def trajectory_figure(field: Field, poses: np.ndarray, title: str = "") -> Figure:
+    """A still picture of a replay: the field, each robot's path, its start (x) and end (disc).
+
+    Args:
+        field: the world.
+        poses: (cycles + 1, robots, 3): x mm, y mm, heading degrees; row 0 is the start.
+        title: the figure's title.
+
+    Raises:
+        ValueError: poses of the wrong shape.
+    """
+    poses = _check_poses(poses)
+    figure = Figure(figsize=(9, 9 * field.height / field.width + 0.6))
+    axes = figure.subplots()
+    draw_field(axes, field)
+    robots = poses.shape[1]
+    for r in range(robots):
+        colour = _COLOURS[r % len(_COLOURS)]
+        alpha = 1.0 if r == 0 or robots <= len(_COLOURS) else 0.5
+        axes.plot(poses[:, r, 0], poses[:, r, 1], color=colour, linewidth=1.0, alpha=alpha)
+        axes.plot(poses[0, r, 0], poses[0, r, 1], marker="x", markersize=10,
+                  markeredgewidth=2.5, color=colour)
+        axes.add_patch(Circle((poses[-1, r, 0], poses[-1, r, 1]), ROBOT_RADIUS_MM,
+                              facecolor=colour, edgecolor="black", linewidth=0.5))
+    cycles = poses.shape[0] - 1
+    axes.set_title(title or f"{robots} robot{'s' if robots > 1 else ''}, {cycles} cycles")
+    figure.tight_layout()
+    return figure
+
+
+def save_trajectory(figure: Figure, path: Path) -> Path:
+    """Save a still picture as PNG or SVG, chosen by the path's suffix.
+
+    Raises:
+        TrajectoryFormatError: another suffix.
+    """
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in ("png", "svg"):
+        raise TrajectoryFormatError(f"{path}: expected a .png or .svg file for a picture")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, format=fmt, dpi=120, metadata={"Date": None} if fmt == "svg" else {})
+    return path
+
+
+def save_animation(field: Field, poses: np.ndarray, path: Path, fps: int = 20,
+                   trail: int = 150, max_frames: int = MAX_FRAMES) -> int:
+    """Write a GIF of the swarm: robots as discs with a heading tick and a fading trail.
+
+    Args:
+        field: the world.
+        poses: (cycles + 1, robots, 3) as for :func:`trajectory_figure`.
+        path: the .gif file.
+        fps: frames per second of the GIF.
+        trail: cycles of path drawn behind each robot.
+        max_frames: frames at most (plus the last pose); longer replays skip cycles.
+
+    Returns:
+        The number of frames written.
+
+    Raises:
+        TrajectoryFormatError: the path is not a .gif.
+        ValueError: poses of the wrong shape.
+    """
+    if path.suffix.lower() != ".gif":
+        raise TrajectoryFormatError(f"{path}: expected a .gif file for an animation")
+    poses = _check_poses(poses)
+    steps = poses.shape[0]
+    every = max(1, -(-steps // max_frames))
+    frames = list(range(0, steps, every))
+    if frames[-1] != steps - 1:
+        frames.append(steps - 1)
+    figure = Figure(figsize=(6, 6 * field.height / field.width + 0.4), dpi=72)
+    FigureCanvasAgg(figure)
+    axes = figure.subplots()
+    draw_field(axes, field)
+    robots = poses.shape[1]
+    colours = [_COLOURS[r % len(_COLOURS)] for r in range(robots)]
+    trails = [axes.plot([], [], color=c, linewidth=0.8, alpha=0.6)[0] for c in colours]
+    discs = [Circle((0.0, 0.0), ROBOT_RADIUS_MM, facecolor=c, edgecolor="black", linewidth=0.5)
+             for c in colours]
+    for disc in discs:
+        axes.add_patch(disc)
+    ticks = [axes.plot([], [], color="white", linewidth=1.5)[0] for _ in colours]
+    title = axes.set_title("")
+
+    def update(t: int) -> list[Artist]:
+        start = max(0, t - trail)
+        for r in range(robots):
+            x, y, heading = poses[t, r]
+            trails[r].set_data(poses[start : t + 1, r, 0], poses[start : t + 1, r, 1])
+            discs[r].center = (x, y)
+            angle = np.radians(heading)
+            ticks[r].set_data([x, x + ROBOT_RADIUS_MM * np.cos(angle)],
+                              [y, y + ROBOT_RADIUS_MM * np.sin(angle)])
+        title.set_text(f"cycle {t}")
+        return [*trails, *discs, *ticks, title]
+
+    animation = FuncAnimation(figure, update, frames=frames, blit=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    animation.save(str(path), writer=PillowWriter(fps=fps))
+    return len(frames)

@@ -1,0 +1,101 @@
+from __future__ import annotations
+
+import json
+import shutil
+import stat
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from marbctl.cli import app
+from tests.report.test_automaton_view import FIG16_LIKE
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def fig16(tmp_path: Path) -> Path:
+    path = tmp_path / "fig16.json"
+    path.write_text(json.dumps(FIG16_LIKE), encoding="utf-8")
+    return path
+
+
+def test_text_marks_the_initial_state_and_dead_parts(fig16: Path) -> None:
+    result = runner.invoke(app, ["show-automaton", str(fig16)])
+    assert result.exit_code == 0, result.output
+    assert "*1 Move 5" in result.output
+    assert "[never fires: unsatisfiable]" in result.output
+    assert "5 Move 9   [unreachable]" in result.output
+
+
+@pytest.mark.parametrize(("fmt", "marker"), [
+    ("dot", "digraph marb {"),
+    ("mermaid", "flowchart LR"),
+    ("json", '"initial": 1'),
+])
+def test_text_formats(fig16: Path, fmt: str, marker: str) -> None:
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--format", fmt])
+    assert result.exit_code == 0, result.output
+    assert marker in result.output
+
+
+def test_simplify_drops_the_dead_parts(fig16: Path, tmp_path: Path) -> None:
+    out = tmp_path / "simple.json"
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--simplify", "--format", "json",
+                                 "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    simplified = json.loads(out.read_text())
+    assert [s["id"] for s in simplified["states"]] == [1, 2]
+    text = runner.invoke(app, ["show-automaton", str(fig16), "--simplify"]).output
+    assert "simplified from 5 states and 8 transitions to 2 and 1" in text
+
+
+def test_svg_without_graphviz_names_the_package(fig16: Path, monkeypatch: pytest.MonkeyPatch
+                                                ) -> None:
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--format", "svg"])
+    assert result.exit_code == 1
+    assert "install the graphviz package" in result.output
+
+
+def test_svg_and_png_go_through_dot(fig16: Path, tmp_path: Path,
+                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    # A stand-in for Graphviz: records its arguments and input, writes a tiny "image".
+    fake = tmp_path / "dot"
+    fake.write_text('#!/bin/sh\necho "$1" > "$(dirname "$0")/args"\n'
+                    'cat > "$(dirname "$0")/input"\nprintf "<svg>image</svg>"\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setattr(shutil, "which", lambda name: str(fake) if name == "dot" else None)
+    for fmt in ("svg", "png"):
+        out = tmp_path / f"fig.{fmt}"
+        result = runner.invoke(app, ["show-automaton", str(fig16), "--format", fmt,
+                                     "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        assert out.read_bytes() == b"<svg>image</svg>"
+        assert (tmp_path / "args").read_text().strip() == f"-T{fmt}"
+        assert (tmp_path / "input").read_text().startswith("digraph marb {")
+
+
+def test_a_failing_dot_is_reported(fig16: Path, tmp_path: Path,
+                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    fake = tmp_path / "dot"
+    fake.write_text('#!/bin/sh\ncat > /dev/null\necho "syntax error" >&2\nexit 3\n')
+    fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setattr(shutil, "which", lambda name: str(fake))
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--format", "png",
+                                 "--out", str(tmp_path / "x.png")])
+    assert result.exit_code == 1 and "syntax error" in result.output
+
+
+def test_bad_arguments_are_clean_errors(tmp_path: Path) -> None:
+    missing = runner.invoke(app, ["show-automaton", str(tmp_path / "nope.json")])
+    assert missing.exit_code == 1 and "no automaton file" in missing.output
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"initial": 1, "states": []}')
+    invalid = runner.invoke(app, ["show-automaton", str(bad)])
+    assert invalid.exit_code == 1 and "initial state 1 does not exist" in invalid.output
+    run = runner.invoke(app, ["show-automaton", "abc", "3", "--db", str(tmp_path / "x.db")])
+    assert run.exit_code == 1 and "RUN must be a run id" in run.output
+    nodb = runner.invoke(app, ["show-automaton", "1", "0", "--db", str(tmp_path / "x.db")])
+    assert nodb.exit_code == 1 and "no database" in nodb.output
