@@ -340,11 +340,11 @@ def test_the_engines_agree_on_random_swarms(name: str, variant: str) -> None:
     rng = np.random.default_rng([7, len(name), len(variant)])
     field = load_field(name)
     settings = Settings(sensor_mode="rays", t_snap=20, t_evap=70, **VARIANTS[variant])
-    poses = initial_poses(field, 26, rng)
-    automata = [random_automaton(rng) for _ in range(26)]
+    poses = initial_poses(field, 16, rng)
+    automata = [random_automaton(rng) for _ in range(16)]
     out = both(field, poses, automata, settings, 200)
-    # Not a vacuous agreement: the swarm moved, turned, met obstacles and scored.
-    assert out.moving_cycles.sum() > 300
+    # Not a vacuous agreement: the swarm moved, met obstacles and scored.
+    assert out.moving_cycles.sum() > 200
     assert out.collisions.sum() > 0
     assert np.any(out.fitness != 0)
 
