@@ -2,9 +2,10 @@
 
 An independent implementation of a replay, written to be evidently right rather than fast: walls
 are static pymunk segments, each robot a kinematic body with a 13 mm circle, a sensor's distance
-is the nearest ``Space.segment_query_first`` hit along its rays, a motion step is blocked when
-``Space.shape_query`` finds a probe circle at the candidate centre overlapping a wall or another
-robot, and the automata run through their own Python ``Automaton.step``. What the two engines
+is the nearest first hit of Chipmunk's segment query (what ``Space.segment_query_first`` wraps)
+along its rays, a motion step is blocked when ``Space.shape_query`` finds a probe circle at the
+candidate centre overlapping a wall or another robot, and the automata run through their own
+Python ``Automaton.step``. What the two engines
 share is only the definition of what is measured (docs/model.md, "The engine"): the ray offsets
 and ray length of :mod:`marbctl.world.sensors`, the order of floating-point operations that turns
 a heading into directions, and the constants of MODEL.md. Intersections, overlaps, the automaton
@@ -12,7 +13,8 @@ step and the bookkeeping of the cycle are computed here again, so a disagreement
 in its ``rays`` mode points at a bug on one side.
 
 The reference always senses along rays; the kernel's exact cones are checked against it with many
-rays instead (a ray fan can only see an object's closest point in a cone from farther away).
+rays instead (a fan of rays sees part of each cone, so it never finds anything nearer than the
+cone does, and with enough rays it finds the same).
 """
 
 from __future__ import annotations

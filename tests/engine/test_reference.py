@@ -110,6 +110,20 @@ def test_the_exact_cones_are_refused() -> None:
                            Settings(), 1)
 
 
+@pytest.mark.parametrize(
+    ("poses", "automata", "cycles", "message"),
+    [
+        (np.zeros((2, 2)), [EMPTY, EMPTY], 1, "poses: expected shape"),
+        (np.array([[100.0, 490.0, 0.0]]), [EMPTY, EMPTY], 1, "one automaton per robot"),
+        (np.array([[100.0, 490.0, 0.0]]), [EMPTY], -1, "cycles"),
+    ],
+)
+def test_bad_arguments_are_refused(poses: np.ndarray, automata: list[Automaton], cycles: int,
+                                   message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        simulate_reference(load_field("empty"), poses, automata, RAYS, cycles)
+
+
 def test_dense_rays_approach_the_exact_cones_from_below() -> None:
     # A fan of rays sees a subset of each cone, so its nearest hit is never nearer than the
     # cone's closest point; with 64 rays and no exposed wall ends (the empty field) the readings
