@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 import marbctl
-from marbctl.cli import db, report, run, show, status, validate
+from marbctl.cli import db, replay, report, run, show, status, validate
 
 app = typer.Typer(
     name="marbctl",
@@ -40,6 +40,7 @@ app.command("status")(status.status)
 app.add_typer(db.app, name="db")
 app.command("report")(report.report)
 app.command("show-automaton")(show.show_automaton)
+app.command("replay")(replay.replay_command)
 
 
 def main() -> None:

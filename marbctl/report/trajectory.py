@@ -1,11 +1,13 @@
-"""Drawing replays like the paper's Fig. 12-15: the field, its walls and gate, the start, the path.
+"""Replays drawn like the paper's Fig. 12-15: the field, its walls and gate, the start, the path.
 
-:func:`trajectory_figure` draws a still picture (saved as PNG or SVG), :func:`save_animation`
-a GIF of the swarm moving (matplotlib's PillowWriter; Pillow comes with matplotlib).
+:func:`replay` runs copies of one automaton without evolution; :func:`trajectory_figure` draws a
+still picture (saved as PNG or SVG), :func:`save_animation` a GIF of the swarm moving
+(matplotlib's PillowWriter; Pillow comes with matplotlib).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,13 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from marbctl.engine.replay import Engine, simulate
+from marbctl.engine.settings import Settings
+from marbctl.engine.trajectory import Trajectory
+from marbctl.model.automaton import Automaton
+from marbctl.report.groups import Group, classify_trajectory
 from marbctl.world.field import Field
+from marbctl.world.placement import initial_poses
 
 ROBOT_RADIUS_MM = 13.0
 
@@ -158,3 +166,62 @@ def save_animation(field: Field, poses: np.ndarray, path: Path, fps: int = 20,
     path.parent.mkdir(parents=True, exist_ok=True)
     animation.save(str(path), writer=PillowWriter(fps=fps))
     return len(frames)
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A replay of one automaton carried by every robot of a swarm.
+
+    Attributes:
+        field: the world it ran in.
+        settings: the settings it ran with (task, sensor model and decisions).
+        trajectory: what the engine recorded.
+        groups: each robot's behaviour group, the whole replay taken as the window.
+    """
+
+    field: Field
+    settings: Settings
+    trajectory: Trajectory
+    groups: list[Group]
+
+    def counts(self) -> dict[str, list[float] | list[int] | list[str]]:
+        """Per-robot fitness, collisions, gate passes, moving cycles and groups, as JSON lists."""
+        t = self.trajectory
+        return {
+            "fitness": [float(f) for f in t.fitness],
+            "collisions": [int(c) for c in t.collisions],
+            "gate_passes": [int(g) for g in t.gate_passes],
+            "moving_cycles": [int(m) for m in t.moving_cycles],
+            "groups": [g.value for g in self.groups],
+        }
+
+
+def replay(
+    automaton: Automaton,
+    field: Field,
+    settings: Settings,
+    robots: int = 1,
+    cycles: int = 5000,
+    seed: int = 1,
+    engine: Engine = "kernel",
+) -> Replay:
+    """Run ``robots`` copies of an automaton without evolution, from random start poses.
+
+    Args:
+        automaton: the genome every robot carries.
+        field: the world.
+        settings: the run's settings (fitness by ``settings.task``).
+        robots: swarm size.
+        cycles: cycles to run.
+        seed: seed of the start poses (uniform and non-overlapping, as in a run).
+        engine: "kernel" or "pymunk".
+
+    Raises:
+        EngineError: an unknown engine.
+        PlacementError: the swarm does not fit into the field.
+    """
+    poses = initial_poses(field, robots, np.random.default_rng(seed))
+    trajectory = simulate(field, poses, [automaton] * robots, settings, cycles, engine=engine)
+    groups = classify_trajectory(cycles, trajectory.collisions, trajectory.gate_passes,
+                                 trajectory.moving_cycles, [automaton] * robots)
+    return Replay(field, settings, trajectory, groups)

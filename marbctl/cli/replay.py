@@ -1,0 +1,122 @@
+"""``marbctl replay``: run an automaton without evolution and draw or count what it does."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from marbctl.cli.show import SourceError, load_automaton
+from marbctl.engine.settings import Settings
+from marbctl.report.groups import GROUP_LABELS
+from marbctl.report.source import ReportSourceError, stored_genome
+from marbctl.report.trajectory import (
+    TrajectoryFormatError,
+    replay,
+    save_animation,
+    save_trajectory,
+    trajectory_figure,
+)
+from marbctl.store.migration import StoreError
+from marbctl.store.storage import Storage
+from marbctl.world.field import FieldError, load_field
+from marbctl.world.placement import PlacementError
+
+
+class EngineChoice(StrEnum):
+    """Which engine replays."""
+
+    kernel = "kernel"
+    pymunk = "pymunk"
+
+
+def _settings(target: str, robot: int | None, memory: bool, db: Path, field: str | None
+              ) -> tuple[Settings, str]:
+    """The run's settings for RUN ROBOT; the defaults (task from the field) for a FILE."""
+    if robot is not None:
+        with Storage(db, create=False) as storage:
+            run = stored_genome(storage, int(target), robot, memory).run
+        settings = Settings.model_validate(run.settings)
+        return settings, field or settings.field_name
+    name = field or "empty"
+    task = "gate_passing" if load_field(name).gate is not None else "collision_avoidance"
+    return Settings.model_validate({"task": task}), name
+
+
+def replay_command(
+    target: Annotated[str, typer.Argument(help="An automaton JSON file, or a run id (RUN).")],
+    robot: Annotated[
+        int | None, typer.Argument(help="With RUN: the robot (0-based) whose genome to replay.")
+    ] = None,
+    memory: Annotated[
+        bool, typer.Option("--memory", help="Replay the robot's stored Memory Genome.")
+    ] = False,
+    field: Annotated[
+        str | None,
+        typer.Option(
+            "--field",
+            help=(
+                "empty, gate, complex or a field file (TOML); default: the run's field, or "
+                "empty for a FILE."
+            ),
+        ),
+    ] = None,
+    robots: Annotated[int, typer.Option("--robots", min=1, help="Robots, all carrying it.")] = 1,
+    cycles: Annotated[int, typer.Option("--cycles", min=1, help="Cycles to run.")] = 5000,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the start poses.")] = 1,
+    engine: Annotated[
+        EngineChoice, typer.Option("--engine", help="kernel (compiled) or pymunk (reference).")
+    ] = EngineChoice.kernel,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Draw the trajectory: .png or .svg picture, .gif animation."),
+    ] = None,
+    as_json: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print per-robot fitness, collisions, gate_passes, moving_cycles (and groups).",
+        ),
+    ] = False,
+    db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
+) -> None:
+    """Replay an automaton without evolution and draw its trajectory like the paper's Fig. 12-15.
+
+    N robots all carry the automaton, from random non-overlapping start poses (--seed); fitness
+    is computed as in a run of the field's task. The picture shows the field, walls and gate,
+    each start (x) and path.
+    """
+    try:
+        automaton, where, _ = load_automaton(target, robot, memory, db)
+        settings, field_name = _settings(target, robot, memory, db, field)
+        world = load_field(field_name)
+        if out is not None and out.suffix.lower() not in (".png", ".svg", ".gif"):
+            raise TrajectoryFormatError(f"{out}: expected a .png, .svg or .gif file")
+        result = replay(automaton, world, settings, robots, cycles, seed, engine.value)
+        if out is not None and out.suffix.lower() == ".gif":
+            frames = save_animation(world, result.trajectory.poses, out)
+            message = f"wrote {out} ({frames} frames)"
+        elif out is not None:
+            title = f"{where}\n{world.name} field, {robots} robot(s), {cycles} cycles"
+            save_trajectory(trajectory_figure(world, result.trajectory.poses, title), out)
+            message = f"wrote {out}"
+    except (SourceError, StoreError, ReportSourceError, FieldError, PlacementError,
+            TrajectoryFormatError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1) from None
+    if as_json:
+        typer.echo(json.dumps(result.counts()))
+    else:
+        typer.echo(f"{where}: {world.name} field, {robots} robot(s), {cycles} cycles")
+        t = result.trajectory
+        for i in range(robots):
+            typer.echo(
+                f"robot {i}: fitness {t.fitness[i]:g}, collisions {t.collisions[i]}, gate passes "
+                f"{t.gate_passes[i]}, moving {100 * t.moving_cycles[i] / cycles:.1f} % of cycles, "
+                f"{GROUP_LABELS[result.groups[i]]}"
+            )
+    if out is not None:
+        typer.echo(message, err=as_json)
