@@ -1,0 +1,75 @@
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+from rich.console import Console
+
+from marbctl.report.document import (
+    CELL_COLUMNS,
+    Report,
+    build_report,
+    print_report,
+    to_csv,
+    to_json,
+    to_markdown,
+)
+from marbctl.report.groups import Group
+from marbctl.report.tables import Cell, RunRecord
+
+
+def _report(runs: list[RunRecord]) -> Report:
+    groups = {Cell("", True, "gate_passing", "cross", 5): {Group.EGOISTIC: 3, Group.TRIVIAL: 1}}
+    return build_report("paper2010", "The study.", {"robots": 26, "action_restart": "on_change"},
+                        {"parents": list(range(1, 11))}, runs, groups)
+
+
+def test_markdown_has_the_tables_findings_figures_and_settings(paper_runs: list[RunRecord]
+                                                               ) -> None:
+    report = _report(paper_runs)
+    report.figures["Fig. 4"] = [Path("figures/bars.png")]
+    text = to_markdown(report)
+    assert text.startswith("# Report: paper2010\n")
+    assert "2080 of 2080 runs finished (100.0 %)." in text
+    assert "| set | Memory Genome, task, recombination | runs |" in text
+    # Set 2 with the paper's 99.5 / 87.6 beside it.
+    row = next(line for line in text.splitlines() if line.startswith("| 2 |"))
+    assert "| 99.5 | 87.6 |" in row
+    assert "**1. The Memory Genome is better in every set.** *supported*" in text
+    assert "![Fig. 4](figures/bars.png)" in text
+    assert "| action_restart | on_change |" in text
+    assert "Wilson" in text and "bootstrap over runs" in text
+
+
+def test_json_and_csv_give_the_per_cell_numbers(paper_runs: list[RunRecord]) -> None:
+    report = _report(paper_runs)
+    data = json.loads(json.dumps(to_json(report)))
+    assert data["progress"] == {"finished": 2080, "runs": 2080} and data["paper_design"]
+    assert len(data["cells"]) == 80 and len(data["sets"]) == 8
+    cell = next(c for c in data["cells"] if c["set"] == 8 and c["parents"] == 5)
+    assert cell["group_egoistic_gate_passing"] == 3 and cell["group_trivial"] == 1
+    assert set(cell) == set(CELL_COLUMNS)
+    assert data["overall"]["published_robot_pct"] == 78.3
+    assert [f["number"] for f in data["findings"][""]] == [1, 2, 3, 4]
+    rows = list(csv.DictReader(io.StringIO(to_csv(report))))
+    assert len(rows) == 80 and list(rows[0]) == list(CELL_COLUMNS)
+    first = rows[0]
+    runs = [r for r in paper_runs if (r.memory_genome, r.task, r.recombination, r.parents)
+            == (False, "collision_avoidance", "trivial", 1)]
+    assert int(first["runs"]) == len(runs) and first["parents"] == "1"
+    assert int(first["successful_robots"]) == sum(r.successful_robots for r in runs)
+    assert first["group_trivial"] == ""  # no groups known for this cell
+
+
+def test_an_unfinished_experiment_says_how_far_it_is() -> None:
+    runs = [RunRecord(True, "collision_avoidance", "trivial", 5, s,
+                      status="finished" if s < 3 else "pending", robots=4 if s < 3 else 0,
+                      successful_robots=2 if s < 3 else 0, mean_fitness=1.0) for s in range(10)]
+    report = _report(runs)
+    assert "3 of 10 runs finished (30.0 %). The experiment is not finished" in to_markdown(report)
+    console = Console(file=io.StringIO(), width=160)
+    print_report(report, console)
+    out = console.file.getvalue()  # type: ignore[attr-defined]
+    assert "3 of 10 runs finished" in out and "Success per set" in out and "Findings" in out
