@@ -154,3 +154,6 @@ class AutomatonModel(StoreBase):
     kind: Mapped[str] = mapped_column(String(8), primary_key=True)
     automaton_json: Mapped[str] = mapped_column(Text)
     fitness: Mapped[float] = mapped_column(Float)
+    # The behaviour group of a final genome (marbctl.report.groups); NULL for Memory Genomes and
+    # for runs stored before schema revision 0002.
+    behaviour_group: Mapped[str | None] = mapped_column(String(32), nullable=True)
