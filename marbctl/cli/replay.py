@@ -33,8 +33,9 @@ class EngineChoice(StrEnum):
     pymunk = "pymunk"
 
 
-def _settings(target: str, robot: int | None, memory: bool, db: Path, field: str | None
-              ) -> tuple[Settings, str]:
+def _settings(
+    target: str, robot: int | None, memory: bool, db: Path, field: str | None
+) -> tuple[Settings, str]:
     """The run's settings for RUN ROBOT; the defaults (task from the field) for a FILE."""
     if robot is not None:
         with Storage(db, create=False) as storage:
@@ -103,8 +104,14 @@ def replay_command(
             title = f"{where}\n{world.name} field, {robots} robot(s), {cycles} cycles"
             save_trajectory(trajectory_figure(world, result.trajectory.poses, title), out)
             message = f"wrote {out}"
-    except (SourceError, StoreError, ReportSourceError, FieldError, PlacementError,
-            TrajectoryFormatError) as error:
+    except (
+        SourceError,
+        StoreError,
+        ReportSourceError,
+        FieldError,
+        PlacementError,
+        TrajectoryFormatError,
+    ) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1) from None
     if as_json:

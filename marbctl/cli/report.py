@@ -70,8 +70,11 @@ def report(
     """
     if fmt is ReportFormat.markdown and out is None:
         out = DEFAULT_MARKDOWN_DIR
-    figures = out / "figures" if out is not None and fmt in (ReportFormat.markdown,
-                                                             ReportFormat.text) else None
+    figures = (
+        out / "figures"
+        if out is not None and fmt in (ReportFormat.markdown, ReportFormat.text)
+        else None
+    )
     try:
         result = generate_report(db, experiment, figures_dir=figures, cells=cell or ())
     except (StoreError, ReportSourceError) as error:

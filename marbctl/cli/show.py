@@ -40,8 +40,9 @@ class SourceError(ValueError):
     """A FILE or RUN ROBOT argument that names no automaton."""
 
 
-def load_automaton(target: str, robot: int | None, memory: bool, db: Path
-                   ) -> tuple[Automaton, str, str]:
+def load_automaton(
+    target: str, robot: int | None, memory: bool, db: Path
+) -> tuple[Automaton, str, str]:
     """The automaton a FILE or RUN ROBOT argument names.
 
     Returns:
@@ -118,8 +119,10 @@ def show_automaton(
     if simplified:
         before = (len(automaton.states), automaton.n_transitions)
         automaton = simplify(automaton)
-        where += (f"; simplified from {before[0]} states and {before[1]} transitions to "
-                  f"{len(automaton.states)} and {automaton.n_transitions}")
+        where += (
+            f"; simplified from {before[0]} states and {before[1]} transitions to "
+            f"{len(automaton.states)} and {automaton.n_transitions}"
+        )
     if fmt in (ShowFormat.svg, ShowFormat.png):
         try:
             image = render_image(render_dot(automaton), fmt.value)

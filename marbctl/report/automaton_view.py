@@ -79,8 +79,9 @@ class Reason(StrEnum):
 def sensors_of(condition: Condition) -> frozenset[int]:
     """The indices (1..7) of the sensor variables a condition reads."""
     if isinstance(condition, Compare):
-        return frozenset(z.index for z in (condition.left, condition.right)
-                         if isinstance(z, Sensor))
+        return frozenset(
+            z.index for z in (condition.left, condition.right) if isinstance(z, Sensor)
+        )
     if isinstance(condition, And | Or):
         return sensors_of(condition.left) | sensors_of(condition.right)
     return frozenset()
@@ -295,8 +296,7 @@ def fold(condition: Condition) -> Condition:
             return left
         if left is FALSE or right is FALSE:
             return FALSE
-        return condition if (left, right) == (condition.left, condition.right) else And(left,
-                                                                                         right)
+        return condition if (left, right) == (condition.left, condition.right) else And(left, right)
     if left is FALSE:
         return right
     if right is FALSE:
@@ -321,8 +321,11 @@ def simplify(automaton: Automaton) -> Automaton:
     for state in automaton.states:
         if state.id not in analysis.active:
             continue
-        kept = [Transition(fold(t.cond), t.to) for k, t in enumerate(state.transitions)
-                if not analysis.is_dead(state.id, k)]
+        kept = [
+            Transition(fold(t.cond), t.to)
+            for k, t in enumerate(state.transitions)
+            if not analysis.is_dead(state.id, k)
+        ]
         cut = next((i for i, t in enumerate(kept) if t.cond is TRUE), None)
         if cut is not None:
             kept = kept[: cut + 1]
@@ -367,8 +370,10 @@ def render_text(automaton: Automaton, analysis: Analysis | None = None) -> str:
     lines = []
     for state in automaton.states:
         mark = "*" if state.id == automaton.initial else " "
-        note = "" if state.id in analysis.active else (
-            "   [unreachable]" if state.id not in analysis.reachable else "   [inactive]"
+        note = (
+            ""
+            if state.id in analysis.active
+            else ("   [unreachable]" if state.id not in analysis.reachable else "   [inactive]")
         )
         lines.append(f"{mark}{state.id} {state.op.value} {state.par}{note}")
         for k, t in enumerate(state.transitions):
@@ -414,8 +419,9 @@ def render_dot(automaton: Automaton, analysis: Analysis | None = None) -> str:
 
 def _mermaid_text(text: str) -> str:
     # Mermaid reads < > as HTML inside labels and " ends the label: use its entity codes.
-    return (text.replace("#", "#35;").replace('"', "#quot;").replace("<", "#lt;")
-            .replace(">", "#gt;"))
+    return (
+        text.replace("#", "#35;").replace('"', "#quot;").replace("<", "#lt;").replace(">", "#gt;")
+    )
 
 
 def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> str:
@@ -471,8 +477,13 @@ def render_image(dot: str, fmt: str) -> bytes:
     program = shutil.which("dot")
     if program is None:
         raise GraphvizNotFoundError(GRAPHVIZ_HINT)
-    done = subprocess.run([program, f"-T{fmt}"], input=dot.encode("utf-8"), capture_output=True,
-                          check=False, timeout=60)
+    done = subprocess.run(
+        [program, f"-T{fmt}"],
+        input=dot.encode("utf-8"),
+        capture_output=True,
+        check=False,
+        timeout=60,
+    )
     if done.returncode != 0:
         message = done.stderr.decode("utf-8", "replace").strip()
         raise GraphvizError(f"{program} -T{fmt} failed (exit {done.returncode}): {message}")

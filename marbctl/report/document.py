@@ -34,9 +34,24 @@ from marbctl.report.tables import (
 
 #: Per-cell columns of the CSV and of the JSON "cells" list, in order.
 CELL_COLUMNS = (
-    "variant", "set", "memory_genome", "task", "recombination", "parents",
-    "runs_total", "runs", "successful_runs", "run_pct", "run_low", "run_high",
-    "robots", "successful_robots", "robot_pct", "robot_low", "robot_high", "mean_fitness",
+    "variant",
+    "set",
+    "memory_genome",
+    "task",
+    "recombination",
+    "parents",
+    "runs_total",
+    "runs",
+    "successful_runs",
+    "run_pct",
+    "run_low",
+    "run_high",
+    "robots",
+    "successful_robots",
+    "robot_pct",
+    "robot_low",
+    "robot_high",
+    "mean_fitness",
     *(f"group_{g.value}" for g in Group),
 )
 
@@ -122,24 +137,27 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
     for row in report.tables.cells:
         cell, s = row.cell, row.summary
         counts = report.groups.get(cell, {})
-        rows.append({
-            "variant": cell.variant,
-            "set": cell.set_key.paper_set,
-            "memory_genome": cell.memory_genome,
-            "task": cell.task,
-            "recombination": cell.recombination,
-            "parents": cell.parents,
-            "runs_total": s.runs_total,
-            "runs": s.runs,
-            "successful_runs": s.successful_runs,
-            **dict(zip(("run_pct", "run_low", "run_high"), _pct(s.run_rate), strict=True)),
-            "robots": s.robots,
-            "successful_robots": s.successful_robots,
-            **dict(zip(("robot_pct", "robot_low", "robot_high"), _pct(s.robot_rate),
-                       strict=True)),
-            "mean_fitness": _num(s.mean_fitness, 4),
-            **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
-        })
+        rows.append(
+            {
+                "variant": cell.variant,
+                "set": cell.set_key.paper_set,
+                "memory_genome": cell.memory_genome,
+                "task": cell.task,
+                "recombination": cell.recombination,
+                "parents": cell.parents,
+                "runs_total": s.runs_total,
+                "runs": s.runs,
+                "successful_runs": s.successful_runs,
+                **dict(zip(("run_pct", "run_low", "run_high"), _pct(s.run_rate), strict=True)),
+                "robots": s.robots,
+                "successful_robots": s.successful_robots,
+                **dict(
+                    zip(("robot_pct", "robot_low", "robot_high"), _pct(s.robot_rate), strict=True)
+                ),
+                "mean_fitness": _num(s.mean_fitness, 4),
+                **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
+            }
+        )
     return rows
 
 
@@ -162,19 +180,21 @@ def to_json(report: Report) -> dict[str, Any]:
     sets = []
     for row in report.tables.sets:
         diff = row.differences
-        sets.append({
-            "variant": row.key.variant,
-            "set": row.key.paper_set,
-            "memory_genome": row.key.memory_genome,
-            "task": row.key.task,
-            "recombination": row.key.recombination,
-            **_summary_dict(row.summary),
-            "published_robot_pct": row.published[0] if row.published else None,
-            "published_run_pct": row.published[1] if row.published else None,
-            "difference_robot_pct": _num(diff[0]) if diff else None,
-            "difference_run_pct": _num(diff[1]) if diff else None,
-            "groups": {g.value: n for g, n in report.set_groups(row.key).items()},
-        })
+        sets.append(
+            {
+                "variant": row.key.variant,
+                "set": row.key.paper_set,
+                "memory_genome": row.key.memory_genome,
+                "task": row.key.task,
+                "recombination": row.key.recombination,
+                **_summary_dict(row.summary),
+                "published_robot_pct": row.published[0] if row.published else None,
+                "published_run_pct": row.published[1] if row.published else None,
+                "difference_robot_pct": _num(diff[0]) if diff else None,
+                "difference_run_pct": _num(diff[1]) if diff else None,
+                "groups": {g.value: n for g, n in report.set_groups(row.key).items()},
+            }
+        )
     overall_diff = report.tables.overall_differences
     return {
         "experiment": report.name,
@@ -206,8 +226,7 @@ def to_json(report: Report) -> dict[str, Any]:
             ]
             for variant, fs in report.findings.items()
         },
-        "figures": {caption: [str(p) for p in paths] for caption, paths in
-                    report.figures.items()},
+        "figures": {caption: [str(p) for p in paths] for caption, paths in report.figures.items()},
     }
 
 
@@ -246,37 +265,62 @@ def _set_cells(report: Report) -> list[list[str]]:
     for row in report.tables.sets:
         s, key, diff = row.summary, row.key, row.differences
         published = row.published
-        rows.append([
-            str(key.paper_set or ""),
-            key.label,
-            f"{s.runs}/{s.runs_total}",
-            s.run_rate.percent(),
-            s.robot_rate.percent(),
-            _fitness(s.mean_fitness),
-            f"{published[1]:.1f}" if published else "",
-            f"{published[0]:.1f}" if published else "",
-            _diff(diff[1] if diff else None),
-            _diff(diff[0] if diff else None),
-        ])
+        rows.append(
+            [
+                str(key.paper_set or ""),
+                key.label,
+                f"{s.runs}/{s.runs_total}",
+                s.run_rate.percent(),
+                s.robot_rate.percent(),
+                _fitness(s.mean_fitness),
+                f"{published[1]:.1f}" if published else "",
+                f"{published[0]:.1f}" if published else "",
+                _diff(diff[1] if diff else None),
+                _diff(diff[0] if diff else None),
+            ]
+        )
     overall = report.tables.overall
     overall_diff = report.tables.overall_differences
     paper = report.tables.paper_design
-    rows.append([
-        "", "all sets", f"{overall.runs}/{overall.runs_total}", overall.run_rate.percent(),
-        overall.robot_rate.percent(), _fitness(overall.mean_fitness),
-        f"{PUBLISHED_OVERALL[1]:.1f}" if paper else "", f"{PUBLISHED_OVERALL[0]:.1f}" if paper
-        else "", _diff(overall_diff[1] if overall_diff else None),
-        _diff(overall_diff[0] if overall_diff else None),
-    ])
+    rows.append(
+        [
+            "",
+            "all sets",
+            f"{overall.runs}/{overall.runs_total}",
+            overall.run_rate.percent(),
+            overall.robot_rate.percent(),
+            _fitness(overall.mean_fitness),
+            f"{PUBLISHED_OVERALL[1]:.1f}" if paper else "",
+            f"{PUBLISHED_OVERALL[0]:.1f}" if paper else "",
+            _diff(overall_diff[1] if overall_diff else None),
+            _diff(overall_diff[0] if overall_diff else None),
+        ]
+    )
     return rows
 
 
-SET_HEADER = ["set", "Memory Genome, task, recombination", "runs", "successful runs %",
-              "successful robots %", "mean fitness", "paper runs %", "paper robots %",
-              "Δ runs", "Δ robots"]
+SET_HEADER = [
+    "set",
+    "Memory Genome, task, recombination",
+    "runs",
+    "successful runs %",
+    "successful robots %",
+    "mean fitness",
+    "paper runs %",
+    "paper robots %",
+    "Δ runs",
+    "Δ robots",
+]
 
-CELL_HEADER = ["set", "p", "runs", "successful runs %", "successful robots %", "mean fitness",
-               *(GROUP_LABELS[g] for g in Group)]
+CELL_HEADER = [
+    "set",
+    "p",
+    "runs",
+    "successful runs %",
+    "successful robots %",
+    "mean fitness",
+    *(GROUP_LABELS[g] for g in Group),
+]
 
 
 def _cell_cells(report: Report) -> list[list[str]]:
@@ -284,11 +328,17 @@ def _cell_cells(report: Report) -> list[list[str]]:
     for row in report.tables.cells:
         s, cell = row.summary, row.cell
         counts = report.groups.get(cell)
-        rows.append([
-            cell.set_key.label, str(cell.parents), f"{s.runs}/{s.runs_total}",
-            s.run_rate.percent(), s.robot_rate.percent(), _fitness(s.mean_fitness),
-            *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
-        ])
+        rows.append(
+            [
+                cell.set_key.label,
+                str(cell.parents),
+                f"{s.runs}/{s.runs_total}",
+                s.run_rate.percent(),
+                s.robot_rate.percent(),
+                _fitness(s.mean_fitness),
+                *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
+            ]
+        )
     return rows
 
 
@@ -316,8 +366,11 @@ def to_markdown(report: Report) -> str:
     lines += _markdown_table(SET_HEADER, _set_cells(report))
     lines += ["", INTERVALS_NOTE, ""]
     if report.tables.paper_design:
-        lines += ["The paper's figures (§5, §6) are beside ours; Δ is ours minus the paper's, "
-                  "in percentage points.", ""]
+        lines += [
+            "The paper's figures (§5, §6) are beside ours; Δ is ours minus the paper's, "
+            "in percentage points.",
+            "",
+        ]
     lines += ["## Findings", ""]
     for variant, fs in report.findings.items():
         if variant:
@@ -330,20 +383,25 @@ def to_markdown(report: Report) -> str:
                 lines.append("")
     lines += ["## Per cell", ""]
     lines += _markdown_table(CELL_HEADER, _cell_cells(report))
-    lines += ["", "Behaviour groups count the final robots of finished runs (docs/report.md "
-              "gives the rule).", ""]
+    lines += [
+        "",
+        "Behaviour groups count the final robots of finished runs (docs/report.md gives the rule).",
+        "",
+    ]
     if report.figures:
         lines += ["## Figures", ""]
         for caption, paths in report.figures.items():
             png = next((p for p in paths if p.suffix == ".png"), paths[0])
             lines += [f"![{caption}]({png.as_posix()})", "", f"*{caption}*", ""]
     lines += ["## Settings", "", "Shared by every run:", ""]
-    lines += _markdown_table(["setting", "value"],
-                             [[k, str(v)] for k, v in sorted(report.settings.items())])
+    lines += _markdown_table(
+        ["setting", "value"], [[k, str(v)] for k, v in sorted(report.settings.items())]
+    )
     if report.grid:
         lines += ["", "Varied:", ""]
-        lines += _markdown_table(["setting", "values"],
-                                 [[k, ", ".join(map(str, v))] for k, v in report.grid.items()])
+        lines += _markdown_table(
+            ["setting", "values"], [[k, ", ".join(map(str, v))] for k, v in report.grid.items()]
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -372,4 +430,3 @@ def print_report(report: Report, console: Console) -> None:
     console.print(cells)
     for caption, paths in report.figures.items():
         console.print(f"{caption}: {', '.join(str(p) for p in paths)}")
-

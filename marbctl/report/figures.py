@@ -41,8 +41,9 @@ _LINE_STYLES = {
 }
 
 
-def save(figure: Figure, directory: Path, stem: str, formats: Sequence[str] = FORMATS
-         ) -> list[Path]:
+def save(
+    figure: Figure, directory: Path, stem: str, formats: Sequence[str] = FORMATS
+) -> list[Path]:
     """Write ``figure`` as ``directory/stem.<format>`` for each format; returns the paths."""
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -55,9 +56,7 @@ def save(figure: Figure, directory: Path, stem: str, formats: Sequence[str] = FO
     return paths
 
 
-def parent_count_figure(
-    tables: SuccessTables, recombination: str, variant: str = ""
-) -> Figure:
+def parent_count_figure(tables: SuccessTables, recombination: str, variant: str = "") -> Figure:
     """Fig. 8/9 (trivial) or 10/11 (cross): fitness and successful robots against parents.
 
     Args:
@@ -67,14 +66,21 @@ def parent_count_figure(
     """
     figure = Figure(figsize=(10, 4))
     fitness_axes, robots_axes = figure.subplots(1, 2)
-    rows = [row for row in tables.cells
-            if row.cell.recombination == recombination and row.cell.variant == variant]
+    rows = [
+        row
+        for row in tables.cells
+        if row.cell.recombination == recombination and row.cell.variant == variant
+    ]
     for task in TASKS:
         for memory_genome in (True, False):
             line = sorted(
-                (row for row in rows
-                 if row.cell.task == task and row.cell.memory_genome == memory_genome
-                 and row.summary.runs > 0),
+                (
+                    row
+                    for row in rows
+                    if row.cell.task == task
+                    and row.cell.memory_genome == memory_genome
+                    and row.summary.runs > 0
+                ),
                 key=lambda row: row.cell.parents,
             )
             if not line:
@@ -82,10 +88,22 @@ def parent_count_figure(
             colour, style, marker = _LINE_STYLES[(memory_genome, task)]
             label = f"{TASK_LABELS[task]}, {'MG' if memory_genome else 'no MG'}"
             ps = [row.cell.parents for row in line]
-            fitness_axes.plot(ps, [row.summary.mean_fitness for row in line], color=colour,
-                              linestyle=style, marker=marker, label=label)
-            robots_axes.plot(ps, [_robots_per_run(row) for row in line], color=colour,
-                             linestyle=style, marker=marker, label=label)
+            fitness_axes.plot(
+                ps,
+                [row.summary.mean_fitness for row in line],
+                color=colour,
+                linestyle=style,
+                marker=marker,
+                label=label,
+            )
+            robots_axes.plot(
+                ps,
+                [_robots_per_run(row) for row in line],
+                color=colour,
+                linestyle=style,
+                marker=marker,
+                label=label,
+            )
     figure.suptitle(f"Final populations against the number of parents ({recombination})")
     fitness_axes.set(xlabel="parents p", ylabel="mean fitness (negatives as 0)")
     robots_axes.set(xlabel="parents p", ylabel="successful robots per run")
@@ -115,16 +133,24 @@ def grouped_bars_figure(tables: SuccessTables, factor: str, variant: str = "") -
     if factor == "memory_genome":
         for recombination in RECOMBINATIONS:
             for task in TASKS:
-                groups.append((f"{_SHORT_TASKS[task]}\n{recombination}",
-                               sets.get((True, task, recombination)),
-                               sets.get((False, task, recombination))))
+                groups.append(
+                    (
+                        f"{_SHORT_TASKS[task]}\n{recombination}",
+                        sets.get((True, task, recombination)),
+                        sets.get((False, task, recombination)),
+                    )
+                )
         names = ("with Memory Genome", "without Memory Genome")
     else:
         for memory_genome in (True, False):
             for task in TASKS:
-                groups.append((f"{_SHORT_TASKS[task]}\n{'MG' if memory_genome else 'no MG'}",
-                               sets.get((memory_genome, task, "cross")),
-                               sets.get((memory_genome, task, "trivial"))))
+                groups.append(
+                    (
+                        f"{_SHORT_TASKS[task]}\n{'MG' if memory_genome else 'no MG'}",
+                        sets.get((memory_genome, task, "cross")),
+                        sets.get((memory_genome, task, "trivial")),
+                    )
+                )
         names = ("Cross", "trivial reproduction")
     figure = Figure(figsize=(13, 4))
     panels = figure.subplots(1, 3)
@@ -132,24 +158,45 @@ def grouped_bars_figure(tables: SuccessTables, factor: str, variant: str = "") -
     width = 0.38
     for axes, indicator in zip(panels, ("runs", "robots", "fitness"), strict=True):
         sides = ([group[1] for group in groups], [group[2] for group in groups])
-        for offset, rows, colour, name in ((-width / 2, sides[0], _DARK, names[0]),
-                                           (width / 2, sides[1], _LIGHT, names[1])):
+        for offset, rows, colour, name in (
+            (-width / 2, sides[0], _DARK, names[0]),
+            (width / 2, sides[1], _LIGHT, names[1]),
+        ):
             values, errors = [], []
             for row in rows:
                 value, low, high = _indicator(row, indicator)
                 values.append(value)
                 errors.append((value - low, high - value))
             error = np.array(errors).T if indicator != "fitness" else None
-            axes.bar(x + offset, values, width, color=colour, label=name, yerr=error,
-                     capsize=3, edgecolor="black", linewidth=0.5)
+            axes.bar(
+                x + offset,
+                values,
+                width,
+                color=colour,
+                label=name,
+                yerr=error,
+                capsize=3,
+                edgecolor="black",
+                linewidth=0.5,
+            )
         axes.set_xticks(x, [group[0] for group in groups], fontsize="small")
-        axes.set_ylabel({"runs": "successful runs %", "robots": "successful robots %",
-                         "fitness": "mean fitness (negatives as 0)"}[indicator])
+        axes.set_ylabel(
+            {
+                "runs": "successful runs %",
+                "robots": "successful robots %",
+                "fitness": "mean fitness (negatives as 0)",
+            }[indicator]
+        )
         axes.grid(axis="y", alpha=0.3)
     figure.suptitle("Final populations, p >= 2: " + " vs ".join(names))
     figure.tight_layout()
-    figure.legend(*panels[0].get_legend_handles_labels(), loc="upper center", ncol=2,
-                  bbox_to_anchor=(0.5, 0.0), fontsize="small")
+    figure.legend(
+        *panels[0].get_legend_handles_labels(),
+        loc="upper center",
+        ncol=2,
+        bbox_to_anchor=(0.5, 0.0),
+        fontsize="small",
+    )
     return figure
 
 
@@ -175,8 +222,9 @@ def fitness_over_time_figure(
             stacked[i, np.searchsorted(all_cycles, cycles)] = values
         counts = np.sum(~np.isnan(stacked), axis=0)
         mean = np.nansum(stacked, axis=0) / np.maximum(counts, 1)
-        axes.plot(all_cycles, mean, color="black", linewidth=2.0,
-                  label=f"mean over {len(series)} seeds")
+        axes.plot(
+            all_cycles, mean, color="black", linewidth=2.0, label=f"mean over {len(series)} seeds"
+        )
         axes.legend(fontsize="small")
     axes.set(xlabel="cycle", ylabel="population mean fitness (negatives as 0)", title=title)
     axes.grid(alpha=0.3)

@@ -155,8 +155,9 @@ def compare(
     wins_b = sum(r.successful for r in b)
     if not a or not b:
         nan = math.nan
-        return Comparison(label, expected, len(a), len(b), nan, nan, nan, nan, nan, nan, nan,
-                          nan, nan, nan)
+        return Comparison(
+            label, expected, len(a), len(b), nan, nan, nan, nan, nan, nan, nan, nan, nan, nan
+        )
     if np.all(share_a == share_a[0]) and np.all(share_b == share_a[0]):
         # All runs equal (e.g. nothing succeeds anywhere): scipy returns NaN, the evidence is none.
         u, u_p = len(a) * len(b) / 2, 1.0
@@ -210,14 +211,19 @@ def memory_genome_finding(runs: Sequence[RunRecord]) -> Finding:
     comparisons = []
     for task in TASKS:
         for recombination in RECOMBINATIONS:
-            group = [r for r in runs if r.task == task and r.recombination == recombination
-                     and r.parents >= 2]
-            comparisons.append(compare(
-                [r for r in group if r.memory_genome],
-                [r for r in group if not r.memory_genome],
-                f"{TASK_LABELS[task]}, {recombination}: MG vs no MG",
-                expected=+1,
-            ))
+            group = [
+                r
+                for r in runs
+                if r.task == task and r.recombination == recombination and r.parents >= 2
+            ]
+            comparisons.append(
+                compare(
+                    [r for r in group if r.memory_genome],
+                    [r for r in group if not r.memory_genome],
+                    f"{TASK_LABELS[task]}, {recombination}: MG vs no MG",
+                    expected=+1,
+                )
+            )
     return _judge(1, "The Memory Genome is better in every set.", comparisons)
 
 
@@ -226,14 +232,19 @@ def cross_finding(runs: Sequence[RunRecord]) -> Finding:
     comparisons = []
     for memory_genome in (True, False):
         for task in TASKS:
-            group = [r for r in runs if r.task == task and r.memory_genome == memory_genome
-                     and r.parents >= 2]
-            comparisons.append(compare(
-                [r for r in group if r.recombination == "cross"],
-                [r for r in group if r.recombination == "trivial"],
-                f"{'MG' if memory_genome else 'no MG'}, {TASK_LABELS[task]}: cross vs trivial",
-                expected=+1 if memory_genome else -1,
-            ))
+            group = [
+                r
+                for r in runs
+                if r.task == task and r.memory_genome == memory_genome and r.parents >= 2
+            ]
+            comparisons.append(
+                compare(
+                    [r for r in group if r.recombination == "cross"],
+                    [r for r in group if r.recombination == "trivial"],
+                    f"{'MG' if memory_genome else 'no MG'}, {TASK_LABELS[task]}: cross vs trivial",
+                    expected=+1 if memory_genome else -1,
+                )
+            )
     return _judge(
         4,
         "Cross is better than trivial reproduction with the Memory Genome and worse without.",
@@ -255,20 +266,18 @@ def single_parent_finding(runs: Sequence[RunRecord]) -> Finding:
     # With no success at all, the 95 % upper bound on the run success rate (rule of three's exact
     # form) says how rare success must be to be consistent with the data.
     upper = 1 - ALPHA ** (1 / len(single))
-    counts = (
-        f"{wins} of {len(single)} runs and {robots} of {total} robots with p = 1 succeed"
-    )
+    counts = f"{wins} of {len(single)} runs and {robots} of {total} robots with p = 1 succeed"
     if wins == 0:
-        verdict, summary = Verdict.SUPPORTED, (
-            f"{counts}; the run success rate is below {100 * upper:.1f} % (95 % upper bound)"
+        verdict, summary = (
+            Verdict.SUPPORTED,
+            (f"{counts}; the run success rate is below {100 * upper:.1f} % (95 % upper bound)"),
         )
     elif comparison.verdict is Verdict.SUPPORTED:
-        verdict, summary = Verdict.PARTLY, (
-            f"{counts}: rarer than with p >= 2, but not never"
-        )
+        verdict, summary = Verdict.PARTLY, (f"{counts}: rarer than with p >= 2, but not never")
     else:
-        verdict, summary = Verdict.CONTRADICTED, (
-            f"{counts}, not significantly fewer than with p >= 2"
+        verdict, summary = (
+            Verdict.CONTRADICTED,
+            (f"{counts}, not significantly fewer than with p >= 2"),
         )
     return Finding(2, claim, verdict, summary, (comparison,) if others else ())
 
@@ -292,10 +301,12 @@ def best_parents_finding(
     best = max(means, key=lambda p: (means[p], -p))
     rng = np.random.default_rng(seed)
     ps = list(by_p)
-    boot = np.stack([
-        by_p[p][rng.integers(0, len(by_p[p]), size=(resamples, len(by_p[p])))].mean(axis=1)
-        for p in ps
-    ])
+    boot = np.stack(
+        [
+            by_p[p][rng.integers(0, len(by_p[p]), size=(resamples, len(by_p[p])))].mean(axis=1)
+            for p in ps
+        ]
+    )
     best_boot = np.array(ps)[np.argmax(boot, axis=0)]
     support = float(np.mean((best_boot >= BEST_PARENTS.start) & (best_boot < BEST_PARENTS.stop)))
     inside = [r for r in runs if r.parents in BEST_PARENTS]
@@ -338,9 +349,7 @@ def best_parents_finding(
 
 def _judge(number: int, claim: str, comparisons: list[Comparison]) -> Finding:
     adjusted = holm([c.u_p for c in comparisons])
-    judged = tuple(
-        replace(c, adjusted_p=p) for c, p in zip(comparisons, adjusted, strict=True)
-    )
+    judged = tuple(replace(c, adjusted_p=p) for c, p in zip(comparisons, adjusted, strict=True))
     verdicts = [c.verdict for c in judged if c.verdict is not Verdict.NO_DATA]
     if not verdicts:
         return Finding(number, claim, Verdict.NO_DATA, "no set has runs in both groups", judged)

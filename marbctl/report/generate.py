@@ -56,8 +56,9 @@ def generate_report(
         record = choose_experiment(storage, experiment)
         data = load_experiment_data(storage, record)
         groups = _groups(storage, data)
-        report = build_report(record.name, record.description, record.settings, record.grid,
-                              data.runs, groups)
+        report = build_report(
+            record.name, record.description, record.settings, record.grid, data.runs, groups
+        )
         if figures_dir is not None:
             _figures(storage, data, report, figures_dir, figures_prefix, cells)
     return report
@@ -92,8 +93,14 @@ def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
     return picks
 
 
-def _figures(storage: Storage, data: ExperimentData, report: Report, out: Path,
-             prefix: Path, selections: Sequence[str]) -> None:
+def _figures(
+    storage: Storage,
+    data: ExperimentData,
+    report: Report,
+    out: Path,
+    prefix: Path,
+    selections: Sequence[str],
+) -> None:
     def add(caption: str, paths: list[Path]) -> None:
         report.figures[caption] = [prefix / p.name for p in paths]
 
@@ -101,13 +108,17 @@ def _figures(storage: Storage, data: ExperimentData, report: Report, out: Path,
         suffix = f"_{_slug(variant)}" if variant else ""
         where = f" ({variant})" if variant else ""
         for recombination in RECOMBINATIONS:
-            if any(row.cell.recombination == recombination and row.cell.variant == variant
-                   for row in report.tables.cells):
+            if any(
+                row.cell.recombination == recombination and row.cell.variant == variant
+                for row in report.tables.cells
+            ):
                 stem = f"parents_{recombination}{suffix}"
                 figure = parent_count_figure(report.tables, recombination, variant)
-                add(f"Mean fitness and successful robots against parents, {recombination}"
+                add(
+                    f"Mean fitness and successful robots against parents, {recombination}"
                     f"{where} (Fig. {'8, 9' if recombination == 'trivial' else '10, 11'})",
-                    save(figure, out, stem))
+                    save(figure, out, stem),
+                )
         for factor, number in (("memory_genome", 4), ("recombination", 7)):
             stem = f"bars_{factor}{suffix}"
             figure = grouped_bars_figure(report.tables, factor, variant)
@@ -122,8 +133,10 @@ def _figures(storage: Storage, data: ExperimentData, report: Report, out: Path,
             f"{'mg' if cell.memory_genome else 'nomg'}_{cell.task}_{cell.recombination}_"
             f"p{cell.parents}_{cell.variant}"
         )
-        add(f"Population fitness over time: {title} (Fig. 5, 6)",
-            save(fitness_over_time_figure(series, title), out, stem))
+        add(
+            f"Population fitness over time: {title} (Fig. 5, 6)",
+            save(fitness_over_time_figure(series, title), out, stem),
+        )
 
 
 def _slug(text: str) -> str:

@@ -100,12 +100,10 @@ class WindowCounts:
 def has_move_and_turn(automaton: Automaton) -> tuple[bool, bool]:
     """Whether a Move state and a Turn state are reachable from q0 (conditions ignored, §4)."""
     commands = {automaton.state(i).op for i in automaton.reachable()}
-    return (Command.Move in commands,
-            bool(commands & {Command.TurnLeft, Command.TurnRight}))
+    return (Command.Move in commands, bool(commands & {Command.TurnLeft, Command.TurnRight}))
 
 
-def classify(counts: WindowCounts, automaton: Automaton, rule: GroupRule = DEFAULT_RULE
-             ) -> Group:
+def classify(counts: WindowCounts, automaton: Automaton, rule: GroupRule = DEFAULT_RULE) -> Group:
     """The behaviour group of one robot from its window counts and its automaton."""
     has_move, has_turn = has_move_and_turn(automaton)
     if not (has_move and has_turn) or counts.moving_share < rule.min_moving_share:
@@ -142,8 +140,9 @@ def window_counts(snapshots: np.ndarray, robots: int, window: int) -> list[Windo
     start = int(earlier[-1]) if len(earlier) else 0
     last = _by_robot(snapshots[snapshots["cycle"] == end], robots, end)
     if start == 0:
-        first = np.zeros(robots, dtype=[(n, np.int64) for n in
-                                        ("collisions", "gate_passes", "moving_cycles")])
+        first = np.zeros(
+            robots, dtype=[(n, np.int64) for n in ("collisions", "gate_passes", "moving_cycles")]
+        )
     else:
         first = _by_robot(snapshots[snapshots["cycle"] == start], robots, start)
     return [
@@ -160,8 +159,10 @@ def window_counts(snapshots: np.ndarray, robots: int, window: int) -> list[Windo
 def _by_robot(rows: np.ndarray, robots: int, cycle: int) -> np.ndarray:
     ordered = rows[np.argsort(rows["robot"])]
     if len(ordered) != robots or np.any(ordered["robot"] != np.arange(robots)):
-        raise ValueError(f"snapshots at cycle {cycle}: expected robots 0..{robots - 1}, got "
-                         f"{sorted(ordered['robot'].tolist())}")
+        raise ValueError(
+            f"snapshots at cycle {cycle}: expected robots 0..{robots - 1}, got "
+            f"{sorted(ordered['robot'].tolist())}"
+        )
     return ordered
 
 

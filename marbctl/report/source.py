@@ -141,8 +141,9 @@ def cell_matches(cell: Cell, wanted: Mapping[str, str]) -> bool:
     return True
 
 
-def fitness_series(storage: Storage, runs: Iterable[StoredRun]) -> dict[int, tuple[np.ndarray,
-                                                                                  np.ndarray]]:
+def fitness_series(
+    storage: Storage, runs: Iterable[StoredRun]
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per seed, the population's mean fitness (negatives as 0) at each recorded cycle.
 
     Returns:
@@ -162,8 +163,7 @@ def fitness_series(storage: Storage, runs: Iterable[StoredRun]) -> dict[int, tup
     return series
 
 
-def run_groups(storage: Storage, run: StoredRun, rule: GroupRule = DEFAULT_RULE
-               ) -> list[Group]:
+def run_groups(storage: Storage, run: StoredRun, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
     """The behaviour group of each robot of a finished run's final population.
 
     Stored groups are used where present (they were computed with the default rule); otherwise,
@@ -189,8 +189,7 @@ class StoredGenome:
     kind: str
 
 
-def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = False
-                  ) -> StoredGenome:
+def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = False) -> StoredGenome:
     """A robot's final genome (or its Memory Genome) from a finished run.
 
     Raises:
@@ -205,10 +204,9 @@ def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = Fals
             raise ReportSourceError(f"run {run_id} is {run.status}: it has no automata yet")
         robots = run.robots or 0
         if not 0 <= robot < robots:
-            raise ReportSourceError(
-                f"run {run_id} has robots 0..{robots - 1}, not robot {robot}"
-            )
+            raise ReportSourceError(f"run {run_id} has robots 0..{robots - 1}, not robot {robot}")
         raise ReportSourceError(f"robot {robot} of run {run_id} has no stored Memory Genome")
     a = found[0]
-    return StoredGenome(Automaton.from_json(json.loads(a.automaton_json)), a.fitness, run,
-                        robot, kind)
+    return StoredGenome(
+        Automaton.from_json(json.loads(a.automaton_json)), a.fitness, run, robot, kind
+    )

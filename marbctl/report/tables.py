@@ -338,9 +338,7 @@ def summarize(runs: Iterable[RunRecord]) -> Summary:
         successful_robots=sum(successes),
         mean_fitness=float(np.mean([r.mean_fitness for r in done])) if done else math.nan,
         run_rate=wilson(successful_runs, len(done)),
-        robot_rate=(
-            cluster_bootstrap(successes, sizes) if done else wilson(0, 0)
-        ),
+        robot_rate=(cluster_bootstrap(successes, sizes) if done else wilson(0, 0)),
     )
 
 
@@ -390,5 +388,10 @@ def is_paper_design(runs: Iterable[RunRecord]) -> bool:
 def _set_order(key: SetKey) -> tuple[str, int, str, str, bool]:
     # Table 2's numbering first, so the table reads as the paper's list (1) .. (8).
     number = key.paper_set
-    return (key.variant, number if number is not None else 99, key.task, key.recombination,
-            key.memory_genome)
+    return (
+        key.variant,
+        number if number is not None else 99,
+        key.task,
+        key.recombination,
+        key.memory_genome,
+    )

@@ -30,8 +30,7 @@ from marbctl.world.placement import initial_poses
 ROBOT_RADIUS_MM = 13.0
 
 #: Path colours; the first robot, the one a replay is usually about, is drawn darkest.
-_COLOURS = ("#1f3b73", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
-            "#17becf")
+_COLOURS = ("#1f3b73", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
 #: Frames of an animation by default at most; longer replays skip cycles between frames. Each
 #: frame is a full Agg render (about 30 ms), so 200 frames take a few seconds.
@@ -55,8 +54,14 @@ def draw_field(axes: Axes, field: Field) -> None:
     axes.add_collection(LineCollection(segments, colors="black", linewidths=2.0))
     if field.gate is not None:
         gate = field.gate
-        axes.plot([gate.x, gate.x], [gate.y_low, gate.y_high], color="#2ca02c", linestyle=":",
-                  linewidth=1.5, label="gate")
+        axes.plot(
+            [gate.x, gate.x],
+            [gate.y_low, gate.y_high],
+            color="#2ca02c",
+            linestyle=":",
+            linewidth=1.5,
+            label="gate",
+        )
     margin = 20.0
     axes.set_xlim(-margin, field.width + margin)
     axes.set_ylim(-margin, field.height + margin)
@@ -85,10 +90,23 @@ def trajectory_figure(field: Field, poses: np.ndarray, title: str = "") -> Figur
         colour = _COLOURS[r % len(_COLOURS)]
         alpha = 1.0 if r == 0 or robots <= len(_COLOURS) else 0.5
         axes.plot(poses[:, r, 0], poses[:, r, 1], color=colour, linewidth=1.0, alpha=alpha)
-        axes.plot(poses[0, r, 0], poses[0, r, 1], marker="x", markersize=10,
-                  markeredgewidth=2.5, color=colour)
-        axes.add_patch(Circle((poses[-1, r, 0], poses[-1, r, 1]), ROBOT_RADIUS_MM,
-                              facecolor=colour, edgecolor="black", linewidth=0.5))
+        axes.plot(
+            poses[0, r, 0],
+            poses[0, r, 1],
+            marker="x",
+            markersize=10,
+            markeredgewidth=2.5,
+            color=colour,
+        )
+        axes.add_patch(
+            Circle(
+                (poses[-1, r, 0], poses[-1, r, 1]),
+                ROBOT_RADIUS_MM,
+                facecolor=colour,
+                edgecolor="black",
+                linewidth=0.5,
+            )
+        )
     cycles = poses.shape[0] - 1
     axes.set_title(title or f"{robots} robot{'s' if robots > 1 else ''}, {cycles} cycles")
     figure.tight_layout()
@@ -109,8 +127,14 @@ def save_trajectory(figure: Figure, path: Path) -> Path:
     return path
 
 
-def save_animation(field: Field, poses: np.ndarray, path: Path, fps: int = 20,
-                   trail: int = 150, max_frames: int = MAX_FRAMES) -> int:
+def save_animation(
+    field: Field,
+    poses: np.ndarray,
+    path: Path,
+    fps: int = 20,
+    trail: int = 150,
+    max_frames: int = MAX_FRAMES,
+) -> int:
     """Write a GIF of the swarm: robots as discs with a heading tick and a fading trail.
 
     Args:
@@ -143,8 +167,10 @@ def save_animation(field: Field, poses: np.ndarray, path: Path, fps: int = 20,
     robots = poses.shape[1]
     colours = [_COLOURS[r % len(_COLOURS)] for r in range(robots)]
     trails = [axes.plot([], [], color=c, linewidth=0.8, alpha=0.6)[0] for c in colours]
-    discs = [Circle((0.0, 0.0), ROBOT_RADIUS_MM, facecolor=c, edgecolor="black", linewidth=0.5)
-             for c in colours]
+    discs = [
+        Circle((0.0, 0.0), ROBOT_RADIUS_MM, facecolor=c, edgecolor="black", linewidth=0.5)
+        for c in colours
+    ]
     for disc in discs:
         axes.add_patch(disc)
     ticks = [axes.plot([], [], color="white", linewidth=1.5)[0] for _ in colours]
@@ -157,8 +183,9 @@ def save_animation(field: Field, poses: np.ndarray, path: Path, fps: int = 20,
             trails[r].set_data(poses[start : t + 1, r, 0], poses[start : t + 1, r, 1])
             discs[r].center = (x, y)
             angle = np.radians(heading)
-            ticks[r].set_data([x, x + ROBOT_RADIUS_MM * np.cos(angle)],
-                              [y, y + ROBOT_RADIUS_MM * np.sin(angle)])
+            ticks[r].set_data(
+                [x, x + ROBOT_RADIUS_MM * np.cos(angle)], [y, y + ROBOT_RADIUS_MM * np.sin(angle)]
+            )
         title.set_text(f"cycle {t}")
         return [*trails, *discs, *ticks, title]
 
@@ -222,6 +249,11 @@ def replay(
     """
     poses = initial_poses(field, robots, np.random.default_rng(seed))
     trajectory = simulate(field, poses, [automaton] * robots, settings, cycles, engine=engine)
-    groups = classify_trajectory(cycles, trajectory.collisions, trajectory.gate_passes,
-                                 trajectory.moving_cycles, [automaton] * robots)
+    groups = classify_trajectory(
+        cycles,
+        trajectory.collisions,
+        trajectory.gate_passes,
+        trajectory.moving_cycles,
+        [automaton] * robots,
+    )
     return Replay(field, settings, trajectory, groups)

@@ -29,11 +29,14 @@ def test_text_marks_the_initial_state_and_dead_parts(fig16: Path) -> None:
     assert "5 Move 9   [unreachable]" in result.output
 
 
-@pytest.mark.parametrize(("fmt", "marker"), [
-    ("dot", "digraph marb {"),
-    ("mermaid", "flowchart LR"),
-    ("json", '"initial": 1'),
-])
+@pytest.mark.parametrize(
+    ("fmt", "marker"),
+    [
+        ("dot", "digraph marb {"),
+        ("mermaid", "flowchart LR"),
+        ("json", '"initial": 1'),
+    ],
+)
 def test_text_formats(fig16: Path, fmt: str, marker: str) -> None:
     result = runner.invoke(app, ["show-automaton", str(fig16), "--format", fmt])
     assert result.exit_code == 0, result.output
@@ -42,8 +45,9 @@ def test_text_formats(fig16: Path, fmt: str, marker: str) -> None:
 
 def test_simplify_drops_the_dead_parts(fig16: Path, tmp_path: Path) -> None:
     out = tmp_path / "simple.json"
-    result = runner.invoke(app, ["show-automaton", str(fig16), "--simplify", "--format", "json",
-                                 "--out", str(out)])
+    result = runner.invoke(
+        app, ["show-automaton", str(fig16), "--simplify", "--format", "json", "--out", str(out)]
+    )
     assert result.exit_code == 0, result.output
     simplified = json.loads(out.read_text())
     assert [s["id"] for s in simplified["states"]] == [1, 2]
@@ -51,40 +55,47 @@ def test_simplify_drops_the_dead_parts(fig16: Path, tmp_path: Path) -> None:
     assert "simplified from 5 states and 8 transitions to 2 and 1" in text
 
 
-def test_svg_without_graphviz_names_the_package(fig16: Path, monkeypatch: pytest.MonkeyPatch
-                                                ) -> None:
+def test_svg_without_graphviz_names_the_package(
+    fig16: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setattr(shutil, "which", lambda name: None)
     result = runner.invoke(app, ["show-automaton", str(fig16), "--format", "svg"])
     assert result.exit_code == 1
     assert "install the graphviz package" in result.output
 
 
-def test_svg_and_png_go_through_dot(fig16: Path, tmp_path: Path,
-                                    monkeypatch: pytest.MonkeyPatch) -> None:
+def test_svg_and_png_go_through_dot(
+    fig16: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # A stand-in for Graphviz: records its arguments and input, writes a tiny "image".
     fake = tmp_path / "dot"
-    fake.write_text('#!/bin/sh\necho "$1" > "$(dirname "$0")/args"\n'
-                    'cat > "$(dirname "$0")/input"\nprintf "<svg>image</svg>"\n')
+    fake.write_text(
+        '#!/bin/sh\necho "$1" > "$(dirname "$0")/args"\n'
+        'cat > "$(dirname "$0")/input"\nprintf "<svg>image</svg>"\n'
+    )
     fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
     monkeypatch.setattr(shutil, "which", lambda name: str(fake) if name == "dot" else None)
     for fmt in ("svg", "png"):
         out = tmp_path / f"fig.{fmt}"
-        result = runner.invoke(app, ["show-automaton", str(fig16), "--format", fmt,
-                                     "--out", str(out)])
+        result = runner.invoke(
+            app, ["show-automaton", str(fig16), "--format", fmt, "--out", str(out)]
+        )
         assert result.exit_code == 0, result.output
         assert out.read_bytes() == b"<svg>image</svg>"
         assert (tmp_path / "args").read_text().strip() == f"-T{fmt}"
         assert (tmp_path / "input").read_text().startswith("digraph marb {")
 
 
-def test_a_failing_dot_is_reported(fig16: Path, tmp_path: Path,
-                                   monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_failing_dot_is_reported(
+    fig16: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     fake = tmp_path / "dot"
     fake.write_text('#!/bin/sh\ncat > /dev/null\necho "syntax error" >&2\nexit 3\n')
     fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
     monkeypatch.setattr(shutil, "which", lambda name: str(fake))
-    result = runner.invoke(app, ["show-automaton", str(fig16), "--format", "png",
-                                 "--out", str(tmp_path / "x.png")])
+    result = runner.invoke(
+        app, ["show-automaton", str(fig16), "--format", "png", "--out", str(tmp_path / "x.png")]
+    )
     assert result.exit_code == 1 and "syntax error" in result.output
 
 

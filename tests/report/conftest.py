@@ -23,8 +23,9 @@ def paper_like(memory_genome: bool, task: str, recombination: str, parents: int)
     return min(max(rate, 0.0), 1.0)
 
 
-def make_runs(rate: Rate, seeds: int = 26, parents: range = range(1, 11), robots: int = 26,
-              seed: int = 1) -> list[RunRecord]:
+def make_runs(
+    rate: Rate, seeds: int = 26, parents: range = range(1, 11), robots: int = 26, seed: int = 1
+) -> list[RunRecord]:
     """All-or-nothing runs as in MODEL.md §10: a successful run ends with 10-26 good robots."""
     rng = np.random.default_rng(seed)
     runs = []
@@ -35,10 +36,18 @@ def make_runs(rate: Rate, seeds: int = 26, parents: range = range(1, 11), robots
                     for s in range(seeds):
                         good = rng.random() < rate(memory_genome, task, recombination, p)
                         k = int(rng.integers(10, robots + 1)) if good else 0
-                        runs.append(RunRecord(
-                            memory_genome, task, recombination, p, seed=s, robots=robots,
-                            successful_robots=k, mean_fitness=3.0 * k / robots,
-                        ))
+                        runs.append(
+                            RunRecord(
+                                memory_genome,
+                                task,
+                                recombination,
+                                p,
+                                seed=s,
+                                robots=robots,
+                                successful_robots=k,
+                                mean_fitness=3.0 * k / robots,
+                            )
+                        )
     return runs
 
 

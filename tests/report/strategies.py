@@ -33,12 +33,10 @@ def automata(draw: st.DrawFn, max_states: int = 5, max_sensor: int = 3) -> Autom
     states = []
     for sid in ids:
         k = draw(st.integers(0, 4))
-        transitions = [
-            Transition(draw(condition), draw(st.sampled_from(ids)))
-            for _ in range(k)
-        ]
-        states.append(State(sid, draw(st.sampled_from(list(Command))), draw(st.integers(1, 255)),
-                            transitions))
+        transitions = [Transition(draw(condition), draw(st.sampled_from(ids))) for _ in range(k)]
+        states.append(
+            State(sid, draw(st.sampled_from(list(Command))), draw(st.integers(1, 255)), transitions)
+        )
     return Automaton(states, draw(st.sampled_from(ids)))
 
 

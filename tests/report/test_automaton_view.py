@@ -39,16 +39,26 @@ FIG2 = {
 FIG16_LIKE = {
     "initial": 1,
     "states": [
-        {"id": 1, "op": "Move", "par": 5, "transitions": [
-            {"to": 2, "cond": "(h2 > 40 AND true)"},
-            {"to": 3, "cond": "(h1 < 5 AND h1 > 10)"},
-            {"to": 1, "cond": "(h3 ~ 100 OR true)"},
-            {"to": 2, "cond": "h4 > 3"},
-        ]},
-        {"id": 2, "op": "TurnLeft", "par": 30, "transitions": [
-            {"to": 1, "cond": "(h2 <= 40 OR false)"},
-            {"to": 4, "cond": "h2 < 20"},
-        ]},
+        {
+            "id": 1,
+            "op": "Move",
+            "par": 5,
+            "transitions": [
+                {"to": 2, "cond": "(h2 > 40 AND true)"},
+                {"to": 3, "cond": "(h1 < 5 AND h1 > 10)"},
+                {"to": 1, "cond": "(h3 ~ 100 OR true)"},
+                {"to": 2, "cond": "h4 > 3"},
+            ],
+        },
+        {
+            "id": 2,
+            "op": "TurnLeft",
+            "par": 30,
+            "transitions": [
+                {"to": 1, "cond": "(h2 <= 40 OR false)"},
+                {"to": 4, "cond": "h2 < 20"},
+            ],
+        },
         {"id": 3, "op": "Idle", "par": 1, "transitions": [{"to": 1, "cond": "true"}]},
         {"id": 4, "op": "Stop", "par": 1, "transitions": []},
         {"id": 5, "op": "Move", "par": 9, "transitions": [{"to": 1, "cond": "false"}]},
@@ -56,30 +66,36 @@ FIG16_LIKE = {
 }
 
 
-@pytest.mark.parametrize("text", [
-    "false",
-    "(h1 < 5 AND h1 > 10)",
-    "h1 < h1",
-    "(h1 ~ h2 AND h1 !~ h2)",
-    "((h1 < h2 AND h2 < h3) AND h3 < h1)",
-    "(h1 > 250 AND h1 !~ 255)",
-    "((h1 = h2 AND h2 = h3) AND h1 != h3)",
-    "(h7 > 255 OR 5 > 7)",
-    "(((h1 < h2 AND h2 < h3) AND h3 < h1) AND (h4 > 3 AND h5 < h6))",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "false",
+        "(h1 < 5 AND h1 > 10)",
+        "h1 < h1",
+        "(h1 ~ h2 AND h1 !~ h2)",
+        "((h1 < h2 AND h2 < h3) AND h3 < h1)",
+        "(h1 > 250 AND h1 !~ 255)",
+        "((h1 = h2 AND h2 = h3) AND h1 != h3)",
+        "(h7 > 255 OR 5 > 7)",
+        "(((h1 < h2 AND h2 < h3) AND h3 < h1) AND (h4 > 3 AND h5 < h6))",
+    ],
+)
 def test_unsatisfiable_conditions_are_recognised(text: str) -> None:
     assert is_unsatisfiable(parse_condition(text))
 
 
-@pytest.mark.parametrize("text", [
-    "true",
-    "h1 <= 255",
-    "(h1 < 10 OR h1 >= 10)",
-    "(h1 ~ h2 OR h1 !~ h2)",
-    "((h1 < h2 OR h2 < h3) OR h3 <= h1)",
-    "(h1 < 255 OR h1 = 255)",
-    "(h1 !~ 250 OR h1 > 244)",
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "true",
+        "h1 <= 255",
+        "(h1 < 10 OR h1 >= 10)",
+        "(h1 ~ h2 OR h1 !~ h2)",
+        "((h1 < h2 OR h2 < h3) OR h3 <= h1)",
+        "(h1 < 255 OR h1 = 255)",
+        "(h1 !~ 250 OR h1 > 244)",
+    ],
+)
 def test_always_true_conditions_are_recognised(text: str) -> None:
     condition = parse_condition(text)
     assert not is_unsatisfiable(condition)
@@ -91,8 +107,10 @@ def test_truth_is_exact_on_one_sensor_against_brute_force() -> None:
     ops = ["<", ">", "<=", ">=", "=", "!=", "~", "!~"]
     for _ in range(200):
         a, b = rng.integers(1, 256, size=2)
-        text = (f"(h3 {ops[rng.integers(8)]} {a} {['AND', 'OR'][rng.integers(2)]} "
-                f"{b} {ops[rng.integers(8)]} h3)")
+        text = (
+            f"(h3 {ops[rng.integers(8)]} {a} {['AND', 'OR'][rng.integers(2)]} "
+            f"{b} {ops[rng.integers(8)]} h3)"
+        )
         c = parse_condition(text)
         values = [c.evaluate([0, 0, v, 0, 0, 0, 0]) for v in range(256)]
         t = truth(c)
@@ -129,8 +147,15 @@ def test_an_unsatisfiable_verdict_over_three_sensors_is_exact(
     # Exactness: when called unsatisfiable, a search over the breakpoints finds no witness.
     t = truth(condition)
     if not t.satisfiable:
-        candidates = sorted({0, 255} | {n + d for n in _numbers(condition)
-                                        for d in (-6, -5, -1, 0, 1, 5, 6) if 0 <= n + d <= 255})
+        candidates = sorted(
+            {0, 255}
+            | {
+                n + d
+                for n in _numbers(condition)
+                for d in (-6, -5, -1, 0, 1, 5, 6)
+                if 0 <= n + d <= 255
+            }
+        )
         for v in itertools.islice(itertools.product(candidates, repeat=3), 20_000):
             assert not condition.evaluate((*v, 0, 0, 0, 0))
 
@@ -143,8 +168,9 @@ def _numbers(c: Condition) -> set[int]:
 def test_fold_removes_constants_and_decided_parts() -> None:
     assert fold(parse_condition("(h2 > 40 AND true)")) == parse_condition("h2 > 40")
     assert fold(parse_condition("(h1 < 5 AND h1 > 10)")) is FALSE
-    assert fold(parse_condition("((h1 < 5 OR false) AND (h2 <= 255 AND h3 = 4))")) == \
-        parse_condition("(h1 < 5 AND h3 = 4)")
+    assert fold(
+        parse_condition("((h1 < 5 OR false) AND (h2 <= 255 AND h3 = 4))")
+    ) == parse_condition("(h1 < 5 AND h3 = 4)")
     assert fold(parse_condition("(h1 ~ 3 OR h1 !~ 3)")) is TRUE
     assert fold(parse_condition("(h1 < 5 OR (false AND h2 = 3))")) == parse_condition("h1 < 5")
 
@@ -205,9 +231,14 @@ def test_simplify_the_fig16_like_automaton() -> None:
     assert simplified.to_json() == {
         "initial": 1,
         "states": [
-            {"id": 1, "op": "Move", "par": 5, "transitions": [
-                {"to": 2, "cond": "h2 > 40"},
-            ]},
+            {
+                "id": 1,
+                "op": "Move",
+                "par": 5,
+                "transitions": [
+                    {"to": 2, "cond": "h2 > 40"},
+                ],
+            },
             {"id": 2, "op": "TurnLeft", "par": 30, "transitions": []},
         ],
     }
@@ -227,8 +258,9 @@ def test_simplify_fig2_and_the_empty_automaton() -> None:
 
 @given(automata(max_states=5, max_sensor=4), st.lists(vectors(), min_size=1, max_size=30))
 @settings(max_examples=80, deadline=None)
-def test_simplify_leaves_step_unchanged(automaton: Automaton, inputs: list[tuple[int, ...]]
-                                        ) -> None:
+def test_simplify_leaves_step_unchanged(
+    automaton: Automaton, inputs: list[tuple[int, ...]]
+) -> None:
     simplified = simplify(automaton)
     assert len(simplified.states) <= len(automaton.states)
     assert simplified.initial == automaton.initial

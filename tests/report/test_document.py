@@ -22,12 +22,17 @@ from marbctl.report.tables import Cell, RunRecord
 
 def _report(runs: list[RunRecord]) -> Report:
     groups = {Cell("", True, "gate_passing", "cross", 5): {Group.EGOISTIC: 3, Group.TRIVIAL: 1}}
-    return build_report("paper2010", "The study.", {"robots": 26, "action_restart": "on_change"},
-                        {"parents": list(range(1, 11))}, runs, groups)
+    return build_report(
+        "paper2010",
+        "The study.",
+        {"robots": 26, "action_restart": "on_change"},
+        {"parents": list(range(1, 11))},
+        runs,
+        groups,
+    )
 
 
-def test_markdown_has_the_tables_findings_figures_and_settings(paper_runs: list[RunRecord]
-                                                               ) -> None:
+def test_markdown_has_the_tables_findings_figures_and_settings(paper_runs: list[RunRecord]) -> None:
     report = _report(paper_runs)
     report.figures["Fig. 4"] = [Path("figures/bars.png")]
     text = to_markdown(report)
@@ -56,17 +61,32 @@ def test_json_and_csv_give_the_per_cell_numbers(paper_runs: list[RunRecord]) -> 
     rows = list(csv.DictReader(io.StringIO(to_csv(report))))
     assert len(rows) == 80 and list(rows[0]) == list(CELL_COLUMNS)
     first = rows[0]
-    runs = [r for r in paper_runs if (r.memory_genome, r.task, r.recombination, r.parents)
-            == (False, "collision_avoidance", "trivial", 1)]
+    runs = [
+        r
+        for r in paper_runs
+        if (r.memory_genome, r.task, r.recombination, r.parents)
+        == (False, "collision_avoidance", "trivial", 1)
+    ]
     assert int(first["runs"]) == len(runs) and first["parents"] == "1"
     assert int(first["successful_robots"]) == sum(r.successful_robots for r in runs)
     assert first["group_trivial"] == ""  # no groups known for this cell
 
 
 def test_an_unfinished_experiment_says_how_far_it_is() -> None:
-    runs = [RunRecord(True, "collision_avoidance", "trivial", 5, s,
-                      status="finished" if s < 3 else "pending", robots=4 if s < 3 else 0,
-                      successful_robots=2 if s < 3 else 0, mean_fitness=1.0) for s in range(10)]
+    runs = [
+        RunRecord(
+            True,
+            "collision_avoidance",
+            "trivial",
+            5,
+            s,
+            status="finished" if s < 3 else "pending",
+            robots=4 if s < 3 else 0,
+            successful_robots=2 if s < 3 else 0,
+            mean_fitness=1.0,
+        )
+        for s in range(10)
+    ]
     report = _report(runs)
     assert "3 of 10 runs finished (30.0 %). The experiment is not finished" in to_markdown(report)
     console = Console(file=io.StringIO(), width=160)

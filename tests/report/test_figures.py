@@ -46,8 +46,10 @@ def test_grouped_bars_show_both_sides_with_intervals(paper_runs: list[RunRecord]
 
 
 def test_grouped_bars_of_a_partial_experiment_draw_missing_sets_as_zero() -> None:
-    runs = [RunRecord(True, "gate_passing", "cross", 5, s, robots=4, successful_robots=2)
-            for s in range(3)]
+    runs = [
+        RunRecord(True, "gate_passing", "cross", 5, s, robots=4, successful_robots=2)
+        for s in range(3)
+    ]
     figure = grouped_bars_figure(success_tables(runs), "memory_genome")
     heights = [bar.get_height() for bar in figure.axes[1].patches]
     assert heights.count(50.0) == 1 and heights.count(0.0) == 7

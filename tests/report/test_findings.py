@@ -12,8 +12,10 @@ from tests.report.conftest import make_runs
 def _runs(n: int, good: int, k: int = 20, **factors: object) -> list[RunRecord]:
     base = dict(memory_genome=True, task="collision_avoidance", recombination="trivial", parents=5)
     base.update(factors)
-    return [RunRecord(**base, seed=i, robots=26, successful_robots=k if i < good else 0)
-            for i in range(n)]  # type: ignore[arg-type]
+    return [
+        RunRecord(**base, seed=i, robots=26, successful_robots=k if i < good else 0)
+        for i in range(n)
+    ]  # type: ignore[arg-type]
 
 
 def test_compare_reports_both_tests_with_effect_sizes() -> None:

@@ -17,15 +17,25 @@ from marbctl.report.groups import (
     window_counts,
 )
 
-MOVER_TURNER = Automaton.from_json({"initial": 1, "states": [
-    {"id": 1, "op": "Move", "par": 255, "transitions": [{"to": 2, "cond": "h2 >= 30"}]},
-    {"id": 2, "op": "TurnRight", "par": 90, "transitions": [{"to": 1, "cond": "h2 < 30"}]},
-]})
+MOVER_TURNER = Automaton.from_json(
+    {
+        "initial": 1,
+        "states": [
+            {"id": 1, "op": "Move", "par": 255, "transitions": [{"to": 2, "cond": "h2 >= 30"}]},
+            {"id": 2, "op": "TurnRight", "par": 90, "transitions": [{"to": 1, "cond": "h2 < 30"}]},
+        ],
+    }
+)
 # A Turn state exists but cannot be reached: structurally trivial (§4).
-MOVER_ONLY = Automaton.from_json({"initial": 1, "states": [
-    {"id": 1, "op": "Move", "par": 255, "transitions": []},
-    {"id": 2, "op": "TurnLeft", "par": 90, "transitions": [{"to": 1, "cond": "true"}]},
-]})
+MOVER_ONLY = Automaton.from_json(
+    {
+        "initial": 1,
+        "states": [
+            {"id": 1, "op": "Move", "par": 255, "transitions": []},
+            {"id": 2, "op": "TurnLeft", "par": 90, "transitions": [{"to": 1, "cond": "true"}]},
+        ],
+    }
+)
 EMPTY = Automaton.from_json({"initial": None, "states": []})
 
 
@@ -35,15 +45,18 @@ def test_structural_test_follows_reachability() -> None:
     assert has_move_and_turn(EMPTY) == (False, False)
 
 
-@pytest.mark.parametrize(("counts", "automaton", "group"), [
-    (WindowCounts(10_000, 10, 0, 9_000), MOVER_TURNER, Group.COLLISION_AVOIDANCE),
-    (WindowCounts(10_000, 10, 3, 9_000), MOVER_TURNER, Group.ALTRUISTIC),
-    (WindowCounts(10_000, 400, 120, 6_000), MOVER_TURNER, Group.EGOISTIC),
-    (WindowCounts(10_000, 400, 3, 6_000), MOVER_TURNER, Group.TRIVIAL),  # moves into walls
-    (WindowCounts(10_000, 0, 0, 500), MOVER_TURNER, Group.TRIVIAL),  # turns in place
-    (WindowCounts(10_000, 0, 0, 9_000), MOVER_ONLY, Group.TRIVIAL),
-    (WindowCounts(10_000, 0, 0, 0), EMPTY, Group.TRIVIAL),
-])
+@pytest.mark.parametrize(
+    ("counts", "automaton", "group"),
+    [
+        (WindowCounts(10_000, 10, 0, 9_000), MOVER_TURNER, Group.COLLISION_AVOIDANCE),
+        (WindowCounts(10_000, 10, 3, 9_000), MOVER_TURNER, Group.ALTRUISTIC),
+        (WindowCounts(10_000, 400, 120, 6_000), MOVER_TURNER, Group.EGOISTIC),
+        (WindowCounts(10_000, 400, 3, 6_000), MOVER_TURNER, Group.TRIVIAL),  # moves into walls
+        (WindowCounts(10_000, 0, 0, 500), MOVER_TURNER, Group.TRIVIAL),  # turns in place
+        (WindowCounts(10_000, 0, 0, 9_000), MOVER_ONLY, Group.TRIVIAL),
+        (WindowCounts(10_000, 0, 0, 0), EMPTY, Group.TRIVIAL),
+    ],
+)
 def test_the_rule_in_order(counts: WindowCounts, automaton: Automaton, group: Group) -> None:
     assert classify(counts, automaton) is group
 
@@ -54,15 +67,29 @@ def test_thresholds_are_settings() -> None:
     assert classify(counts, MOVER_TURNER, GroupRule(egoistic_passes=2.5)) is Group.EGOISTIC
 
 
-def _snapshots(cycles: list[int], robots: int, rates: list[tuple[float, float, float]]
-               ) -> np.ndarray:
+def _snapshots(
+    cycles: list[int], robots: int, rates: list[tuple[float, float, float]]
+) -> np.ndarray:
     rows = np.zeros(len(cycles) * robots, dtype=SNAPSHOT_DTYPE)
     k = 0
     for c in cycles:
         for r in range(robots):
             collisions, passes, moving = rates[r]
-            rows[k] = (c, r, 1.0, np.nan, 2, 2, 2, 100.0, 100.0, 0.0,
-                       int(collisions * c), int(passes * c), int(moving * c))
+            rows[k] = (
+                c,
+                r,
+                1.0,
+                np.nan,
+                2,
+                2,
+                2,
+                100.0,
+                100.0,
+                0.0,
+                int(collisions * c),
+                int(passes * c),
+                int(moving * c),
+            )
             k += 1
     return rows
 
@@ -74,8 +101,12 @@ def test_window_counts_take_the_difference_of_cumulative_records() -> None:
     assert counts[1] == WindowCounts(10_000, 0, 100, 5_000)
     groups = classify_run(snaps, [MOVER_TURNER, MOVER_TURNER])
     assert groups == [Group.COLLISION_AVOIDANCE, Group.EGOISTIC]
-    assert count_groups(groups + [None]) == {Group.TRIVIAL: 0, Group.COLLISION_AVOIDANCE: 1,
-                                             Group.ALTRUISTIC: 0, Group.EGOISTIC: 1}
+    assert count_groups(groups + [None]) == {
+        Group.TRIVIAL: 0,
+        Group.COLLISION_AVOIDANCE: 1,
+        Group.ALTRUISTIC: 0,
+        Group.EGOISTIC: 1,
+    }
 
 
 def test_a_run_shorter_than_the_window_counts_from_its_start() -> None:

@@ -66,10 +66,26 @@ def test_cluster_bootstrap_is_reproducible_and_falls_back_for_one_run() -> None:
 
 def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
     runs = [
-        RunRecord(True, "collision_avoidance", "trivial", 5, 0, robots=26, successful_robots=20,
-                  mean_fitness=4.0),
-        RunRecord(True, "collision_avoidance", "trivial", 5, 1, robots=26, successful_robots=0,
-                  mean_fitness=0.0),
+        RunRecord(
+            True,
+            "collision_avoidance",
+            "trivial",
+            5,
+            0,
+            robots=26,
+            successful_robots=20,
+            mean_fitness=4.0,
+        ),
+        RunRecord(
+            True,
+            "collision_avoidance",
+            "trivial",
+            5,
+            1,
+            robots=26,
+            successful_robots=0,
+            mean_fitness=0.0,
+        ),
         RunRecord(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
     ]
     s = summarize(runs)
@@ -106,9 +122,18 @@ def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None
 
 def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() -> None:
     runs = [
-        RunRecord(False, "gate_passing", "cross", p, s, status="finished" if s < 2 else "pending",
-                  robots=26 if s < 2 else 0, successful_robots=5 if s == 0 else 0)
-        for p in (1, 5) for s in range(4)
+        RunRecord(
+            False,
+            "gate_passing",
+            "cross",
+            p,
+            s,
+            status="finished" if s < 2 else "pending",
+            robots=26 if s < 2 else 0,
+            successful_robots=5 if s == 0 else 0,
+        )
+        for p in (1, 5)
+        for s in range(4)
     ]
     tables = success_tables(runs)
     assert tables.progress == (4, 8)
@@ -118,9 +143,20 @@ def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() ->
 
 
 def test_variants_are_separate_sets() -> None:
-    runs = [RunRecord(True, "collision_avoidance", "trivial", 5, s, robots=4,
-                      successful_robots=s % 2, variant=v)
-            for v in ("", "contact=slide") for s in range(3)]
+    runs = [
+        RunRecord(
+            True,
+            "collision_avoidance",
+            "trivial",
+            5,
+            s,
+            robots=4,
+            successful_robots=s % 2,
+            variant=v,
+        )
+        for v in ("", "contact=slide")
+        for s in range(3)
+    ]
     tables = success_tables(runs)
     assert [row.key.variant for row in tables.sets] == ["", "contact=slide"]
     assert np.isclose(tables.sets[1].summary.run_rate.estimate, 1 / 3)

@@ -20,8 +20,10 @@ def _circle(cycles: int, robots: int) -> np.ndarray:
     t = np.arange(cycles + 1)[:, None]
     r = np.arange(robots)[None, :]
     angle = np.radians(5.0 * t + 40 * r)
-    return np.stack([720 + 200 * np.cos(angle) - 60 * r, 490 + 200 * np.sin(angle),
-                     np.degrees(angle) + 90], axis=-1)
+    return np.stack(
+        [720 + 200 * np.cos(angle) - 60 * r, 490 + 200 * np.sin(angle), np.degrees(angle) + 90],
+        axis=-1,
+    )
 
 
 def test_still_picture_draws_walls_gate_start_and_path(tmp_path: Path) -> None:
