@@ -154,16 +154,20 @@ def test_the_topology_is_chosen_fitness_proportionally(
 
 def test_operations_of_shared_states_are_chosen_fitness_proportionally() -> None:
     a = Automaton([State(1, "Move", 10), State(2, "Stop", 1)], 1)
-    b = Automaton([State(1, "TurnLeft", 20)], 1)
+    b = Automaton([State(1, "TurnLeft", 10)], 1)  # same par: the command alone differs
     rng = np.random.default_rng(4)
-    labels = Counter()
+    cells = Counter()
     for _ in range(4000):
         child = cross([a, b], [3, 1], rng)
-        labels[child.state(1).op, child.state(1).par] += 1
+        cells[len(child.states), child.state(1).op.value, child.state(1).par] += 1
         # state 2 exists only in a: its operation is never exchanged
         if 2 in child:
             assert (child.state(2).op, child.state(2).par) == ("Stop", 1)
-    assert chisquare([labels["Move", 10], labels["TurnLeft", 20]], [3000, 1000]).pvalue > 0.01
+    # topology and operation are chosen independently, each 3 : 1 for a
+    observed = [cells[n, op, 10] for n in (2, 1) for op in ("Move", "TurnLeft")]
+    expected = [4000 * p * q for p in (0.75, 0.25) for q in (0.75, 0.25)]
+    assert sum(observed) == 4000
+    assert chisquare(observed, expected).pvalue > 0.01
 
 
 def test_parallel_transitions_are_matched_k_th_to_k_th() -> None:
