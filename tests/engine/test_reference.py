@@ -164,6 +164,20 @@ def test_driving_into_a_wall_is_blocked_and_every_blocked_cycle_counts(engine: s
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+def test_touching_is_not_overlapping(engine: str) -> None:
+    # From x = 29 the fourth step ends exactly at contact with the left wall (centre 13 mm from
+    # it), which is allowed; the next steps would overlap. Likewise a robot may stop exactly
+    # 26 mm from another's centre.
+    wall = run("empty", [(29.0, 490.0, 180.0)], [one_state("Move", 40)], 12, engine)
+    assert wall.poses[-1, 0, 0] == 13.0
+    assert wall.collisions.tolist() == [6]
+    robot = run("empty", [(500.0, 490.0, 0.0), (530.0, 490.0, 0.0)],
+                [one_state("Move", 8), EMPTY], 3, engine)
+    assert robot.poses[-1, 0, 0] == 504.0
+    assert robot.collisions.tolist() == [1, 0]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize(
     ("counting", "restart", "expected"),
     [
