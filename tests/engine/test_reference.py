@@ -82,8 +82,11 @@ def d(x: float, a: float, b: float = 1.0) -> int:
 
 @pytest.mark.parametrize("rays", [9, 64])
 def test_a_single_robot_reads_the_documented_example(rays: int) -> None:
-    world = ReferenceWorld(load_field("empty"), np.array([[100.0, 490.0, 0.0]]),
-                           Settings(sensor_mode="rays", sensor_rays=rays))
+    world = ReferenceWorld(
+        load_field("empty"),
+        np.array([[100.0, 490.0, 0.0]]),
+        Settings(sensor_mode="rays", sensor_rays=rays),
+    )
     assert world.sense(0) == (0, 0, 0, 17, 26, 17, 0)
 
 
@@ -98,16 +101,20 @@ def test_a_robot_ahead_is_seen_with_the_robot_reflectivity() -> None:
 
 
 def test_the_printed_formula_is_selectable() -> None:
-    world = ReferenceWorld(load_field("empty"), np.array([[100.0, 490.0, 0.0]]),
-                           Settings(sensor_mode="rays", sensor_formula="printed"))
+    world = ReferenceWorld(
+        load_field("empty"),
+        np.array([[100.0, 490.0, 0.0]]),
+        Settings(sensor_mode="rays", sensor_formula="printed"),
+    )
     behind = math.floor(255 * 51 ** ((13 - (100 - 1)) / 150))
     assert world.sense(0)[4] == behind
 
 
 def test_the_exact_cones_are_refused() -> None:
     with pytest.raises(ReferenceSettingError, match="sensor_mode"):
-        simulate_reference(load_field("empty"), np.array([[100.0, 490.0, 0.0]]), [EMPTY],
-                           Settings(), 1)
+        simulate_reference(
+            load_field("empty"), np.array([[100.0, 490.0, 0.0]]), [EMPTY], Settings(), 1
+        )
 
 
 @pytest.mark.parametrize(
@@ -118,17 +125,20 @@ def test_the_exact_cones_are_refused() -> None:
         (np.array([[100.0, 490.0, 0.0]]), [EMPTY], -1, "cycles"),
     ],
 )
-def test_bad_arguments_are_refused(poses: np.ndarray, automata: list[Automaton], cycles: int,
-                                   message: str) -> None:
+def test_bad_arguments_are_refused(
+    poses: np.ndarray, automata: list[Automaton], cycles: int, message: str
+) -> None:
     with pytest.raises(ValueError, match=message):
         simulate_reference(load_field("empty"), poses, automata, RAYS, cycles)
 
 
 def test_dense_rays_approach_the_exact_cones_from_below() -> None:
-    # A fan of rays sees a subset of each cone, so its nearest hit is never nearer than the
-    # cone's closest point; with 64 rays and no exposed wall ends (the empty field) the readings
-    # meet the exact ones within the rounding of d(x). Exposed ends (gate, boxes) can slip
-    # between rays, so there only the mean gap must shrink as rays are added.
+    # A fan of rays sees part of each cone, so its nearest hit is never nearer than the cone's
+    # closest point and its reading is at most the exact one (unless a wall lies just behind the
+    # rim of the robot the cone sees: sparse fans show that, 64 rays on these layouts do not).
+    # Without exposed wall ends (the empty field) 64 rays meet the exact readings within the
+    # rounding of d(x); the ends of the gate and boxes can slip between rays, so there only the
+    # mean gap must shrink as rays are added.
     rng = np.random.default_rng(11)
     for name in ["empty", "gate", "complex"]:
         field = load_field(name)
@@ -164,6 +174,16 @@ def test_driving_into_a_wall_is_blocked_and_every_blocked_cycle_counts(engine: s
 
 
 @pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize(("arithmetic", "expected"), [("int", -68 - 42), ("float", -68.5 - 42)])
+def test_evaporation_truncates_toward_zero(engine: str, arithmetic: str,
+                                           expected: float) -> None:
+    # As above, with evaporation at cycle 60: -137 / 2 is -68 in integers, -68.5 in reals.
+    out = run("empty", [(30.0, 490.0, 180.0)], [one_state("Move", 255)], 100, engine,
+              t_evap=60, fitness_arithmetic=arithmetic)
+    assert out.fitness.tolist() == [expected]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 def test_touching_is_not_overlapping(engine: str) -> None:
     # From x = 29 the fourth step ends exactly at contact with the left wall (centre 13 mm from
     # it), which is allowed; the next steps would overlap. Likewise a robot may stop exactly
@@ -171,8 +191,13 @@ def test_touching_is_not_overlapping(engine: str) -> None:
     wall = run("empty", [(29.0, 490.0, 180.0)], [one_state("Move", 40)], 12, engine)
     assert wall.poses[-1, 0, 0] == 13.0
     assert wall.collisions.tolist() == [6]
-    robot = run("empty", [(500.0, 490.0, 0.0), (530.0, 490.0, 0.0)],
-                [one_state("Move", 8), EMPTY], 3, engine)
+    robot = run(
+        "empty",
+        [(500.0, 490.0, 0.0), (530.0, 490.0, 0.0)],
+        [one_state("Move", 8), EMPTY],
+        3,
+        engine,
+    )
     assert robot.poses[-1, 0, 0] == 504.0
     assert robot.collisions.tolist() == [1, 0]
 
@@ -187,10 +212,18 @@ def test_touching_is_not_overlapping(engine: str) -> None:
         ("snapshot", "every_step", 2),
     ],
 )
-def test_collision_counting_variants(engine: str, counting: str, restart: str,
-                                     expected: int) -> None:
-    out = run("empty", [(30.0, 490.0, 180.0)], [one_state("Move", 255)], 100, engine,
-              collision_count=counting, action_restart=restart)
+def test_collision_counting_variants(
+    engine: str, counting: str, restart: str, expected: int
+) -> None:
+    out = run(
+        "empty",
+        [(30.0, 490.0, 180.0)],
+        [one_state("Move", 255)],
+        100,
+        engine,
+        collision_count=counting,
+        action_restart=restart,
+    )
     assert out.collisions.tolist() == [expected]
 
 
@@ -212,8 +245,9 @@ def test_sliding_along_a_wall(engine: str) -> None:
     # Heading 150 degrees into the left wall: blocked steps slide up along it by the step's
     # y component (4 sin 150° = 2 mm), and each of them is still a collision.
     block = run("empty", [(30.0, 490.0, 150.0)], [one_state("Move", 200)], 30, engine)
-    slide = run("empty", [(30.0, 490.0, 150.0)], [one_state("Move", 200)], 30, engine,
-                contact="slide")
+    slide = run(
+        "empty", [(30.0, 490.0, 150.0)], [one_state("Move", 200)], 30, engine, contact="slide"
+    )
     assert block.poses[-1, 0, 1] == pytest.approx(block.poses[5, 0, 1], abs=1e-9)
     x = slide.poses[:, 0, 0]
     assert x.min() >= 13.0
@@ -260,15 +294,17 @@ def test_turning_wraps_the_heading_and_never_collides(engine: str) -> None:
 @pytest.mark.parametrize("engine", ENGINES)
 def test_the_fig2_avoider_records_states_and_stop_ends_an_action(engine: str) -> None:
     poses = [(200.0, 490.0, 0.0), (600.0, 300.0, 90.0), (700.0, 700.0, 0.0)]
-    stopper = Automaton.from_json({
-        "initial": 10,
-        "states": [
-            {"id": 10, "op": "Idle", "par": 1, "transitions": [{"to": 1, "cond": "true"}]},
-            {"id": 1, "op": "Move", "par": 100, "transitions": [{"to": 2, "cond": "true"}]},
-            {"id": 2, "op": "Idle", "par": 1, "transitions": [{"to": 3, "cond": "true"}]},
-            {"id": 3, "op": "Stop", "par": 1, "transitions": [{"to": 3, "cond": "true"}]},
-        ],
-    })
+    stopper = Automaton.from_json(
+        {
+            "initial": 10,
+            "states": [
+                {"id": 10, "op": "Idle", "par": 1, "transitions": [{"to": 1, "cond": "true"}]},
+                {"id": 1, "op": "Move", "par": 100, "transitions": [{"to": 2, "cond": "true"}]},
+                {"id": 2, "op": "Idle", "par": 1, "transitions": [{"to": 3, "cond": "true"}]},
+                {"id": 3, "op": "Stop", "par": 1, "transitions": [{"to": 3, "cond": "true"}]},
+            ],
+        }
+    )
     out = run("empty", poses, [Automaton.from_json(FIG2), stopper, EMPTY], 20, engine)
     # Nothing ahead: the avoider stays in state 1, so (Move, 1) starts once: 1 mm in all.
     assert out.states[:, 0].tolist() == [1] * 20
@@ -332,20 +368,30 @@ def mutated_automaton(rng: np.random.Generator, steps: int) -> Automaton:
 def assert_same(kernel: Trajectory, reference: Trajectory) -> None:
     for cycle in range(kernel.sensors.shape[0]):
         # The first diverging cycle says more than a whole-array diff.
-        np.testing.assert_array_equal(kernel.sensors[cycle], reference.sensors[cycle],
-                                      err_msg=f"readings of cycle {cycle + 1}")
-        np.testing.assert_array_equal(kernel.states[cycle], reference.states[cycle],
-                                      err_msg=f"states of cycle {cycle + 1}")
-        np.testing.assert_allclose(kernel.poses[cycle + 1], reference.poses[cycle + 1],
-                                   rtol=0, atol=1e-9, err_msg=f"poses after cycle {cycle + 1}")
+        np.testing.assert_array_equal(
+            kernel.sensors[cycle],
+            reference.sensors[cycle],
+            err_msg=f"readings of cycle {cycle + 1}",
+        )
+        np.testing.assert_array_equal(
+            kernel.states[cycle], reference.states[cycle], err_msg=f"states of cycle {cycle + 1}"
+        )
+        np.testing.assert_allclose(
+            kernel.poses[cycle + 1],
+            reference.poses[cycle + 1],
+            rtol=0,
+            atol=1e-9,
+            err_msg=f"poses after cycle {cycle + 1}",
+        )
     np.testing.assert_array_equal(kernel.collisions, reference.collisions)
     np.testing.assert_array_equal(kernel.gate_passes, reference.gate_passes)
     np.testing.assert_array_equal(kernel.moving_cycles, reference.moving_cycles)
     np.testing.assert_array_equal(kernel.fitness, reference.fitness)
 
 
-def both(field: Field, poses: np.ndarray, automata: list[Automaton], settings: Settings,
-         cycles: int) -> Trajectory:
+def both(
+    field: Field, poses: np.ndarray, automata: list[Automaton], settings: Settings, cycles: int
+) -> Trajectory:
     kernel = simulate(field, poses, automata, settings, cycles, engine="kernel")
     reference = simulate(field, poses, automata, settings, cycles, engine="pymunk")
     assert_same(kernel, reference)
@@ -354,11 +400,19 @@ def both(field: Field, poses: np.ndarray, automata: list[Automaton], settings: S
 
 VARIANTS = {
     "defaults": {},
-    "every_step_contact_slide": {"action_restart": "every_step", "collision_count": "contact",
-                                 "contact": "slide"},
-    "state_moved_float_printed": {"move_op": "state", "move_credit": "moved",
-                                  "fitness_arithmetic": "float", "sensor_formula": "printed",
-                                  "collision_count": "snapshot", "task": "gate_passing"},
+    "every_step_contact_slide": {
+        "action_restart": "every_step",
+        "collision_count": "contact",
+        "contact": "slide",
+    },
+    "state_moved_float_printed": {
+        "move_op": "state",
+        "move_credit": "moved",
+        "fitness_arithmetic": "float",
+        "sensor_formula": "printed",
+        "collision_count": "snapshot",
+        "task": "gate_passing",
+    },
 }
 
 
@@ -390,13 +444,25 @@ def test_the_engines_agree_at_the_gate() -> None:
     # A crowd around the opening, driving mostly along x: crossings, jams at the gate's ends.
     rng = np.random.default_rng(3)
     field = load_field("gate")
-    poses = np.array([(x, y, h) for x, y, h in zip(
-        np.repeat([640.0, 680.0, 760.0, 800.0], 5),
-        np.tile([420.0, 450.0, 490.0, 530.0, 560.0], 4),
-        rng.choice([0.0, 180.0, 10.0, 170.0, 350.0], 20), strict=True)])
+    poses = np.array(
+        [
+            (x, y, h)
+            for x, y, h in zip(
+                np.repeat([640.0, 680.0, 760.0, 800.0], 5),
+                np.tile([420.0, 450.0, 490.0, 530.0, 560.0], 4),
+                rng.choice([0.0, 180.0, 10.0, 170.0, 350.0], 20),
+                strict=True,
+            )
+        ]
+    )
     automata = [random_automaton(rng) for _ in range(20)]
-    out = both(field, poses, automata,
-               Settings(sensor_mode="rays", task="gate_passing", t_snap=10, t_evap=60), 300)
+    out = both(
+        field,
+        poses,
+        automata,
+        Settings(sensor_mode="rays", task="gate_passing", t_snap=10, t_evap=60),
+        300,
+    )
     assert out.gate_passes.sum() >= 3
     assert out.collisions.sum() > 0
 
@@ -417,16 +483,35 @@ def test_the_engines_agree_at_the_gate() -> None:
     task=st.sampled_from(["collision_avoidance", "gate_passing"]),
 )
 def test_the_engines_agree_under_any_settings(
-    seed: int, name: str, robots: int, rays: int, restart: str, counting: str, credit: str,
-    contact: str, arithmetic: str, move_op: str, formula: str, task: str,
+    seed: int,
+    name: str,
+    robots: int,
+    rays: int,
+    restart: str,
+    counting: str,
+    credit: str,
+    contact: str,
+    arithmetic: str,
+    move_op: str,
+    formula: str,
+    task: str,
 ) -> None:
     rng = np.random.default_rng(seed)
     field = load_field(name)
     settings = Settings(
-        sensor_mode="rays", sensor_rays=rays, action_restart=restart, collision_count=counting,
-        move_credit=credit, contact=contact, fitness_arithmetic=arithmetic, move_op=move_op,
-        sensor_formula=formula, task=task, t_snap=int(rng.integers(1, 40)),
-        t_evap=int(rng.integers(1, 120)), evaporation=float(rng.choice([1.5, 2.0, 3.0])),
+        sensor_mode="rays",
+        sensor_rays=rays,
+        action_restart=restart,
+        collision_count=counting,
+        move_credit=credit,
+        contact=contact,
+        fitness_arithmetic=arithmetic,
+        move_op=move_op,
+        sensor_formula=formula,
+        task=task,
+        t_snap=int(rng.integers(1, 40)),
+        t_evap=int(rng.integers(1, 120)),
+        evaporation=float(rng.choice([1.5, 2.0, 3.0])),
     )
     poses = initial_poses(field, robots, rng)
     automata = [random_automaton(rng) for _ in range(robots)]
