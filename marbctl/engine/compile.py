@@ -12,15 +12,20 @@ Layout (opcodes and commands are those of :mod:`marbctl.engine.kernel`):
 - ``transitions`` (capacity, 3) int32: target state *id*, first code word, code length.
 - ``code`` (capacity, 3) int32: conditions in postfix (children before their AND/OR), one word
   (opcode, x, y) per node; a comparison's operands are a number 1..255 or -k for sensor h_k.
+  Constant operands of AND/OR are folded away (the result is the same for every reading).
 """
 
 from __future__ import annotations
+
+from array import array
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from marbctl.engine import kernel as k
 from marbctl.model.automaton import Automaton, Command, State
-from marbctl.model.condition import And, Compare, Condition, Const, Or, Sensor
+from marbctl.model.condition import And, Compare, Condition, Const, Sensor
 
 _COMMANDS = {
     Command.Move: k.MOVE,
@@ -39,102 +44,173 @@ _OPCODES = {
     "~": k.OP_SIM,
     "!~": k.OP_DISSIM,
 }
-_BINARY: dict[type[Condition], int] = {And: k.OP_AND, Or: k.OP_OR}
+
+
+class Entry(NamedTuple):
+    """An automaton in the pool: its state ids and the pool index of each state."""
+
+    automaton: Automaton
+    ids: list[int]
+    indices: list[int]
+    id_set: frozenset[int]
 
 
 def _operand(z: int | Sensor) -> int:
     return -z.index if type(z) is Sensor else z  # type: ignore[return-value]
 
 
-def emit(cond: Condition, out: list[tuple[int, int, int]]) -> None:
-    """Append the postfix code words of a condition to ``out`` (iteratively: trees may be deep)."""
-    todo: list[tuple[Condition, bool]] = [(cond, False)]
-    while todo:
-        c, expanded = todo.pop()
-        tp = type(c)
-        if tp is Compare:
-            out.append((_OPCODES[c.op], _operand(c.left), _operand(c.right)))  # type: ignore[attr-defined]
-        elif tp is Const:
-            out.append((k.OP_TRUE if c.value else k.OP_FALSE, 0, 0))  # type: ignore[attr-defined]
-        elif expanded:
-            out.append((_BINARY[tp], 0, 0))
-        else:
-            todo.append((c, True))
-            todo.append((c.right, False))  # type: ignore[attr-defined]
-            todo.append((c.left, False))  # type: ignore[attr-defined]
-
-
-def _grow(array: np.ndarray, size: int) -> np.ndarray:
-    if size <= array.shape[0]:
-        return array
-    capacity = array.shape[0]
-    while capacity < size:
-        capacity *= 2
-    grown = np.zeros((capacity, array.shape[1]), dtype=array.dtype)
-    grown[: array.shape[0]] = array
-    return grown
-
-
 class Pool:
     """The compiled states of one swarm, shared by all its robots' automata.
 
     Entries are never removed while the swarm lives (a run creates some ten thousand states);
-    the pool keeps the compiled objects alive, so their ``id`` stays theirs.
+    the pool keeps the compiled objects alive, so their ``id`` stays theirs. Conditions are
+    compiled once too: transitions that share a condition object (Cross and mutation share all
+    they do not change) point at the same code words. New rows collect in lists and reach the
+    arrays in :meth:`flush`, once before each kernel call.
 
     Attributes:
-        states, transitions, code: the arrays (module docstring); only the first
-            ``n_states``, ``n_transitions``, ``n_words`` rows are used.
+        states, transitions, code: the arrays (module docstring), valid after :meth:`flush`.
     """
 
-    def __init__(self, states: int = 256, transitions: int = 512, words: int = 2048) -> None:
-        self.states = np.zeros((states, 4), dtype=np.int32)
-        self.transitions = np.zeros((transitions, 3), dtype=np.int32)
-        self.code = np.zeros((words, 3), dtype=np.int32)
-        self.n_states = 0
-        self.n_transitions = 0
-        self.n_words = 0
+    def __init__(self) -> None:
+        self.states = np.zeros((0, 4), dtype=np.int32)
+        self.transitions = np.zeros((0, 3), dtype=np.int32)
+        self.code = np.zeros((0, 3), dtype=np.int32)
+        self._states: list[tuple[int, int, int, int]] = []
+        self._transitions: list[tuple[int, int, int]] = []
+        self._words = array("i")  # the code words, flat: opcode, x, y, opcode, ...
+        self._flushed = (0, 0, 0)
         self._by_state: dict[int, tuple[State, int]] = {}
-        self._by_automaton: dict[int, tuple[Automaton, np.ndarray, np.ndarray]] = {}
+        # Every condition node seen: (node, first word, words, constant value or -1).
+        self._by_condition: dict[int, tuple[Condition, int, int, int]] = {}
+        self._by_automaton: dict[int, Entry] = {}
+
+    def condition(self, c: Condition) -> tuple[int, int]:
+        """(first code word, number of words) of a condition, compiling it on first sight.
+
+        Every node is compiled once: a new tree copies the words of its known subtrees. The
+        constant operands that M8 wraps around a condition fold away exactly
+        ((c AND true) = c, (c AND false) = false, (c OR false) = c, (c OR true) = true), so such a
+        node costs neither words nor evaluation time; and it shares the words of what it folds to.
+        """
+        cache = self._by_condition
+        entry = cache.get(id(c))
+        if entry is None:
+            todo = [c]
+            while todo:
+                node = todo[-1]
+                if id(node) in cache:
+                    todo.pop()
+                    continue
+                tp = type(node)
+                if tp is Compare or tp is Const:
+                    todo.pop()
+                    cache[id(node)] = self._leaf(node)
+                    continue
+                left = cache.get(id(node.left))  # type: ignore[attr-defined]
+                right = cache.get(id(node.right))  # type: ignore[attr-defined]
+                if left is None:
+                    todo.append(node.left)  # type: ignore[attr-defined]
+                if right is None:
+                    todo.append(node.right)  # type: ignore[attr-defined]
+                if left is None or right is None:
+                    continue
+                todo.pop()
+                cache[id(node)] = self._binary(node, tp is And, left, right)
+            entry = cache[id(c)]
+        return entry[1], entry[2]
+
+    def _leaf(self, node: Condition) -> tuple[Condition, int, int, int]:
+        words = self._words
+        start = len(words) // 3
+        if type(node) is Const:
+            value = 1 if node.value else 0
+            words.extend((k.OP_TRUE if value else k.OP_FALSE, 0, 0))
+            return (node, start, 1, value)
+        words.extend(
+            (_OPCODES[node.op], _operand(node.left), _operand(node.right))  # type: ignore[attr-defined]
+        )
+        return (node, start, 1, -1)
+
+    def _binary(
+        self,
+        node: Condition,
+        conjunction: bool,
+        left: tuple[Condition, int, int, int],
+        right: tuple[Condition, int, int, int],
+    ) -> tuple[Condition, int, int, int]:
+        # The absorbing constant (false for AND, true for OR) wins; the neutral one vanishes.
+        absorbing = 0 if conjunction else 1
+        for side, other in ((left, right), (right, left)):
+            if side[3] == absorbing:
+                return (node, side[1], side[2], absorbing)
+            if side[3] == 1 - absorbing:
+                return (node, other[1], other[2], other[3])
+        words = self._words
+        start = len(words) // 3
+        words.extend(words[3 * left[1] : 3 * (left[1] + left[2])])
+        words.extend(words[3 * right[1] : 3 * (right[1] + right[2])])
+        words.extend((k.OP_AND if conjunction else k.OP_OR, 0, 0))
+        return (node, start, left[2] + right[2] + 1, -1)
 
     def state(self, s: State) -> int:
         """The pool index of a state, compiling it on first sight."""
         entry = self._by_state.get(id(s))
         if entry is not None:
             return entry[1]
-        code: list[tuple[int, int, int]] = []
-        rows = []
+        rows = self._transitions
+        first = len(rows)
         for t in s.transitions:
-            start = len(code)
-            emit(t.cond, code)
-            rows.append((t.to, self.n_words + start, len(code) - start))
-        index = self.n_states
-        self.states = _grow(self.states, index + 1)
-        self.states[index] = (_COMMANDS[s.op], s.par, self.n_transitions, len(rows))
-        if rows:
-            m = self.n_transitions
-            self.transitions = _grow(self.transitions, m + len(rows))
-            self.transitions[m : m + len(rows)] = rows
-            self.n_transitions = m + len(rows)
-            w = self.n_words
-            self.code = _grow(self.code, w + len(code))
-            self.code[w : w + len(code)] = code
-            self.n_words = w + len(code)
-        self.n_states = index + 1
+            start, length = self.condition(t.cond)
+            rows.append((t.to, start, length))
+        index = len(self._states)
+        self._states.append((_COMMANDS[s.op], s.par, first, len(s.transitions)))
         self._by_state[id(s)] = (s, index)
         return index
 
-    def automaton(self, a: Automaton) -> tuple[np.ndarray, np.ndarray]:
-        """An automaton as (state ids, their pool indices), both (n_states,) int64."""
+    def automaton(self, a: Automaton) -> Entry:
+        """An automaton's state ids and their pool indices, compiling new states."""
         entry = self._by_automaton.get(id(a))
         if entry is None:
-            states = a.states
-            entry = (
-                a,
-                np.array([s.id for s in states], dtype=np.int64),
-                np.array([self.state(s) for s in states], dtype=np.int64),
-            )
+            by_state = self._by_state
+            indices = []
+            for s in a.states:
+                known = by_state.get(id(s))
+                indices.append(known[1] if known is not None else self.state(s))
+            ids = [s.id for s in a.states]
+            entry = Entry(a, ids, indices, frozenset(ids))
             self._by_automaton[id(a)] = entry
-        return entry[1], entry[2]
+        return entry
+
+    def flush(self) -> None:
+        """Bring the arrays up to date with everything compiled so far."""
+        done_states, done_transitions, done_words = self._flushed
+        self.states = _append(self.states, self._states, done_states)
+        self.transitions = _append(self.transitions, self._transitions, done_transitions)
+        n_words = len(self._words) // 3
+        if n_words > done_words:
+            new = np.frombuffer(self._words[3 * done_words :], dtype=np.int32).reshape(-1, 3)
+            self.code = _append(self.code, new, done_words)
+        self._flushed = (len(self._states), len(self._transitions), n_words)
+
+
+def _append(array: np.ndarray, rows: Sequence[Sequence[int]] | np.ndarray, done: int) -> np.ndarray:
+    """Write rows[done:] (all new when ``rows`` is an array) after the first ``done`` rows.
+
+    The capacity doubles when they do not fit, so a run copies each row only a few times; rows
+    beyond the used ones are zeros.
+    """
+    is_new = isinstance(rows, np.ndarray)
+    new = rows if is_new else rows[done:]
+    end = done + len(new)
+    if end == done:
+        return array
+    if end > array.shape[0]:
+        grown = np.zeros((max(2 * array.shape[0], end, 256), array.shape[1]), np.int32)
+        grown[:done] = array[:done]
+        array = grown
+    array[done:end] = new
+    return array
 
 
 def reachable_count(a: Automaton) -> int:

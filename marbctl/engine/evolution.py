@@ -10,6 +10,8 @@ Every random draw comes from one generator seeded with the run's seed, in a fixe
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from marbctl.engine.compile import reachable_count, transition_count
@@ -50,13 +52,15 @@ def _fitness_values(fitness: np.ndarray, integer: bool) -> list[float] | list[in
 class _Run:
     """The state of one run between kernel blocks."""
 
-    def __init__(self, settings: Settings, seed: int) -> None:
+    def __init__(
+        self, settings: Settings, seed: int, genomes: Sequence[Automaton] | None
+    ) -> None:
         self.settings = settings
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         field = load_field(settings.field_name)
         poses = initial_poses(field, settings.robots, self.rng)
-        self.swarm = Swarm(field, poses, settings)
+        self.swarm = Swarm(field, poses, settings, genomes)
         self.memory: list[Automaton | None] = [None] * settings.robots
         self.records: list[np.ndarray] = []
 
@@ -156,14 +160,18 @@ class _Run:
         )
 
 
-def run_simulation(settings: Settings, seed: int) -> RunResult:
+def run_simulation(
+    settings: Settings, seed: int, *, initial_genomes: Sequence[Automaton] | None = None
+) -> RunResult:
     """One whole evolutionary run: empty initial genomes, MODEL.md §8's schedule.
 
     Args:
         settings: every parameter and reading of the run.
         seed: the run's seed; the result is a pure function of (settings, seed), bit for bit.
+        initial_genomes: one automaton per robot to start from instead of the empty ones (for
+            experiments beyond the paper's, e.g. seeding a swarm with an evolved behaviour).
 
     Returns:
         The final population, per-robot counts and the records every ``record_interval`` cycles.
     """
-    return _Run(settings, seed).run()
+    return _Run(settings, seed, initial_genomes).run()

@@ -80,6 +80,7 @@ GATE_REWARD = 10
 
 _R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
 _D2 = (2.0 * ROBOT_RADIUS_MM) ** 2
+_NEAR = ROBOT_RADIUS_MM + 1.0
 
 
 @njit(cache=True)
@@ -170,19 +171,48 @@ def delta(
 
 
 @njit(cache=True)
-def first_overlap(
-    i: int, x: float, y: float, poses: np.ndarray, segments: np.ndarray
-) -> int:
+def load_maps(
+    rmap: np.ndarray, robots: np.ndarray, counts: np.ndarray, ids: np.ndarray, indices: np.ndarray
+) -> None:
+    """Rewrite the id -> pool index rows of some robots.
+
+    Args:
+        rmap: (robots, 256) int32, updated.
+        robots: (m,) the robots to rewrite.
+        counts: (m,) number of states of each one's automaton.
+        ids, indices: (sum(counts),) their state ids and pool indices, robot after robot.
+    """
+    at = 0
+    for r in range(robots.shape[0]):
+        row = robots[r]
+        for q in range(256):
+            rmap[row, q] = -1
+        for s in range(at, at + counts[r]):
+            rmap[row, ids[s]] = indices[s]
+        at += counts[r]
+
+
+@njit(cache=True)
+def first_overlap(i: int, x: float, y: float, poses: np.ndarray, segments: np.ndarray) -> int:
     """The first object robot ``i`` would overlap with its centre at (x, y), or -1.
 
     Returns:
         A segment index k (walls come first), or n_segments + j for robot j, or -1 if free.
     """
     for k in range(segments.shape[0]):
-        d2 = segment_distance2(
-            x, y, segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3]
-        )
-        if d2 < _R2:
+        x1 = segments[k, 0]
+        y1 = segments[k, 1]
+        x2 = segments[k, 2]
+        y2 = segments[k, 3]
+        # A bounding-box test first (a millimetre to spare against rounding): most walls are far.
+        if (
+            x < min(x1, x2) - _NEAR
+            or x > max(x1, x2) + _NEAR
+            or y < min(y1, y2) - _NEAR
+            or y > max(y1, y2) + _NEAR
+        ):
+            continue
+        if segment_distance2(x, y, x1, y1, x2, y2) < _R2:
             return k
     for j in range(poses.shape[0]):
         if j == i:

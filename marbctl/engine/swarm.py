@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from marbctl.engine import kernel as k
-from marbctl.engine.compile import Pool
+from marbctl.engine.compile import Entry, Pool
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.world.field import Field
@@ -76,7 +76,8 @@ class Swarm:
         # Pool index of each robot's state ids (-1: no such state), q0's id (0: empty).
         self.rmap = np.full((n, 256), -1, dtype=np.int32)
         self.initial = np.zeros(n, dtype=np.int32)
-        self._ids: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * n
+        self._entries: list[Entry] = [self.pool.automaton(EMPTY)] * n
+        self._dirty: set[int] = set()
         self.state = np.zeros(n, dtype=np.int32)
         self.fresh = np.ones(n, dtype=np.bool_)
         self.act_kind = np.zeros(n, dtype=np.int64)
@@ -112,23 +113,44 @@ class Swarm:
         if a is self.genomes[robot]:
             return
         self.genomes[robot] = a
-        ids, entries = self.pool.automaton(a)
-        row = self.rmap[robot]
-        row[self._ids[robot]] = -1
-        row[ids] = entries
-        self._ids[robot] = ids
-        if a.initial is None:
+        entry = self.pool.automaton(a)
+        self._entries[robot] = entry
+        self._dirty.add(robot)
+        initial = a.initial
+        if initial is None:
             self.initial[robot] = 0
             self.state[robot] = 0
             self.fresh[robot] = True
             self.act_kind[robot] = k.ACT_NONE
             self.act_left[robot] = 0
             return
-        self.initial[robot] = a.initial
-        q = self.state[robot]
-        if q == 0 or row[q] < 0:
-            self.state[robot] = a.initial
+        self.initial[robot] = initial
+        if int(self.state[robot]) not in entry.id_set:
+            self.state[robot] = initial
             self.fresh[robot] = True
+
+    def _load_maps(self) -> None:
+        # The robots whose genome changed get their id -> pool index rows rewritten, all in one
+        # compiled call rather than a few numpy operations per genome change.
+        if not self._dirty:
+            return
+        robots = sorted(self._dirty)
+        self._dirty.clear()
+        ids: list[int] = []
+        indices: list[int] = []
+        counts = []
+        for r in robots:
+            e = self._entries[r]
+            ids += e.ids
+            indices += e.indices
+            counts.append(len(e.ids))
+        k.load_maps(
+            self.rmap,
+            np.array(robots, dtype=np.int64),
+            np.array(counts, dtype=np.int64),
+            np.array(ids, dtype=np.int64),
+            np.array(indices, dtype=np.int64),
+        )
 
     def run(
         self,
@@ -141,6 +163,8 @@ class Swarm:
         """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles)."""
         record = rec_poses is not None
         pool = self.pool
+        pool.flush()
+        self._load_maps()
         k.run_cycles(
             t_start,
             t_end,

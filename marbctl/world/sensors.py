@@ -46,6 +46,7 @@ _LEFT = np.array([7, 1, 2, 3, 4, 5, 0])
 _R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
 _DEFAULTS = Settings.model_validate({})
 _RANGE2 = MAX_RANGE_MM * MAX_RANGE_MM
+_FAR = MAX_RANGE_MM + 1.0
 
 
 def _reading(x: float, a: float, b: float, printed: bool) -> int:
@@ -186,9 +187,7 @@ def segment_distance2(px: float, py: float, x1: float, y1: float, x2: float, y2:
 
 
 @njit(cache=True)
-def ray_segment_distance(
-    ax: float, ay: float, dx: float, dy: float, ux: float, uy: float
-) -> float:
+def ray_segment_distance(ax: float, ay: float, dx: float, dy: float, ux: float, uy: float) -> float:
     """Hit distance of a ray from the origin along unit (ux, uy), length MAX_RANGE_MM.
 
     Args:
@@ -287,6 +286,15 @@ def sense_robot(
         y1 = segments[k, 1]
         x2 = segments[k, 2]
         y2 = segments[k, 3]
+        # Most walls are far: a bounding-box test (with a millimetre to spare against rounding)
+        # skips them without the division of the exact distance.
+        if (
+            px < min(x1, x2) - _FAR
+            or px > max(x1, x2) + _FAR
+            or py < min(y1, y2) - _FAR
+            or py > max(y1, y2) + _FAR
+        ):
+            continue
         lower2 = segment_distance2(px, py, x1, y1, x2, y2)
         if lower2 >= _RANGE2:
             continue
@@ -383,8 +391,14 @@ def sense_robot(
 
 @njit(cache=True)
 def _clipped_distance(
-    ax: float, ay: float, dx: float, dy: float,
-    fa: float, fb: float, ga: float, gb: float,
+    ax: float,
+    ay: float,
+    dx: float,
+    dy: float,
+    fa: float,
+    fb: float,
+    ga: float,
+    gb: float,
 ) -> float:
     # The segment a + t d, t in [0, 1], against the wedge: f(t) = cross(u1, a + t d) >= 0 and
     # g(t) = cross(u2, a + t d) <= 0 are linear in t with the given end values.
@@ -451,7 +465,8 @@ def sensor_tables(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sense(
-    field: Field, poses: np.ndarray | list[tuple[float, float, float]],
+    field: Field,
+    poses: np.ndarray | list[tuple[float, float, float]],
     settings: Settings | None = None,
 ) -> list[tuple[int, ...]]:
     """The sensor readings h1..h7 of every robot of a swarm.

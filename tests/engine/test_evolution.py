@@ -8,9 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from marbctl.engine.evolution import parent_groups, run_simulation
+from marbctl.engine.evolution import _Run, parent_groups, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
+from marbctl.model.automaton import EMPTY, Automaton
 
 SHORT = Settings(robots=10, cycles=2000, record_interval=500)
 
@@ -69,9 +70,7 @@ def test_result_shapes_and_records() -> None:
 
 
 def test_parent_groups_are_self_then_nearest_ties_by_index() -> None:
-    poses = np.array(
-        [[0.0, 0.0, 0.0], [30.0, 0.0, 0.0], [-30.0, 0.0, 0.0], [0.0, 100.0, 0.0]]
-    )
+    poses = np.array([[0.0, 0.0, 0.0], [30.0, 0.0, 0.0], [-30.0, 0.0, 0.0], [0.0, 100.0, 0.0]])
     groups = parent_groups(poses, 3)
     np.testing.assert_array_equal(groups[0], [0, 1, 2])
     np.testing.assert_array_equal(groups[1], [1, 0, 2])
@@ -106,3 +105,58 @@ def test_every_alternative_runs(change: dict[str, object]) -> None:
     assert r.settings == settings
     assert r.snapshots.shape == (40,)
     assert np.all(np.isfinite(r.fitness))
+
+
+AHEAD = "((h2 > 20 OR h1 > 20) OR (h3 > 60 OR h7 > 60))"
+#: A collision avoider: drive 4 mm per cycle (two Move states alternating, so each step starts a
+#: fresh action) and turn left while something is ahead.
+AVOIDER = Automaton.from_json(
+    {
+        "initial": 1,
+        "states": [
+            {"id": 1, "op": "Move", "par": 4,
+             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 3, "cond": "true"}]},
+            {"id": 3, "op": "Move", "par": 4,
+             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
+            {"id": 2, "op": "TurnLeft", "par": 10,
+             "transitions": [{"to": 4, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
+            {"id": 4, "op": "TurnLeft", "par": 10,
+             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
+        ],
+    }
+)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_selection_spreads_a_good_avoider_with_5_parents_and_not_with_1(seed: int) -> None:
+    start = [AVOIDER] + [EMPTY] * 25
+    spread = run_simulation(Settings(parents=5, cycles=4000), seed, initial_genomes=start)
+    alone = run_simulation(Settings(parents=1, cycles=4000), seed, initial_genomes=start)
+    assert spread.successful_robots >= 20
+    assert alone.successful_robots <= 2
+
+
+def test_memory_genome_stores_the_best_fitness_after_snapshots() -> None:
+    settings = Settings(parents=1, robots=8, cycles=3000, record_interval=50)
+    r = run_simulation(settings, 4, initial_genomes=[AVOIDER] * 8)
+    rows = r.snapshots.reshape(-1, 8)
+    stored = np.nan_to_num(rows["stored_fitness"], nan=-np.inf)
+    # Stored fitness never decreases and never evaporates.
+    assert np.all(np.diff(stored, axis=0) >= 0)
+    # Right after a snapshot (cycles that are not evaporation cycles), a positive fitness is
+    # at most what is stored.
+    after_snapshot = (rows["cycle"] % settings.t_evap != 0) & (rows["fitness"] > 0)
+    assert after_snapshot.any()
+    assert np.all(stored[after_snapshot] >= rows["fitness"][after_snapshot])
+    assert all(g is not None for g in r.memory_genomes)
+
+
+def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
+    run = _Run(Settings(robots=3, cycles=100), 1, [AVOIDER, AVOIDER, EMPTY])
+    other = EMPTY
+    run.memory = [AVOIDER, AVOIDER, None]
+    run.swarm.set_genome(0, other)
+    run.swarm.set_genome(1, other)
+    run.swarm.fitness[:] = [0.0, 2.0, -5.0]
+    run.restore()
+    assert run.swarm.genomes == [AVOIDER, EMPTY, EMPTY]
