@@ -200,6 +200,7 @@ def to_json(report: Report) -> dict[str, Any]:
         "experiment": report.name,
         "description": report.description,
         "progress": {"finished": done, "runs": total},
+        "comparability": comparability_note(report) or None,
         "paper_design": report.tables.paper_design,
         "settings": dict(report.settings),
         "grid": dict(report.grid),
@@ -250,6 +251,26 @@ def _progress_line(report: Report) -> str:
     if done < total:
         line += " The experiment is not finished: every number covers the finished runs only."
     return line
+
+
+#: The paper's swarm size and run length (§4); other values make its figures a loose reference.
+PAPER_SCALE = {"robots": 26, "cycles": 80_000}
+
+
+def comparability_note(report: Report) -> str:
+    """A warning when the runs differ from the paper's in swarm size or run length, else ""."""
+    differing = [
+        f"{report.settings[k]} {k}"
+        for k, v in PAPER_SCALE.items()
+        if k in report.settings and report.settings[k] != v and k not in report.grid
+    ]
+    differing += [f"varied {k}" for k in PAPER_SCALE if k in report.grid]
+    if not differing:
+        return ""
+    return (
+        f"These runs use {' and '.join(differing)} where the paper has 26 robots and 80,000 "
+        "cycles: its published figures are a reference, not a like-for-like comparison."
+    )
 
 
 def _fitness(value: float) -> str:
@@ -365,6 +386,9 @@ def to_markdown(report: Report) -> str:
     lines += ["## Success per set (p >= 2)", ""]
     lines += _markdown_table(SET_HEADER, _set_cells(report))
     lines += ["", INTERVALS_NOTE, ""]
+    note = comparability_note(report)
+    if note:
+        lines += [note, ""]
     if report.tables.paper_design:
         lines += [
             "The paper's figures (§5, §6) are beside ours; Δ is ours minus the paper's, "
@@ -416,6 +440,9 @@ def print_report(report: Report, console: Console) -> None:
         sets.add_row(*row)
     console.print(sets)
     console.print(INTERVALS_NOTE, style="dim")
+    note = comparability_note(report)
+    if note:
+        console.print(note, style="yellow")
     for variant, fs in report.findings.items():
         console.print(f"\n[bold]Findings{f' ({variant})' if variant else ''}[/bold]")
         for f in fs:

@@ -104,10 +104,11 @@ class Comparison:
         """One line with both tests and their effect sizes."""
         if self.runs_a == 0 or self.runs_b == 0:
             return f"{self.label}: no finished runs in one group"
+        holm = "" if math.isnan(self.adjusted_p) else f", Holm p = {_p(self.adjusted_p)}"
         return (
             f"{self.label}: robots {100 * self.robot_share_a:.1f} % vs "
             f"{100 * self.robot_share_b:.1f} % (Mann-Whitney U = {self.u_statistic:g}, "
-            f"p = {_p(self.u_p)}, Holm p = {_p(self.adjusted_p)}, rank-biserial r = "
+            f"p = {_p(self.u_p)}{holm}, rank-biserial r = "
             f"{self.rank_biserial:+.2f}); runs {100 * self.run_rate_a:.1f} % vs "
             f"{100 * self.run_rate_b:.1f} % (Fisher p = {_p(self.fisher_p)}, odds ratio "
             f"{_ratio(self.odds_ratio)}, difference {100 * self.rate_difference:+.1f} points); "
