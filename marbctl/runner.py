@@ -115,14 +115,16 @@ def provenance() -> Provenance:
 
 def execute_run(task: RunTask) -> RunOutcome:
     """Compute one run in a worker; an exception becomes a failed outcome with its traceback."""
-    from marbctl.engine import run_simulation
+    from marbctl.engine.evolution import run_simulation
+    from marbctl.report.groups import classify_run
 
     info = provenance()
     start = time.perf_counter()
     try:
         result = run_simulation(Settings(**task.settings), task.seed)
         duration = time.perf_counter() - start
-        data = run_data_from_result(result, duration, info)
+        groups = classify_run(result.snapshots, result.genomes)
+        data = run_data_from_result(result, duration, info, groups)
     except Exception:
         return RunOutcome(
             task.run_id, None, traceback.format_exc(), time.perf_counter() - start, info
@@ -221,20 +223,20 @@ def _local_pool(workers: int) -> _Pool:
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
     if method == "forkserver":
-        context.set_forkserver_preload(["marbctl.runner", "marbctl.engine"])
+        context.set_forkserver_preload(["marbctl.runner", "marbctl.engine.evolution"])
     executor = ProcessPoolExecutor(
         max_workers=workers, mp_context=context, initializer=_ignore_interrupts
     )
 
     def stop() -> None:
-        executor.shutdown(wait=False, cancel_futures=True)
         # ProcessPoolExecutor has no public way to end running calls before Python 3.14's
-        # terminate_workers(); its process table is the only handle on the workers.
+        # terminate_workers(); its process table (emptied by shutdown) is the only handle.
         terminate = getattr(executor, "terminate_workers", None)
         if terminate is not None:
             terminate()
             return
-        processes = list(getattr(executor, "_processes", {}).values())
+        processes = list((getattr(executor, "_processes", None) or {}).values())
+        executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             process.terminate()
         for process in processes:
@@ -326,7 +328,6 @@ def run_experiment(
     coordinator = storage.add_coordinator(options.executor)
     finished = failed = released = killed = 0
     interrupted = False
-    inflight: dict[Future[RunOutcome], RunRecord] = {}
     try:
         released = storage.release_stale_runs(experiment_id, options.stale_after_s)
         counts = storage.status_counts(experiment_id)
@@ -337,12 +338,12 @@ def run_experiment(
             with _open_pool(options) as pool:
                 try:
                     finished, failed = _drive(
-                        storage, experiment_id, coordinator, pool, options, inflight, listener
+                        storage, experiment_id, coordinator, pool, options, listener
                     )
                 except BaseException:
-                    # Interrupted, or the executor broke: what was in flight runs again later.
-                    in_flight = [run.run_id for run in inflight.values()]
-                    killed = storage.kill_runs(in_flight, coordinator)
+                    # Interrupted, or the executor broke: every run this coordinator holds (in
+                    # flight, or claimed a moment before the interrupt) runs again later.
+                    killed = storage.kill_runs(coordinator)
                     raise
     except KeyboardInterrupt:
         interrupted = True
@@ -367,10 +368,10 @@ def _drive(
     coordinator: str,
     pool: _Pool,
     options: RunnerOptions,
-    inflight: dict[Future[RunOutcome], RunRecord],
     listener: RunListener | None,
 ) -> tuple[int, int]:
     """Keep the pool full from the store until nothing is left to claim; returns (ok, failed)."""
+    inflight: dict[Future[RunOutcome], RunRecord] = {}
     finished = failed = 0
     exhausted = False
     last_beat = time.monotonic()

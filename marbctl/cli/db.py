@@ -62,5 +62,7 @@ def current(db: DbOption = Path("marb.db")) -> None:
     elif revision is None:
         typer.echo(f"{db}: empty, no schema yet (head is {head})")
     else:
-        typer.echo(f"{db}: revision {revision}, head is {head}; upgrade with: {upgrade_command(db)}")
+        typer.echo(
+            f"{db}: revision {revision}, head is {head}; upgrade with: {upgrade_command(db)}"
+        )
         raise typer.Exit(1)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import signal
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -38,7 +38,7 @@ from marbctl.store.storage import RunRecord, Storage
 EXIT_INTERRUPTED = 130
 
 
-class ExecutorChoice(str, Enum):
+class ExecutorChoice(StrEnum):
     """Where the runs are computed."""
 
     local = "local"

@@ -135,6 +135,7 @@ class StoredAutomaton:
     kind: str
     automaton_json: str
     fitness: float
+    behaviour_group: str | None = None
 
     def automaton(self) -> Any:
         """The :class:`marbctl.model.automaton.Automaton` parsed from the JSON."""
@@ -171,7 +172,8 @@ class RunData:
         mean_fitness: mean final fitness, negatives counted as 0.
         successful: at least one successful robot.
         snapshots: structured array of the engine's ``SNAPSHOT_DTYPE``, shape (records,).
-        automata: (robot, kind, automaton JSON text, fitness) per stored automaton.
+        automata: (robot, kind, automaton JSON text, fitness, behaviour group or None) per
+            stored automaton.
         duration_s: compute time of the run in seconds.
         provenance: versions and host of the worker that computed it.
     """
@@ -181,24 +183,37 @@ class RunData:
     mean_fitness: float
     successful: bool
     snapshots: np.ndarray
-    automata: tuple[tuple[int, str, str, float], ...]
+    automata: tuple[tuple[int, str, str, float, str | None], ...]
     duration_s: float
     provenance: Provenance
 
 
-def run_data_from_result(result: RunResult, duration_s: float, provenance: Provenance) -> RunData:
+def run_data_from_result(
+    result: RunResult,
+    duration_s: float,
+    provenance: Provenance,
+    groups: Sequence[str] | None = None,
+) -> RunData:
     """Serialise a :class:`~marbctl.engine.result.RunResult` for the store.
 
     Done in the worker, so the coordinator only inserts rows.
+
+    Args:
+        result: the engine's result.
+        duration_s: its compute time in seconds.
+        provenance: where it was computed.
+        groups: the behaviour group of each robot's final genome (marbctl.report.groups), or
+            None to leave them NULL.
     """
-    automata: list[tuple[int, str, str, float]] = []
+    automata: list[tuple[int, str, str, float, str | None]] = []
     for robot, genome in enumerate(result.genomes):
         text = json.dumps(genome.to_json(), separators=(",", ":"))
-        automata.append((robot, "final", text, float(result.fitness[robot])))
+        group = None if groups is None else str(groups[robot])
+        automata.append((robot, "final", text, float(result.fitness[robot]), group))
     for robot, memory in enumerate(result.memory_genomes):
         if memory is not None:
             text = json.dumps(memory.to_json(), separators=(",", ":"))
-            automata.append((robot, "memory", text, float(result.memory_fitness[robot])))
+            automata.append((robot, "memory", text, float(result.memory_fitness[robot]), None))
     return RunData(
         successful_robots=result.successful_robots,
         robots=len(result.genomes),
@@ -624,8 +639,8 @@ class Storage:
                 [(run_id, *row) for row in data.snapshots.tolist()],
             )
             connection.exec_driver_sql(
-                "INSERT INTO automata (run_id, robot, kind, automaton_json, fitness) "
-                "VALUES (?, ?, ?, ?, ?)",
+                "INSERT INTO automata (run_id, robot, kind, automaton_json, fitness, "
+                "behaviour_group) VALUES (?, ?, ?, ?, ?, ?)",
                 [(run_id, *automaton) for automaton in data.automata],
             )
             return True
@@ -654,19 +669,13 @@ class Storage:
             )
             return held == 1
 
-    def kill_runs(self, run_ids: Sequence[int], coordinator_id: str) -> int:
-        """Mark the coordinator's running runs among ``run_ids`` killed; returns how many."""
-        if not run_ids:
-            return 0
+    def kill_runs(self, coordinator_id: str) -> int:
+        """Mark every run the coordinator is running killed (it was interrupted); how many."""
         with self._write() as session:
             return _update(
                 session,
                 update(RunModel)
-                .where(
-                    RunModel.run_id.in_(list(run_ids)),
-                    RunModel.status == "running",
-                    RunModel.coordinator_id == coordinator_id,
-                )
+                .where(RunModel.status == "running", RunModel.coordinator_id == coordinator_id)
                 .values(status="killed", finished_at=utcnow(), error="interrupted"),
             )
 
@@ -721,7 +730,14 @@ class Storage:
         with self._read() as session:
             rows = session.scalars(query.order_by(AutomatonModel.robot, AutomatonModel.kind))
             return [
-                StoredAutomaton(row.run_id, row.robot, row.kind, row.automaton_json, row.fitness)
+                StoredAutomaton(
+                    row.run_id,
+                    row.robot,
+                    row.kind,
+                    row.automaton_json,
+                    row.fitness,
+                    row.behaviour_group,
+                )
                 for row in rows
             ]
 

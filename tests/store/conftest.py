@@ -56,8 +56,10 @@ def run_data(robots: int = 3, records: int = 2, seed: int = 0) -> RunData:
     snapshots["moving_cycles"] = rng.integers(0, 2000, robots * records)
     final = snapshots[-robots:]["fitness"]
     genome = json.dumps({"initial": None, "states": []})
-    automata = [(robot, "final", genome, float(final[robot])) for robot in range(robots)]
-    automata.append((0, "memory", genome, 12.0))
+    automata: list[tuple[int, str, str, float, str | None]] = [
+        (robot, "final", genome, float(final[robot]), "trivial") for robot in range(robots)
+    ]
+    automata.append((0, "memory", genome, 12.0, None))
     positive = int(np.count_nonzero(final > 0))
     return RunData(
         successful_robots=positive,

@@ -23,7 +23,7 @@ def make(path: Path) -> None:
         storage.finish_run(runs[0].run_id, coordinator, run_data(seed=1))
         storage.finish_run(runs[1].run_id, coordinator, run_data(seed=2))
         storage.fail_run(runs[2].run_id, coordinator, "Traceback: ValueError", 0.1, PROVENANCE)
-        storage.kill_runs([runs[3].run_id], coordinator)
+        storage.kill_runs(coordinator)
         storage.stop_coordinator(coordinator)
 
 

@@ -126,6 +126,7 @@ def test_a_finished_run_round_trips(storage: Storage) -> None:
     assert len(automata) == 4
     assert [(a.robot, a.kind) for a in automata][:2] == [(0, "final"), (0, "memory")]
     assert automata[0].automaton().states == ()
+    assert (automata[0].behaviour_group, automata[1].behaviour_group) == ("trivial", None)
     assert [a.robot for a in storage.automata(run.run_id, "memory")] == [0]
 
 
@@ -148,7 +149,7 @@ def test_failed_killed_and_retried_runs(storage: Storage) -> None:
     assert storage.fail_run(
         runs[0].run_id, me, "Traceback (most recent call last): ...", 1.5, PROVENANCE
     )
-    assert storage.kill_runs([runs[1].run_id, runs[2].run_id], me) == 2
+    assert storage.kill_runs(me) == 2
     failed = storage.get_run(runs[0].run_id)
     assert failed.status == "failed" and failed.error.startswith("Traceback")
     assert storage.status_counts(record.experiment_id) == {
@@ -250,7 +251,7 @@ def test_every_connection_has_wal_foreign_keys_and_a_busy_timeout(storage: Stora
         assert connection.execute(text("PRAGMA foreign_keys")).scalar() == 1
         assert connection.execute(text("PRAGMA busy_timeout")).scalar() == 60_000
     with pytest.raises(IntegrityError), storage._write() as session:
-        session.execute(text("INSERT INTO automata VALUES (999, 0, 'final', '{}', 0.0)"))
+        session.execute(text("INSERT INTO automata VALUES (999, 0, 'final', '{}', 0.0, NULL)"))
 
 
 def test_no_wal_on_a_network_file_system(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
