@@ -4,11 +4,12 @@ Run: ``.venv/bin/python benchmarks/bench_genome.py [--quick]``
 
 Two situations are timed:
 
-- A population as in a run: 26 genomes, starting empty, each mutated every "100 cycles" and
-  reproduced with Cross every "200 cycles" from a group of itself and its 3 ring neighbours, with
-  random fitness. Genomes are kept to 1-10 states (a per-robot limit drawn uniformly), at most
-  2 transitions per state and conditions of at most 15 nodes: a result beyond these bounds is
-  discarded after timing. Relatives share state objects, as they do in a run.
+- A population as in a run: 26 genomes, each mutated every "100 cycles" and reproduced with
+  Cross every "200 cycles" from a group of itself and its 3 ring neighbours, with random
+  fitness. One population per size L = 1..10: genomes are grown from the empty one by mutation
+  to L states, and a later result is kept only if it has L - 1 to L states, at most 2
+  transitions per state and conditions of at most 15 nodes (else discarded after timing).
+  Relatives share state objects, as they do in a run.
 - Fresh genomes: every call gets automata that share nothing with any other (a pickle round
   trip), so nothing cached or shared helps: the worst case.
 """
@@ -33,11 +34,11 @@ MAX_TRANSITIONS_PER_STATE = 2
 MAX_CONDITION_NODES = 15
 
 
-def within_bounds(a: Automaton, max_states: int) -> bool:
-    """Whether an automaton has the sizes the benchmark is about."""
+def within_bounds(a: Automaton, size: int) -> bool:
+    """Whether an automaton has the sizes the benchmark is about (size - 1 to size states)."""
     n = len(a.states)
     return (
-        n <= max_states
+        max(1, size - 1) <= n <= size
         and a.n_transitions <= MAX_TRANSITIONS_PER_STATE * n
         and all(t.cond.size <= MAX_CONDITION_NODES for s in a.states for t in s.transitions)
     )
@@ -58,13 +59,41 @@ def summary(name: str, us: list[float]) -> str:
     )
 
 
+def grown(rng: np.random.Generator, size: int) -> Automaton:
+    """A genome grown by mutation from the empty one to ``size`` states, then mutated on."""
+    a = EMPTY
+    while len(a.states) < size:
+        b, _, _ = mutate(a, rng)
+        if len(a.states) <= len(b.states) <= size:
+            a = b
+    for _ in range(30 * size):
+        b, _, _ = mutate(a, rng)
+        if within_bounds(b, size):
+            a = b
+    return a
+
+
+def calibration() -> float:
+    """Median µs of one ``random_raw()`` call: 0.25 on this machine when it is otherwise idle."""
+    rng = np.random.default_rng(0)
+    raw = rng.bit_generator.random_raw
+    clock = time.perf_counter_ns
+    samples = []
+    for _ in range(2000):
+        t0 = clock()
+        for _ in range(10):
+            raw()
+        samples.append((clock() - t0) / 10_000)
+    return statistics.median(samples)
+
+
 def population(
-    rng: np.random.Generator, rounds: int, warmup: int
+    rng: np.random.Generator, size: int, rounds: int, warmup: int
 ) -> tuple[list[float], list[float], list[Automaton]]:
     """Evolve one population; returns per-call µs of mutate and cross after warm-up, and genomes."""
     clock = time.perf_counter_ns
-    limits = rng.integers(1, MAX_STATES + 1, ROBOTS).tolist()
-    genomes = [EMPTY] * ROBOTS
+    limits = [size] * ROBOTS
+    genomes = [grown(rng, size) for _ in range(ROBOTS)]
     t_mutate: list[float] = []
     t_cross: list[float] = []
     seen: list[Automaton] = []
@@ -76,7 +105,7 @@ def population(
                 t1 = clock()
                 if r >= warmup:
                     t_mutate.append((t1 - t0) / 1000)
-                if (b.states or not a.states) and within_bounds(b, limits[i]):
+                if within_bounds(b, limits[i]):
                     genomes[i] = b
         fitness = rng.integers(-10, 20, ROBOTS).tolist()
         children = []
@@ -90,7 +119,7 @@ def population(
                 t_cross.append((t1 - t0) / 1000)
             children.append(child if within_bounds(child, limits[i]) else genomes[i])
         genomes = children
-        if r >= warmup and r % 10 == 0:
+        if r >= warmup and r % 5 == 0:
             seen.extend(genomes)
     return t_mutate, t_cross, seen
 
@@ -99,14 +128,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a short smoke run")
     args = parser.parse_args()
-    runs, rounds, warmup = (1, 150, 50) if args.quick else (4, 400, 100)
+    rounds, warmup = (12, 4) if args.quick else (60, 20)
 
+    before = calibration()
     rng = np.random.default_rng(2009)
     t_mutate: list[float] = []
     t_cross: list[float] = []
     genomes: list[Automaton] = []
-    for _ in range(runs):
-        m, c, g = population(rng, rounds, warmup)
+    for size in range(1, MAX_STATES + 1):
+        m, c, g = population(rng, size, rounds, warmup)
         t_mutate += m
         t_cross += c
         genomes += g
@@ -137,6 +167,11 @@ def main() -> None:
         cold_cross.append((clock() - t0) / 1000)
     print(summary("mutate (fresh genomes)", cold_mutate))
     print(summary(f"cross, {PARENTS} parents (fresh genomes)", cold_cross))
+    after = calibration()
+    print(
+        f"calibration: one random_raw() call took {before:.3f} µs before and {after:.3f} µs after"
+        " (about 0.25 µs on an idle machine; larger values mean a busy machine)"
+    )
 
 
 if __name__ == "__main__":

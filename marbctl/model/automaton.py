@@ -123,11 +123,12 @@ def new_transition(cond: Condition, to: int) -> Transition:
 class State(_Frozen):
     """A state: its unique id (1..255), its operation (op, par) and its ordered transitions."""
 
-    __slots__ = ("id", "op", "par", "transitions")
+    __slots__ = ("id", "op", "par", "transitions", "_targets")
     id: int
     op: Command
     par: int
     transitions: tuple[Transition, ...]
+    _targets: tuple[int, ...] | None
 
     def __init__(
         self, id: int, op: Command | str, par: int, transitions: Iterable[Transition] = ()
@@ -169,6 +170,7 @@ _set_sid = _setter(State, "id")
 _set_sop = _setter(State, "op")
 _set_spar = _setter(State, "par")
 _set_strans = _setter(State, "transitions")
+_set_targets = _setter(State, "_targets")
 
 
 def _init_state(
@@ -178,6 +180,16 @@ def _init_state(
     _set_sop(s, op)
     _set_spar(s, par)
     _set_strans(s, transitions)
+    _set_targets(s, None)
+
+
+def targets(s: State) -> tuple[int, ...]:
+    """The targets of a state's transitions in order; cached on the state."""
+    t = s._targets
+    if t is None:
+        t = tuple(tr.to for tr in s.transitions)
+        _set_targets(s, t)
+    return t
 
 
 def new_state(id: int, op: Command, par: int, transitions: tuple[Transition, ...]) -> State:

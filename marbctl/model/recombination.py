@@ -7,6 +7,7 @@ itself, so whatever was derived from it (compiled arrays, indexes) stays valid.
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from collections.abc import Sequence, Set
 from itertools import accumulate
@@ -20,10 +21,9 @@ from marbctl.model.automaton import (
     Transition,
     new_automaton,
     new_state,
-    new_transition,
     shape,
+    targets,
 )
-from marbctl.model.condition import Condition
 
 __all__ = ["TieRule", "clone_best", "cross"]
 
@@ -100,12 +100,15 @@ def cross(
     Args:
         parents: the group's genomes (``parents[0]`` is the robot's own).
         fitness: the parents' fitness values, same length.
-        rng: exactly one 64-bit value of its bit stream is consumed. It picks the topology and
-            seeds a counter-based stream of uniforms (:func:`_uniform`): for the topology's
-            state at position i, uniform 1 + i picks the donor of its operation; uniform
-            1 + n_states + (the overall position of the transition) the donor of a condition.
-            Fixed positions keep the child a function of the generator's state and the parents'
-            values alone, while states that cannot change cost nothing.
+        rng: one batch ``u = rng.random(m)`` is drawn, m = 1 + the largest number of states plus
+            transitions of any parent. ``u[0]`` picks the topology; for the topology's state at
+            position i, ``u[1 + i]`` picks the donor of its operation, and for its j-th
+            transition ``u[1 + n_states + starts[i] + j]`` the donor of the condition (starts[i]:
+            the number of transitions of the states before i). A uniform u picks the first
+            parent whose cumulative weight divided by the total exceeds u. Fixed positions keep
+            the child
+            a function of the generator's state and the parents' values alone, while states that
+            cannot change are skipped.
 
     Returns:
         The child; the topology parent object itself when no label changed.
@@ -118,13 +121,18 @@ def cross(
     if p == 1:
         return parents[0]
     weights = [f if f > 0 else 0 for f in fitness]
-    total = sum(weights)
-    if total <= 0:
+    if not any(weights):
         weights = [1] * p
-        total = p
-    pick = _Picker(list(accumulate(weights)), total, rng.bit_generator.random_raw())
+    cum = list(accumulate(weights))
+    total = cum[-1]
+    # Cumulative shares, the last made infinite: bisect_right(shares, u) is the parent whose
+    # share interval holds u (a zero weight has an empty interval), never one past the end.
+    shares = [c / total for c in cum]
+    shares[-1] = math.inf
+    size = 1 + max(len(a.states) + (a._shape or shape(a)).starts[-1] for a in parents)
+    u = rng.random(size).tolist()
 
-    topology = parents[pick(0)]
+    topology = parents[bisect_right(shares, u[0])]
     states = topology.states
     others = [a for a in parents if a is not topology]
     if not states or not others:
@@ -150,99 +158,89 @@ def cross(
         if id(s) in same or sid not in common:
             continue
         versions = [st[m[sid]] for st, m in maps]
-        donor = versions[pick(1 + i)]
-        transitions = _crossed_transitions(s, versions, 1 + n + starts[i], pick)
-        if donor.op is s.op and donor.par == s.par and transitions is s.transitions:
+        donor = versions[bisect_right(shares, u[1 + i])]
+        ts = s.transitions
+        if ts:
+            ts = _crossed_transitions(s, versions, u, 1 + n + starts[i], shares)
+        op = donor.op
+        par = donor.par
+        if op is s.op and par == s.par and ts is s.transitions:
             continue
         if changed is None:
             changed = list(states)
-        changed[i] = new_state(sid, donor.op, donor.par, transitions)
+        for v in versions:  # reuse a parent's state object where the result is one
+            if v.transitions is ts and v.op is op and v.par == par:
+                changed[i] = v
+                break
+        else:
+            changed[i] = new_state(sid, op, par, ts)
     if changed is None:
         return topology
     return new_automaton(tuple(changed), topology.initial, top_shape)
 
 
-_MASK64 = (1 << 64) - 1
-
-
-def _uniform(seed: int, i: int) -> float:
-    """The i-th uniform float in [0, 1) of the stream seeded with a 64-bit ``seed``.
-
-    SplitMix64's output function on ``seed + (i + 1) * golden gamma``: a counter-based generator,
-    so any value of the stream costs the same few integer operations, whichever were used before.
-    """
-    z = (seed + (i + 1) * 0x9E3779B97F4A7C15) & _MASK64
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
-    return ((z ^ (z >> 31)) >> 11) * 2.0**-53
-
-
-class _Picker:
-    """Fitness-proportional choice of a parent index for the i-th decision of one Cross call."""
-
-    __slots__ = ("cum", "total", "last", "seed")
-
-    def __init__(self, cum: list[float], total: float, seed: int) -> None:
-        self.cum = cum
-        self.total = total
-        self.last = len(cum) - 1
-        self.seed = seed
-
-    def __call__(self, i: int) -> int:
-        v = (self.seed >> 11) * 2.0**-53 if i == 0 else _uniform(self.seed, i)
-        # Zero-weight parents add nothing to cum, so bisect_right never lands on them; min()
-        # guards against v * total rounding up to total.
-        return min(bisect_right(self.cum, v * self.total), self.last)
-
-
-def _keyed(transitions: tuple[Transition, ...]) -> dict[int, Condition]:
-    """Conditions keyed by target id + 256 * k for the k-th transition to that target."""
-    keyed: dict[int, Condition] = {}
+def _keyed(transitions: tuple[Transition, ...]) -> dict[int, Transition]:
+    """Transitions keyed by target id + 256 * k for the k-th transition to that target."""
+    keyed: dict[int, Transition] = {}
     for t in transitions:
         key = t.to
         while key in keyed:
             key += 256
-        keyed[key] = t.cond
+        keyed[key] = t
     return keyed
 
 
 def _crossed_transitions(
-    s: State, versions: list[State], base: int, pick: _Picker
+    s: State, versions: list[State], u: list[float], base: int, shares: list[float]
 ) -> tuple[Transition, ...]:
     """State s's transitions with each shared condition taken from a chosen parent's version.
 
-    ``versions[d]`` is parent d's state with s's id; decision ``base + j`` picks the donor of the
-    j-th transition's condition.
+    ``versions[d]`` is parent d's state with s's id; ``u[base + j]`` picks the donor of the
+    j-th transition's condition. A version whose targets are s's, in order, matches position by
+    position (the usual case among relatives); any other is matched k-th parallel transition to
+    k-th through its transitions keyed by (target, k). Donated transitions are the donor's own
+    objects, and a result equal to some version's transitions is that version's tuple, so
+    relatives keep sharing objects.
     """
     ts = s.transitions
-    if not ts:
-        return ts
-    keyed: list[dict[int, Condition] | None] = [
-        None if v.transitions is ts else _keyed(v.transitions) for v in versions
-    ]
-    present = [m.keys() for m in keyed if m is not None]
-    if not present:
-        return ts
-    shared: Set[int] = present[0]
-    for keys in present[1:]:
-        shared = shared & keys
-    if not shared:
-        return ts
+    own = s._targets or targets(s)
+    # Per version: None (the very same transitions), a tuple (same targets, match by position)
+    # or a dict keyed by target + 256 * k.
+    matched: list[tuple[Transition, ...] | dict[int, Transition] | None] = []
+    keyed_versions: list[dict[int, Transition]] = []
+    for v in versions:
+        vt = v.transitions
+        if vt is ts:
+            matched.append(None)
+        elif (v._targets or targets(v)) == own:
+            matched.append(vt)
+        else:
+            keyed = _keyed(vt)
+            matched.append(keyed)
+            keyed_versions.append(keyed)
     changed: list[Transition] | None = None
     seen: dict[int, int] = {}
     for j, t in enumerate(ts):
         to = t.to
-        k = seen.get(to, 0)
-        seen[to] = k + 1
-        key = to + (k << 8)
-        if key not in shared:
-            continue
-        m = keyed[pick(base + j)]
+        key = to
+        if keyed_versions:
+            k = seen.get(to, 0)
+            seen[to] = k + 1
+            key = to + (k << 8)
+            if not all(key in keyed for keyed in keyed_versions):
+                continue
+        m = matched[bisect_right(shares, u[base + j])]
         if m is None:
             continue
-        cond = m[key]
-        if cond is not t.cond and cond != t.cond:
+        donated = m[j] if isinstance(m, tuple) else m[key]
+        if donated is not t and donated.cond != t.cond:
             if changed is None:
                 changed = list(ts)
-            changed[j] = new_transition(cond, to)
-    return ts if changed is None else tuple(changed)
+            changed[j] = donated
+    if changed is None:
+        return ts
+    for v in versions:
+        vt = v.transitions
+        if len(vt) == len(changed) and all(a is b for a, b in zip(vt, changed, strict=True)):
+            return vt
+    return tuple(changed)

@@ -197,9 +197,9 @@ def test_cross_is_a_function_of_the_generator_state() -> None:
     copies = [Automaton.from_json(p.to_json()) for p in parents]
     for _ in range(50):
         assert cross(parents, [1, 2, 3, 4], r1) == cross(copies, [1, 2, 3, 4], r2)
-    # Exactly one 64-bit value of the bit stream per call.
+    # One batch of 1 + max(states + transitions) uniforms per call (here 1 + 4 + 0).
     r4 = np.random.default_rng(5)
-    r4.bit_generator.random_raw()
+    r4.random(5)
     r3 = np.random.default_rng(5)
     cross(parents, [1, 2, 3, 4], r3)
     assert r3.random() == r4.random()
