@@ -142,10 +142,9 @@ class AutomatonModel(StoreBase):
     """A robot's final genome or stored Memory Genome at the end of a run, as automaton JSON."""
 
     __tablename__ = "automata"
-    __table_args__ = (
-        CheckConstraint("kind IN ('final', 'memory')", name="ck_automata_kind"),
-        {"sqlite_with_rowid": False},
-    )
+    # A rowid table (revision 0003): an automaton's JSON is often larger than a twentieth of a
+    # page, and such rows pack badly in a WITHOUT ROWID b-tree.
+    __table_args__ = (CheckConstraint("kind IN ('final', 'memory')", name="ck_automata_kind"),)
 
     run_id: Mapped[int] = mapped_column(
         ForeignKey("runs.run_id", ondelete="CASCADE"), primary_key=True

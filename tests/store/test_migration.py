@@ -113,3 +113,13 @@ def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_
         assert len(storage.snapshots(finished[0].run_id)) > 0
     with sqlite3.connect(path) as connection:
         assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0
+
+
+def test_the_migrations_give_each_table_the_models_rowid_choice(db_path: Path) -> None:
+    # compare_metadata does not look at WITHOUT ROWID, which matters for size (revision 0003).
+    Storage(db_path).close()
+    with sqlite3.connect(db_path) as connection:
+        sql = dict(connection.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table'"))
+    for table in StoreBase.metadata.sorted_tables:
+        with_rowid = table.dialect_options["sqlite"]["with_rowid"]
+        assert ("WITHOUT ROWID" not in sql[table.name]) == (with_rowid is not False), table.name
