@@ -123,12 +123,13 @@ def new_transition(cond: Condition, to: int) -> Transition:
 class State(_Frozen):
     """A state: its unique id (1..255), its operation (op, par) and its ordered transitions."""
 
-    __slots__ = ("id", "op", "par", "transitions", "_targets")
+    __slots__ = ("id", "op", "par", "transitions", "_targets", "_keyed")
     id: int
     op: Command
     par: int
     transitions: tuple[Transition, ...]
     _targets: tuple[int, ...] | None
+    _keyed: dict[int, Transition] | None
 
     def __init__(
         self, id: int, op: Command | str, par: int, transitions: Iterable[Transition] = ()
@@ -171,6 +172,7 @@ _set_sop = _setter(State, "op")
 _set_spar = _setter(State, "par")
 _set_strans = _setter(State, "transitions")
 _set_targets = _setter(State, "_targets")
+_set_keyed = _setter(State, "_keyed")
 
 
 def _init_state(
@@ -181,6 +183,7 @@ def _init_state(
     _set_spar(s, par)
     _set_strans(s, transitions)
     _set_targets(s, None)
+    _set_keyed(s, None)
 
 
 def targets(s: State) -> tuple[int, ...]:
@@ -190,6 +193,23 @@ def targets(s: State) -> tuple[int, ...]:
         t = tuple(tr.to for tr in s.transitions)
         _set_targets(s, t)
     return t
+
+
+def keyed_transitions(s: State) -> dict[int, Transition]:
+    """A state's transitions keyed by target id + 256 * k for the k-th one to that target.
+
+    How Cross matches parallel transitions (MODEL.md §6); cached on the state.
+    """
+    keyed = s._keyed
+    if keyed is None:
+        keyed = {}
+        for t in s.transitions:
+            key = t.to
+            while key in keyed:
+                key += 256
+            keyed[key] = t
+        _set_keyed(s, keyed)
+    return keyed
 
 
 def new_state(id: int, op: Command, par: int, transitions: tuple[Transition, ...]) -> State:

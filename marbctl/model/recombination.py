@@ -19,6 +19,7 @@ from marbctl.model.automaton import (
     Automaton,
     State,
     Transition,
+    keyed_transitions,
     new_automaton,
     new_state,
     shape,
@@ -107,8 +108,8 @@ def cross(
             the number of transitions of the states before i). A uniform u picks the first
             parent whose cumulative weight divided by the total exceeds u. Fixed positions keep
             the child
-            a function of the generator's state and the parents' values alone, while states that
-            cannot change are skipped.
+            a function of the generator's state and the parents' values alone, whatever work is
+            skipped.
 
     Returns:
         The child; the topology parent object itself when no label changed.
@@ -138,15 +139,11 @@ def cross(
     if not states or not others:
         return topology
 
-    # A state object present in every parent has the same labels everywhere: skip it. (Relatives
-    # share most state objects, since the operators rebuild only what they change.)
-    same = set(map(id, states))
     top_shape = topology._shape or shape(topology)
     common: Set[int] = top_shape.ids.keys()
     for a in others:
-        same.intersection_update(map(id, a.states))
         common = common & (a._shape or shape(a)).ids.keys()
-    if len(same) == len(states) or not common:
+    if not common:
         return topology
 
     n = len(states)
@@ -155,13 +152,16 @@ def cross(
     changed: list[State] | None = None
     for i, s in enumerate(states):
         sid = s.id
-        if id(s) in same or sid not in common:
+        if sid not in common:
             continue
-        versions = [st[m[sid]] for st, m in maps]
-        donor = versions[bisect_right(shares, u[1 + i])]
+        dstates, dids = maps[bisect_right(shares, u[1 + i])]
+        donor = dstates[dids[sid]]
         ts = s.transitions
         if ts:
+            versions = [st[m[sid]] for st, m in maps]
             ts = _crossed_transitions(s, versions, u, 1 + n + starts[i], shares)
+        else:
+            versions = [donor]
         op = donor.op
         par = donor.par
         if op is s.op and par == s.par and ts is s.transitions:
@@ -179,17 +179,6 @@ def cross(
     return new_automaton(tuple(changed), topology.initial, top_shape)
 
 
-def _keyed(transitions: tuple[Transition, ...]) -> dict[int, Transition]:
-    """Transitions keyed by target id + 256 * k for the k-th transition to that target."""
-    keyed: dict[int, Transition] = {}
-    for t in transitions:
-        key = t.to
-        while key in keyed:
-            key += 256
-        keyed[key] = t
-    return keyed
-
-
 def _crossed_transitions(
     s: State, versions: list[State], u: list[float], base: int, shares: list[float]
 ) -> tuple[Transition, ...]:
@@ -205,30 +194,28 @@ def _crossed_transitions(
     ts = s.transitions
     own = s._targets or targets(s)
     # Per version: None (the very same transitions), a tuple (same targets, match by position)
-    # or a dict keyed by target + 256 * k.
+    # or its transitions keyed by target + 256 * k.
     matched: list[tuple[Transition, ...] | dict[int, Transition] | None] = []
-    keyed_versions: list[dict[int, Transition]] = []
+    shared: Set[int] | None = None  # keys present in every keyed version
+    differ = False
     for v in versions:
         vt = v.transitions
         if vt is ts:
             matched.append(None)
         elif (v._targets or targets(v)) == own:
             matched.append(vt)
+            differ = True
         else:
-            keyed = _keyed(vt)
+            keyed = v._keyed or keyed_transitions(v)
             matched.append(keyed)
-            keyed_versions.append(keyed)
+            shared = keyed.keys() if shared is None else shared & keyed.keys()
+            differ = True
+    if not differ:
+        return ts
     changed: list[Transition] | None = None
-    seen: dict[int, int] = {}
-    for j, t in enumerate(ts):
-        to = t.to
-        key = to
-        if keyed_versions:
-            k = seen.get(to, 0)
-            seen[to] = k + 1
-            key = to + (k << 8)
-            if not all(key in keyed for keyed in keyed_versions):
-                continue
+    for j, (key, t) in enumerate((s._keyed or keyed_transitions(s)).items()):
+        if shared is not None and key not in shared:
+            continue
         m = matched[bisect_right(shares, u[base + j])]
         if m is None:
             continue

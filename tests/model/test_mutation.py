@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import chisquare
 
@@ -651,7 +651,7 @@ def reachable_targets(draw: st.DrawFn) -> Automaton:
     return Automaton([fix(first, 1)] + [fix(s, s.id) for s in others], 1)
 
 
-@few_examples
+@settings(max_examples=15, deadline=None)
 @given(start=automata(max_states=4), target=reachable_targets(), seed=st.integers(0, 1000))
 def test_the_operators_are_complete(start: Automaton, target: Automaton, seed: int) -> None:
     rng = np.random.default_rng(seed)
