@@ -92,7 +92,6 @@ class ReferenceWorld:
     def __init__(self, field: Field, poses: np.ndarray, settings: Settings) -> None:
         self.space = pymunk.Space()
         self._order: dict[pymunk.Shape, int] = {}
-        self._robot: dict[pymunk.Shape, int] = {}
         n_walls = len(field.segments)
         for k, (x1, y1, x2, y2) in enumerate(field.segments.tolist()):
             wall = pymunk.Segment(self.space.static_body, (x1, y1), (x2, y2), 0.0)
@@ -103,6 +102,7 @@ class ReferenceWorld:
         self.heading = [float(v) for v in poses[:, 2]]
         self.bodies: list[pymunk.Body] = []
         self.filters: list[pymunk.ShapeFilter] = []
+        discs: list[pymunk.Circle] = []
         for i in range(len(self.x)):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             body.position = (self.x[i], self.y[i])
@@ -113,12 +113,12 @@ class ReferenceWorld:
             self.bodies.append(body)
             self.filters.append(group)
             self._order[disc] = n_walls + i  # walls first, then robots by index (docs/model.md)
-            self._robot[disc] = i
+            discs.append(disc)
         # The candidate position of a motion step is tried with a probe that is not in the space.
         self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         self._probe = pymunk.Circle(self._probe_body, ROBOT_RADIUS_MM)
 
-        # Rays shared by two cones (sensor 1 lies inside sensor 2) are cast once per cycle.
+        # A ray shared by two cones (sensor 1 lies inside sensor 2) is cast once per sensing.
         offsets = ray_angles(settings)
         unique: dict[float, int] = {}
         self._cone_rays: list[list[int]] = []
@@ -131,7 +131,7 @@ class ReferenceWorld:
         # function itself with one reused record and tells robots from walls by shape pointer.
         self._cp_space = self.space._space
         self._info = ffi.new("cpSegmentQueryInfo *")
-        self._robot_ptr = {disc._shape for disc in self._robot}
+        self._robot_ptr = {disc._shape for disc in discs}
         self._printed = settings.sensor_formula == "printed"
         self._b = [float(b) for b in CONE_B]
 

@@ -175,11 +175,17 @@ def test_driving_into_a_wall_is_blocked_and_every_blocked_cycle_counts(engine: s
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize(("arithmetic", "expected"), [("int", -68 - 42), ("float", -68.5 - 42)])
-def test_evaporation_truncates_toward_zero(engine: str, arithmetic: str,
-                                           expected: float) -> None:
+def test_evaporation_truncates_toward_zero(engine: str, arithmetic: str, expected: float) -> None:
     # As above, with evaporation at cycle 60: -137 / 2 is -68 in integers, -68.5 in reals.
-    out = run("empty", [(30.0, 490.0, 180.0)], [one_state("Move", 255)], 100, engine,
-              t_evap=60, fitness_arithmetic=arithmetic)
+    out = run(
+        "empty",
+        [(30.0, 490.0, 180.0)],
+        [one_state("Move", 255)],
+        100,
+        engine,
+        t_evap=60,
+        fitness_arithmetic=arithmetic,
+    )
     assert out.fitness.tolist() == [expected]
 
 
