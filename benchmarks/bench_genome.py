@@ -12,6 +12,10 @@ Two situations are timed:
   Relatives share state objects, as they do in a run.
 - Fresh genomes: every call gets automata that share nothing with any other (a pickle round
   trip), so nothing cached or shared helps: the worst case.
+
+Times are this thread's CPU time (``time.thread_time_ns``) minus the clock's own median cost, so
+time spent waiting for a core on a busy machine does not count (sharing caches with other
+processes still does).
 """
 
 from __future__ import annotations
@@ -48,6 +52,20 @@ def fresh(a: Automaton) -> Automaton:
     """An equal automaton that shares no object (and nothing cached) with ``a``."""
     copy: Automaton = pickle.loads(pickle.dumps(a))
     return copy
+
+
+def _clock_cost() -> int:
+    """Median ns between two consecutive readings of the clock."""
+    clock = time.thread_time_ns
+    samples = []
+    for _ in range(5000):
+        t0 = clock()
+        samples.append(clock() - t0)
+    return int(statistics.median(samples))
+
+
+CLOCK = time.thread_time_ns
+CLOCK_COST = _clock_cost()
 
 
 def summary(name: str, us: list[float]) -> str:
@@ -91,7 +109,7 @@ def population(
     rng: np.random.Generator, size: int, rounds: int, warmup: int
 ) -> tuple[list[float], list[float], list[Automaton]]:
     """Evolve one population; returns per-call µs of mutate and cross after warm-up, and genomes."""
-    clock = time.perf_counter_ns
+    clock = CLOCK
     limits = [size] * ROBOTS
     genomes = [grown(rng, size) for _ in range(ROBOTS)]
     t_mutate: list[float] = []
@@ -104,7 +122,7 @@ def population(
                 b, _, _ = mutate(a, rng)
                 t1 = clock()
                 if r >= warmup:
-                    t_mutate.append((t1 - t0) / 1000)
+                    t_mutate.append((t1 - t0 - CLOCK_COST) / 1000)
                 if within_bounds(b, limits[i]):
                     genomes[i] = b
         fitness = rng.integers(-10, 20, ROBOTS).tolist()
@@ -116,7 +134,7 @@ def population(
             child = cross(group, f, rng)
             t1 = clock()
             if r >= warmup:
-                t_cross.append((t1 - t0) / 1000)
+                t_cross.append((t1 - t0 - CLOCK_COST) / 1000)
             children.append(child if within_bounds(child, limits[i]) else genomes[i])
         genomes = children
         if r >= warmup and r % 5 == 0:
@@ -152,19 +170,19 @@ def main() -> None:
     print(summary("mutate (population)", t_mutate))
     print(summary(f"cross, {PARENTS} parents (population)", t_cross))
 
-    clock = time.perf_counter_ns
+    clock = CLOCK
     cold_mutate: list[float] = []
     cold_cross: list[float] = []
     for k in range(len(genomes)):
         a = fresh(genomes[k])
         t0 = clock()
         mutate(a, rng)
-        cold_mutate.append((clock() - t0) / 1000)
+        cold_mutate.append((clock() - t0 - CLOCK_COST) / 1000)
         group = [fresh(genomes[(k + d) % len(genomes)]) for d in range(PARENTS)]
         f = rng.integers(-10, 20, PARENTS).tolist()
         t0 = clock()
         cross(group, f, rng)
-        cold_cross.append((clock() - t0) / 1000)
+        cold_cross.append((clock() - t0 - CLOCK_COST) / 1000)
     print(summary("mutate (fresh genomes)", cold_mutate))
     print(summary(f"cross, {PARENTS} parents (fresh genomes)", cold_cross))
     after = calibration()
