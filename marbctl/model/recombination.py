@@ -130,25 +130,26 @@ def cross(
     # share interval holds u (a zero weight has an empty interval), never one past the end.
     shares = [c / total for c in cum]
     shares[-1] = math.inf
-    size = 1 + max(len(a.states) + (a._shape or shape(a)).starts[-1] for a in parents)
+    shapes = [a._shape or shape(a) for a in parents]
+    size = 1 + max(len(a.states) + sh.starts[-1] for a, sh in zip(parents, shapes, strict=True))
     u = rng.random(size).tolist()
 
-    topology = parents[bisect_right(shares, u[0])]
+    t = bisect_right(shares, u[0])
+    topology = parents[t]
     states = topology.states
-    others = [a for a in parents if a is not topology]
-    if not states or not others:
+    if not states or all(a is topology for a in parents):
         return topology
-
-    top_shape = topology._shape or shape(topology)
+    top_shape = shapes[t]
     common: Set[int] = top_shape.ids.keys()
-    for a in others:
-        common = common & (a._shape or shape(a)).ids.keys()
+    for sh in shapes:
+        if sh is not top_shape:
+            common = common & sh.ids.keys()
     if not common:
         return topology
 
     n = len(states)
     starts = top_shape.starts
-    maps = [(a.states, (a._shape or shape(a)).ids) for a in parents]
+    maps = [(a.states, sh.ids) for a, sh in zip(parents, shapes, strict=True)]
     changed: list[State] | None = None
     for i, s in enumerate(states):
         sid = s.id
@@ -159,7 +160,10 @@ def cross(
         ts = s.transitions
         if ts:
             versions = [st[m[sid]] for st, m in maps]
-            ts = _crossed_transitions(s, versions, u, 1 + n + starts[i], shares)
+            for v in versions:
+                if v.transitions is not ts:
+                    ts = _crossed_transitions(s, versions, u, 1 + n + starts[i], shares)
+                    break
         else:
             versions = [donor]
         op = donor.op
