@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from array import array
 from collections.abc import Sequence
+from operator import attrgetter
 from typing import NamedTuple
 
 import numpy as np
@@ -49,10 +50,12 @@ _OPCODES = {
 class Entry(NamedTuple):
     """An automaton in the pool: its state ids and the pool index of each state."""
 
-    automaton: Automaton
     ids: list[int]
     indices: list[int]
     id_set: frozenset[int]
+
+
+_STATE_ID = attrgetter("id")
 
 
 def _operand(z: int | Sensor) -> int:
@@ -80,7 +83,9 @@ class Pool:
         self._transitions: list[tuple[int, int, int]] = []
         self._words = array("i")  # the code words, flat: opcode, x, y, opcode, ...
         self._flushed = (0, 0, 0)
-        self._by_state: dict[int, tuple[State, int]] = {}
+        # Compiled objects by id; _alive holds them, so that no id is reused while the pool lives.
+        self._alive: list[object] = []
+        self._by_state: dict[int, int] = {}
         # Every condition node seen: (node, first word, words, constant value or -1).
         self._by_condition: dict[int, tuple[Condition, int, int, int]] = {}
         self._by_automaton: dict[int, Entry] = {}
@@ -155,9 +160,9 @@ class Pool:
 
     def state(self, s: State) -> int:
         """The pool index of a state, compiling it on first sight."""
-        entry = self._by_state.get(id(s))
-        if entry is not None:
-            return entry[1]
+        index = self._by_state.get(id(s))
+        if index is not None:
+            return index
         rows = self._transitions
         first = len(rows)
         for t in s.transitions:
@@ -165,21 +170,25 @@ class Pool:
             rows.append((t.to, start, length))
         index = len(self._states)
         self._states.append((_COMMANDS[s.op], s.par, first, len(s.transitions)))
-        self._by_state[id(s)] = (s, index)
+        self._by_state[id(s)] = index
+        self._alive.append(s)
         return index
 
     def automaton(self, a: Automaton) -> Entry:
         """An automaton's state ids and their pool indices, compiling new states."""
         entry = self._by_automaton.get(id(a))
         if entry is None:
-            by_state = self._by_state
-            indices = []
-            for s in a.states:
-                known = by_state.get(id(s))
-                indices.append(known[1] if known is not None else self.state(s))
-            ids = [s.id for s in a.states]
-            entry = Entry(a, ids, indices, frozenset(ids))
+            states = a.states
+            # Mostly known states: look them all up at C speed, compile only if one is new.
+            indices = list(map(self._by_state.get, map(id, states)))
+            if None in indices:
+                for i, index in enumerate(indices):
+                    if index is None:
+                        indices[i] = self.state(states[i])
+            ids = list(map(_STATE_ID, states))
+            entry = Entry(ids, indices, frozenset(ids))  # type: ignore[arg-type]
             self._by_automaton[id(a)] = entry
+            self._alive.append(a)
         return entry
 
     def flush(self) -> None:

@@ -10,6 +10,7 @@ Every random draw comes from one generator seeded with the run's seed, in a fixe
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Sequence
 
 import numpy as np
@@ -174,4 +175,13 @@ def run_simulation(
     Returns:
         The final population, per-robot counts and the records every ``record_interval`` cycles.
     """
-    return _Run(settings, seed, initial_genomes).run()
+    # The genome objects form no reference cycles, and a run keeps tens of thousands of them
+    # alive in its pool of compiled states, over which Python's cycle collector would otherwise
+    # walk again and again (a third of the run's time). Reference counting frees everything.
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _Run(settings, seed, initial_genomes).run()
+    finally:
+        if enabled:
+            gc.enable()

@@ -74,7 +74,8 @@ class Settings(BaseModel):
         ),
     )
     move_credit: Literal["tried", "moved"] = Field(
-        "tried", description="Snapshot credit for a Move that tried to move, or only one that moved."
+        "tried",
+        description="Snapshot credit for a Move that tried to move, or only one that moved.",
     )
     contact: Literal["block", "slide"] = Field(
         "block", description="A blocked step stays put, or slides along the obstacle."

@@ -226,7 +226,7 @@ def ray_disc_distance(cx: float, cy: float, ux: float, uy: float) -> float:
 
 
 # Rows of sense_robot's work array (7 sensors or 8 edges wide).
-_DIST, _KIND, _LIMIT, _EX, _EY, _CA, _CB = range(7)
+_DIST, _KIND, _LIMIT, _EX, _EY, _CA, _CB, _ROOT = range(8)
 
 
 @njit(cache=True)
@@ -260,7 +260,7 @@ def sense_robot(
         rays: (7, n_rays, 2) cos/sin of the ray offsets (rays mode).
         use_rays: rays mode instead of exact cones.
         printed: the printed formula.
-        work: (7, 8) float64 work space.
+        work: (8, 8) float64 work space.
         ray_work: (2, 7 * n_rays) float64 work space (rays mode).
         out: (robots, 7) integer readings; row i receives robot i's, 0..255.
     """
@@ -295,16 +295,20 @@ def sense_robot(
             or py > max(y1, y2) + _FAR
         ):
             continue
-        lower2 = segment_distance2(px, py, x1, y1, x2, y2)
+        # The closest point of the whole segment: a lower bound for every cone, and the cone's
+        # answer wherever it lies inside the cone.
+        dx = x2 - x1
+        dy = y2 - y1
+        t_free = ((px - x1) * dx + (py - y1) * dy) / (dx * dx + dy * dy)
+        t_near = min(max(t_free, 0.0), 1.0)
+        qx = x1 + t_near * dx
+        qy = y1 + t_near * dy
+        lower2 = (px - qx) * (px - qx) + (py - qy) * (py - qy)
         if lower2 >= _RANGE2:
             continue
         lower = math.sqrt(lower2)
         ax = x1 - px
         ay = y1 - py
-        bx = x2 - px
-        by = y2 - py
-        dx = bx - ax
-        dy = by - ay
         if use_rays:
             for s in range(SENSORS):
                 if lower >= work[_DIST, s]:
@@ -316,17 +320,47 @@ def sense_robot(
                     if t < work[_DIST, s]:
                         work[_DIST, s] = t
             continue
+        bx = x2 - px
+        by = y2 - py
         for e in range(8):
-            work[_CA, e] = work[_EX, e] * ay - work[_EY, e] * ax
-            work[_CB, e] = work[_EX, e] * by - work[_EY, e] * bx
+            fa = work[_EX, e] * ay - work[_EY, e] * ax
+            fb = work[_EX, e] * by - work[_EY, e] * bx
+            work[_CA, e] = fa
+            work[_CB, e] = fb
+            # Where the segment crosses the edge's line (needed only if it does).
+            if fa != fb and min(fa, fb) <= 0.0 <= max(fa, fb):
+                work[_ROOT, e] = fa / (fa - fb)
         for s in range(SENSORS):
             if lower >= work[_DIST, s]:
                 continue
             r1 = _RIGHT[s]
             l1 = _LEFT[s]
-            d = _clipped_distance(
-                ax, ay, dx, dy, work[_CA, r1], work[_CB, r1], work[_CA, l1], work[_CB, l1]
-            )
+            fa = work[_CA, r1]
+            fb = work[_CB, r1]
+            ga = work[_CA, l1]
+            gb = work[_CB, l1]
+            # Inside the wedge: cross(u1, q) >= 0 and cross(u2, q) <= 0.
+            if (fa < 0.0 and fb < 0.0) or (ga > 0.0 and gb > 0.0):
+                continue
+            t0 = 0.0
+            t1 = 1.0
+            if fa < 0.0:
+                t0 = work[_ROOT, r1]
+            elif fb < 0.0:
+                t1 = work[_ROOT, r1]
+            if ga > 0.0:
+                t0 = max(t0, work[_ROOT, l1])
+            elif gb > 0.0:
+                t1 = min(t1, work[_ROOT, l1])
+            if t0 > t1:
+                continue
+            t = min(max(t_free, t0), t1)
+            if t == t_near:
+                d = lower
+            else:
+                qx = x1 + t * dx
+                qy = y1 + t * dy
+                d = math.sqrt((px - qx) * (px - qx) + (py - qy) * (py - qy))
             if d < work[_DIST, s]:
                 work[_DIST, s] = d
     reach = 0.0
@@ -390,43 +424,6 @@ def sense_robot(
 
 
 @njit(cache=True)
-def _clipped_distance(
-    ax: float,
-    ay: float,
-    dx: float,
-    dy: float,
-    fa: float,
-    fb: float,
-    ga: float,
-    gb: float,
-) -> float:
-    # The segment a + t d, t in [0, 1], against the wedge: f(t) = cross(u1, a + t d) >= 0 and
-    # g(t) = cross(u2, a + t d) <= 0 are linear in t with the given end values.
-    if (fa < 0.0 and fb < 0.0) or (ga > 0.0 and gb > 0.0):
-        return np.inf
-    t0 = 0.0
-    t1 = 1.0
-    if fa < 0.0:
-        t0 = fa / (fa - fb)
-    elif fb < 0.0:
-        t1 = fa / (fa - fb)
-    if ga > 0.0:
-        t0 = max(t0, ga / (ga - gb))
-    elif gb > 0.0:
-        t1 = min(t1, ga / (ga - gb))
-    if t0 > t1:
-        return np.inf
-    t = -(ax * dx + ay * dy) / (dx * dx + dy * dy)
-    if t < t0:
-        t = t0
-    elif t > t1:
-        t = t1
-    qx = ax + t * dx
-    qy = ay + t * dy
-    return math.sqrt(qx * qx + qy * qy)
-
-
-@njit(cache=True)
 def heading_vectors(poses: np.ndarray, ch: np.ndarray, sh: np.ndarray) -> None:
     """Fill ch, sh (robots,) with cos and sin of each pose's heading."""
     for i in range(poses.shape[0]):
@@ -449,7 +446,7 @@ def sense_all(
     ch = np.empty(n)
     sh = np.empty(n)
     heading_vectors(poses, ch, sh)
-    work = np.empty((7, 8))
+    work = np.empty((8, 8))
     ray_work = np.empty((2, SENSORS * rays.shape[1]))
     for i in range(n):
         sense_robot(i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work, out)
