@@ -13,17 +13,9 @@ from marbctl.cli.show import SourceError, load_automaton
 from marbctl.engine.settings import Settings
 from marbctl.report.groups import GROUP_LABELS
 from marbctl.report.source import ReportSourceError, stored_genome
-from marbctl.report.trajectory import (
-    TrajectoryFormatError,
-    replay,
-    save_animation,
-    save_trajectory,
-    trajectory_figure,
-)
 from marbctl.store.migration import StoreError
 from marbctl.store.storage import Storage
 from marbctl.world.field import FieldError, load_field
-from marbctl.world.placement import PlacementError
 
 
 class EngineChoice(StrEnum):
@@ -69,7 +61,11 @@ def replay_command(
     cycles: Annotated[int, typer.Option("--cycles", min=1, help="Cycles to run.")] = 5000,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the start poses.")] = 1,
     engine: Annotated[
-        EngineChoice, typer.Option("--engine", help="kernel (compiled) or pymunk (reference).")
+        EngineChoice,
+        typer.Option(
+            "--engine",
+            help="kernel (compiled) or pymunk (reference world; senses along rays).",
+        ),
     ] = EngineChoice.kernel,
     out: Annotated[
         Path | None,
@@ -90,12 +86,27 @@ def replay_command(
     is computed as in a run of the field's task. The picture shows the field, walls and gate,
     each start (x) and path.
     """
+    # Imported here: the engine and matplotlib take seconds to load, which other commands (and
+    # --help) should not wait for.
+    from marbctl.engine.reference import ReferenceSettingError
+    from marbctl.report.trajectory import (
+        TrajectoryFormatError,
+        replay,
+        save_animation,
+        save_trajectory,
+        trajectory_figure,
+    )
+    from marbctl.world.placement import PlacementError
+
     try:
         automaton, where, _ = load_automaton(target, robot, memory, db)
         settings, field_name = _settings(target, robot, memory, db, field)
         world = load_field(field_name)
         if out is not None and out.suffix.lower() not in (".png", ".svg", ".gif"):
             raise TrajectoryFormatError(f"{out}: expected a .png, .svg or .gif file")
+        if engine is EngineChoice.pymunk:
+            # The reference world senses along rays; the kernel's rays mode is its twin.
+            settings = settings.model_copy(update={"sensor_mode": "rays"})
         result = replay(automaton, world, settings, robots, cycles, seed, engine.value)
         if out is not None and out.suffix.lower() == ".gif":
             frames = save_animation(world, result.trajectory.poses, out)
@@ -105,6 +116,7 @@ def replay_command(
             save_trajectory(trajectory_figure(world, result.trajectory.poses, title), out)
             message = f"wrote {out}"
     except (
+        ReferenceSettingError,
         SourceError,
         StoreError,
         ReportSourceError,

@@ -10,8 +10,6 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from marbctl.report.document import print_report, to_csv, to_json, to_markdown
-from marbctl.report.generate import generate_report
 from marbctl.report.source import ReportSourceError
 from marbctl.store.migration import StoreError
 
@@ -68,6 +66,11 @@ def report(
     the figures of the paper's Fig. 4-11. Works on an unfinished experiment and says how much of
     it is done.
     """
+    # Imported here: scipy and matplotlib take seconds to load, which other commands (and
+    # --help) should not wait for.
+    from marbctl.report.document import print_report, to_csv, to_json, to_markdown
+    from marbctl.report.generate import generate_report
+
     if fmt is ReportFormat.markdown and out is None:
         out = DEFAULT_MARKDOWN_DIR
     figures = (

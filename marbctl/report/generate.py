@@ -101,6 +101,9 @@ def _figures(
     prefix: Path,
     selections: Sequence[str],
 ) -> None:
+    # Resolve the selections first, so a bad one fails before anything is drawn.
+    time_cells = _time_cells(data, selections)
+
     def add(caption: str, paths: list[Path]) -> None:
         report.figures[caption] = [prefix / p.name for p in paths]
 
@@ -124,7 +127,7 @@ def _figures(
             figure = grouped_bars_figure(report.tables, factor, variant)
             label = "Memory Genome" if factor == "memory_genome" else "Cross vs trivial"
             add(f"Final populations by {label}{where} (Fig. {number})", save(figure, out, stem))
-    for cell in _time_cells(data, selections):
+    for cell in time_cells:
         series = fitness_series(storage, data.stored_of(cell))
         if not series:
             continue

@@ -170,7 +170,7 @@ def run_groups(storage: Storage, run: StoredRun, rule: GroupRule = DEFAULT_RULE)
     or for another rule, the robots are classified from the snapshots and final automata.
     """
     finals = storage.automata(run.run_id, kind="final")
-    stored = [getattr(a, "behaviour_group", None) for a in finals]
+    stored = [a.behaviour_group for a in finals]
     if rule == DEFAULT_RULE and finals and all(g is not None for g in stored):
         return [Group(str(g)) for g in stored]
     genomes = [Automaton.from_json(json.loads(a.automaton_json)) for a in finals]

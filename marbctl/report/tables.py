@@ -19,9 +19,9 @@ import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import numpy as np
-from scipy import stats
 
 #: Bootstrap resamples for the robot-level intervals; 2000 keeps the percentile ends stable to
 #: about 0.5 percentage points at the paper's 26 to 234 runs per cell.
@@ -278,7 +278,7 @@ def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
         raise ValueError(f"expected 0 <= successes <= trials, got {successes} of {trials}")
     if trials == 0:
         return Proportion(0, 0, math.nan, math.nan, math.nan, "wilson")
-    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
     p = successes / trials
     denominator = 1 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denominator

@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from marbctl.cli import app
+from tests.cli.tiny_study import tiny_database
 from tests.report.test_automaton_view import FIG16_LIKE
 
 runner = CliRunner()
@@ -110,3 +111,31 @@ def test_bad_arguments_are_clean_errors(tmp_path: Path) -> None:
     assert run.exit_code == 1 and "RUN must be a run id" in run.output
     nodb = runner.invoke(app, ["show-automaton", "1", "0", "--db", str(tmp_path / "x.db")])
     assert nodb.exit_code == 1 and "no database" in nodb.output
+
+
+@pytest.fixture(scope="session")
+def tiny_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tiny_database(tmp_path_factory)
+
+
+def test_a_stored_robot_and_its_memory_genome(tiny_db: Path) -> None:
+    final = runner.invoke(app, ["show-automaton", "1", "2", "--db", str(tiny_db)])
+    assert final.exit_code == 0, final.output
+    assert final.output.startswith("run 1 robot 2 (final, fitness")
+    as_json = runner.invoke(
+        app, ["show-automaton", "1", "2", "--db", str(tiny_db), "--format", "json"]
+    )
+    assert "initial" in json.loads(as_json.output)
+    memory = runner.invoke(app, ["show-automaton", "1", "2", "--memory", "--db", str(tiny_db)])
+    assert memory.exit_code in (0, 1)
+    if memory.exit_code == 0:
+        assert "(memory, fitness" in memory.output
+    else:
+        assert "has no stored Memory Genome" in memory.output
+
+
+def test_stored_robots_that_do_not_exist(tiny_db: Path) -> None:
+    no_run = runner.invoke(app, ["show-automaton", "999", "0", "--db", str(tiny_db)])
+    assert no_run.exit_code == 1 and "no run 999" in no_run.output
+    no_robot = runner.invoke(app, ["show-automaton", "1", "9", "--db", str(tiny_db)])
+    assert no_robot.exit_code == 1 and "robots 0..3, not robot 9" in no_robot.output

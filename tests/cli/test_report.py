@@ -1,0 +1,111 @@
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from marbctl.cli import app
+from marbctl.report.document import CELL_COLUMNS
+from marbctl.report.groups import GroupRule
+from marbctl.report.source import run_groups
+from marbctl.store.storage import Storage
+from tests.cli.tiny_study import tiny_database
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="session")
+def tiny_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tiny_database(tmp_path_factory)
+
+
+def test_text_report(tiny_db: Path) -> None:
+    result = runner.invoke(app, ["report", "--db", str(tiny_db)])
+    assert result.exit_code == 0, result.output
+    assert "16 of 16 runs finished (100.0 %)" in result.output
+    assert "Success per set" in result.output and "Findings" in result.output
+    assert "4 robots and 2000 cycles" in result.output
+
+
+def test_markdown_report_embeds_the_figures(tiny_db: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    result = runner.invoke(
+        app,
+        [
+            "report",
+            "tiny-report",
+            "--db",
+            str(tiny_db),
+            "--format",
+            "markdown",
+            "--out",
+            str(out),
+            "--cell",
+            "parents=3,task=gate_passing",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    text = (out / "report.md").read_text()
+    assert text.startswith("# Report: tiny-report")
+    images = [line for line in text.splitlines() if line.startswith("![")]
+    assert any("figures/parents_trivial.png" in line for line in images)
+    assert any("figures/bars_memory_genome.png" in line for line in images)
+    # The selection picks the two gate-passing cells with p = 3 (with and without MG).
+    fitness = [line for line in images if "figures/fitness_" in line]
+    assert len(fitness) == 2 and all("gate_passing" in line for line in fitness)
+    for line in images:
+        png = out / line[line.rindex("(") + 1 : -1]
+        assert png.is_file() and png.with_suffix(".svg").is_file()
+
+
+def test_json_and_csv_report(tiny_db: Path) -> None:
+    result = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["experiment"] == "tiny-report" and data["progress"]["finished"] == 16
+    assert len(data["cells"]) == 8 and not data["paper_design"]
+    assert sum(c["runs"] for c in data["cells"]) == 16
+    # Every final robot has a group.
+    assert all(
+        sum(
+            c[f"group_{g}"]
+            for g in (
+                "trivial",
+                "collision_avoidance",
+                "altruistic_gate_passing",
+                "egoistic_gate_passing",
+            )
+        )
+        == c["robots"]
+        for c in data["cells"]
+    )
+    table = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "csv"])
+    rows = list(csv.DictReader(io.StringIO(table.output)))
+    assert list(rows[0]) == list(CELL_COLUMNS) and len(rows) == 8
+    assert {r["task"] for r in rows} == {"collision_avoidance", "gate_passing"}
+
+
+def test_report_errors(tiny_db: Path, tmp_path: Path) -> None:
+    missing = runner.invoke(app, ["report", "--db", str(tmp_path / "none.db")])
+    assert missing.exit_code == 1 and "no database" in missing.output
+    unknown = runner.invoke(app, ["report", "nope", "--db", str(tiny_db)])
+    assert unknown.exit_code == 1 and "no experiment 'nope'" in unknown.output
+    bad_cell = runner.invoke(
+        app, ["report", "--db", str(tiny_db), "--out", str(tmp_path), "--cell", "parents=9"]
+    )
+    assert bad_cell.exit_code == 1 and "matches no finished cell" in bad_cell.output
+
+
+def test_stored_groups_agree_with_the_rule(tiny_db: Path) -> None:
+    # The worker stores each final robot's group; classifying again from the snapshots (a rule
+    # that differs only in a window longer than these runs) must give the same groups.
+    with Storage(tiny_db, create=False) as storage:
+        for run in storage.runs(1):
+            stored = [a.behaviour_group for a in storage.automata(run.run_id, kind="final")]
+            assert all(g is not None for g in stored)
+            again = run_groups(storage, run, GroupRule(window=10_001))
+            assert [g.value for g in again] == stored
