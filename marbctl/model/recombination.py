@@ -19,6 +19,7 @@ from marbctl.model.automaton import (
     Automaton,
     State,
     Transition,
+    index,
     keyed_transitions,
     new_automaton,
     new_state,
@@ -149,17 +150,16 @@ def cross(
 
     n = len(states)
     starts = top_shape.starts
-    maps = [(a.states, sh.ids) for a, sh in zip(parents, shapes, strict=True)]
+    maps = [_by_id(a) for a in parents]
     changed: list[State] | None = None
     for i, s in enumerate(states):
         sid = s.id
         if sid not in common:
             continue
-        dstates, dids = maps[bisect_right(shares, u[1 + i])]
-        donor = dstates[dids[sid]]
+        donor = maps[bisect_right(shares, u[1 + i])][sid]
         ts = s.transitions
         if ts:
-            versions = [st[m[sid]] for st, m in maps]
+            versions = [m[sid] for m in maps]
             for v in versions:
                 if v.transitions is not ts:
                     ts = _crossed_transitions(s, versions, u, 1 + n + starts[i], shares)
@@ -181,6 +181,16 @@ def cross(
     if changed is None:
         return topology
     return new_automaton(tuple(changed), topology.initial, top_shape)
+
+
+def _by_id(a: Automaton) -> dict[int, State]:
+    """State id -> state; cached in the automaton's index (a genome is in several groups)."""
+    ix = a._index or index(a)
+    by_id: dict[int, State] | None = ix.get("by_id")
+    if by_id is None:
+        by_id = {s.id: s for s in a.states}
+        ix["by_id"] = by_id
+    return by_id
 
 
 def _crossed_transitions(
