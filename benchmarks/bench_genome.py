@@ -153,11 +153,13 @@ def main() -> None:
     t_mutate: list[float] = []
     t_cross: list[float] = []
     genomes: list[Automaton] = []
+    by_size: list[str] = []
     for size in range(1, MAX_STATES + 1):
         m, c, g = population(rng, size, rounds, warmup)
         t_mutate += m
         t_cross += c
         genomes += g
+        by_size.append(f"{size}: {statistics.median(m):.1f} / {statistics.median(c):.1f}")
     genomes = [a for a in genomes if a.states]
     states = [len(a.states) for a in genomes]
     transitions = [a.n_transitions for a in genomes]
@@ -169,6 +171,7 @@ def main() -> None:
     )
     print(summary("mutate (population)", t_mutate))
     print(summary(f"cross, {PARENTS} parents (population)", t_cross))
+    print("median µs mutate / cross by population size (states):", ", ".join(by_size))
 
     clock = CLOCK
     cold_mutate: list[float] = []
