@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
+import logging
 import multiprocessing
 import os
 import platform
@@ -257,7 +258,11 @@ def _dask_pool(workers: int, scheduler: str | None) -> _Pool:
     try:
         if scheduler is None:
             cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
             )
             release.append(cluster.close)
             client = Client(cluster)

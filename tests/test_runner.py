@@ -29,7 +29,7 @@ from marbctl.store.storage import Storage, utcnow
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# 16 runs of 4 robots x 10,000 cycles: about 0.2 s each, long enough to interrupt mid-way.
+# 16 runs of 4 robots x 5,000 cycles: about 0.1 s each, long enough to interrupt mid-way.
 FAULTS = """\
 name = "faults"
 seeds = 4
@@ -37,7 +37,7 @@ base_seed = 11
 
 [settings]
 robots = 4
-cycles = 10000
+cycles = 5000
 record_interval = 1000
 
 [grid]
@@ -46,7 +46,7 @@ parents = [2, 3]
 """
 
 RUNS = 16
-RECORDS = 10
+RECORDS = 5
 
 
 def write(tmp_path: Path, text: str = FAULTS, name: str = "faults.toml") -> Path:
@@ -169,7 +169,7 @@ def test_every_run_is_stored_with_provenance_and_a_rerun_is_a_no_op(
 
 
 def test_a_stored_run_equals_the_engines_result_bit_for_bit(tmp_path: Path) -> None:
-    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 10000", "cycles = 3000")
+    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 5000", "cycles = 3000")
     db = tmp_path / "marb.db"
     with Storage(db) as storage:
         run_experiment(file_of(text), storage, RunnerOptions(workers=1))
@@ -218,10 +218,10 @@ def test_a_failing_run_is_marked_failed_and_the_others_go_on(tmp_path: Path) -> 
     ]
 
 
-def resume(db: Path) -> Any:
+def resume(db: Path, workers: int = 2) -> Any:
     """Run the fault experiment again in this process, as the next ``marbctl run`` would."""
     with Storage(db) as storage:
-        return run_experiment(file_of(), storage, RunnerOptions(workers=2))
+        return run_experiment(file_of(), storage, RunnerOptions(workers=workers))
 
 
 def test_ctrl_c_marks_runs_killed_and_a_rerun_completes_them(
@@ -280,14 +280,17 @@ def test_two_coordinators_never_run_the_same_run(
     tmp_path: Path, reference: dict[tuple[int, int], tuple[Any, ...]]
 ) -> None:
     path, db = write(tmp_path), tmp_path / "marb.db"
-    first = start(path, db, "--workers", "1")
-    second = start(path, db, "--workers", "1")
-    for process in (first, second):
-        _, stderr = process.communicate(timeout=120)
-        assert process.returncode == 0, stderr
+    other = start(path, db, "--workers", "1")
+    wait_for(other, lambda: statuses(db).get("running", 0) >= 1)
+    # This process is the second coordinator, started while the first one works.
+    summary = resume(db, workers=1)
+    _, stderr = other.communicate(timeout=120)
+    assert other.returncode == 0, stderr
     assert_complete_and_equal(db, reference)
     assert rows(db, "SELECT DISTINCT attempts FROM runs") == [(1,)]
-    assert rows(db, "SELECT COUNT(*) FROM coordinators") == [(2,)]
+    by_coordinator = rows(db, "SELECT coordinator_id, COUNT(*) FROM runs GROUP BY 1")
+    assert len(by_coordinator) == 2
+    assert summary.finished in {count for _, count in by_coordinator}
 
 
 def test_the_dask_executor_gives_the_same_results(
@@ -309,7 +312,7 @@ def test_the_dask_executor_gives_the_same_results(
 
 
 def test_snapshots_keep_nan_for_nothing_stored(tmp_path: Path) -> None:
-    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 10000", "cycles = 1000")
+    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 5000", "cycles = 1000")
     with Storage(tmp_path / "marb.db") as storage:
         run_experiment(file_of(text), storage, RunnerOptions(workers=1))
         runs = storage.runs(storage.get_experiment("faults").experiment_id)
