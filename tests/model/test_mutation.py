@@ -58,7 +58,7 @@ def kind(request: pytest.FixtureRequest) -> str:
     return str(request.param)
 
 
-# Helpers -----------------------------------------------------------------------------------------
+# Checks ------------------------------------------------------------------------------------------
 
 
 def check_valid(a: Automaton) -> None:
