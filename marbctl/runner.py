@@ -28,7 +28,14 @@ import sys
 import time
 import traceback
 from collections.abc import Iterator
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    BrokenExecutor,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+    wait,
+)
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -134,9 +141,12 @@ def execute_run(task: RunTask) -> RunOutcome:
 
 
 def _ignore_interrupts() -> None:
-    # Ctrl-C reaches every process of the terminal's group; the coordinator alone handles it
-    # (marks the runs killed, then stops the workers), so workers do not die mid-message.
+    # Ctrl-C (and a batch system's SIGTERM) reaches every process of the group; the coordinator
+    # alone handles it (marks the runs killed, then kills the workers), so that a dead worker is
+    # never mistaken for a failed run.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGTERM"):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 @dataclass(frozen=True)
@@ -239,7 +249,7 @@ def _local_pool(workers: int) -> _Pool:
         processes = list((getattr(executor, "_processes", None) or {}).values())
         executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:
-            process.terminate()
+            process.kill()
         for process in processes:
             process.join(timeout=5)
 
@@ -386,7 +396,13 @@ def _drive(
             exhausted = not claimed
             for run in claimed:
                 task = RunTask(run.run_id, run.settings, run.seed)
-                inflight[pool.executor.submit(execute_run, task)] = run
+                try:
+                    inflight[pool.executor.submit(execute_run, task)] = run
+                except BrokenExecutor as error:
+                    raise ExecutorError(
+                        f"the executor cannot take runs ({error}); the runs in flight are "
+                        "marked killed; run again to go on"
+                    ) from None
         if not inflight:
             return finished, failed
         done, _ = wait(list(inflight), timeout=options.heartbeat_s, return_when=FIRST_COMPLETED)
@@ -410,9 +426,18 @@ def _store(
     """Write one returned run; returns its status ('discarded' if no longer held)."""
     try:
         outcome = future.result()
+    except BrokenExecutor as error:
+        # A worker process died (a crash, the OOM killer): the pool is unusable. This run is
+        # failed with the executor's message; the caller kills the others it holds.
+        text = "".join(traceback.format_exception(error))
+        storage.fail_run(run.run_id, coordinator, text, None, None)
+        raise ExecutorError(
+            f"a worker process died while computing run {run.run_id} ({error}); it is marked "
+            "failed, the runs in flight killed; run again to go on"
+        ) from None
     except Exception as error:
-        # The worker itself died (a crash, the OOM killer) or the executor failed to ship the
-        # call: the run is failed with what the executor says, and --retry-failed repeats it.
+        # The executor could not ship the call or its result (e.g. a dask worker lost): the run
+        # is failed with what the executor says, and --retry-failed repeats it.
         text = "".join(traceback.format_exception(error))
         stored = storage.fail_run(run.run_id, coordinator, text, None, None)
         return ("failed" if stored else "discarded"), 0.0

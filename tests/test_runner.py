@@ -224,13 +224,14 @@ def resume(db: Path, workers: int = 2) -> Any:
         return run_experiment(file_of(), storage, RunnerOptions(workers=workers))
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_ctrl_c_marks_runs_killed_and_a_rerun_completes_them(
-    tmp_path: Path, reference: dict[tuple[int, int], tuple[Any, ...]]
+    tmp_path: Path, reference: dict[tuple[int, int], tuple[Any, ...]], signum: int
 ) -> None:
     path, db = write(tmp_path), tmp_path / "marb.db"
     process = start(path, db, "--workers", "2")
     wait_for(process, started(db, 2))
-    process.send_signal(signal.SIGINT)
+    process.send_signal(signum)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130
     assert "interrupted" in stderr and "Traceback" not in stderr
@@ -319,3 +320,23 @@ def test_snapshots_keep_nan_for_nothing_stored(tmp_path: Path) -> None:
         stored = np.concatenate([storage.snapshots(r.run_id)["stored_fitness"] for r in runs])
     result = run_simulation(Settings(**runs[0].settings), runs[0].seed)
     assert np.isnan(stored).any() == np.isnan(result.snapshots["stored_fitness"]).any()
+
+
+def test_a_dead_worker_fails_its_run_and_stops_the_coordinator_cleanly(tmp_path: Path) -> None:
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    from marbctl.runner import ExecutorError, _store
+
+    with Storage(tmp_path / "marb.db") as storage:
+        record, _ = storage.register_experiment(file_of())
+        me = storage.add_coordinator("local")
+        first, second = storage.claim_runs(record.experiment_id, me, 2)
+        future: Future[Any] = Future()
+        future.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
+        with pytest.raises(ExecutorError, match=f"died while computing run {first.run_id}"):
+            _store(storage, me, first, future)
+        assert storage.get_run(first.run_id).status == "failed"
+        assert "BrokenProcessPool" in (storage.get_run(first.run_id).error or "")
+        assert storage.kill_runs(me) == 1
+        assert storage.get_run(second.run_id).status == "killed"
