@@ -310,9 +310,10 @@ def simplify(automaton: Automaton) -> Automaton:
     """The equivalent smaller automaton: same ``step`` from every state it keeps.
 
     Conditions are folded (:func:`fold`); transitions that never fire are dropped, and so are
-    transitions at the end of a state's list that go to q0 (the implicit transition does the same);
-    states that cannot become active are removed. State ids, the order of states and of the kept
-    transitions are unchanged, so the result reads like the original with the dead parts gone.
+    redundant ones (see :func:`_drop_redundant`: wherever they fire, the transitions after them,
+    or the implicit transition to q0, lead to the same state); states that cannot become active
+    are removed. State ids, the order of states and of the kept transitions are unchanged, so the
+    result reads like the original with the dead parts gone.
     """
     if automaton.initial is None:
         return automaton
@@ -329,15 +330,58 @@ def simplify(automaton: Automaton) -> Automaton:
         cut = next((i for i, t in enumerate(kept) if t.cond is TRUE), None)
         if cut is not None:
             kept = kept[: cut + 1]
-        while kept and kept[-1].to == automaton.initial:
-            kept.pop()
-        states.append(State(state.id, state.op, state.par, kept))
+        states.append(
+            State(state.id, state.op, state.par, _drop_redundant(kept, automaton.initial))
+        )
     # Dropping transitions can leave further states unreachable.
     simplified = Automaton(states, automaton.initial)
     keep = simplified.reachable()
     if len(keep) == len(states):
         return simplified
     return Automaton([s for s in states if s.id in keep], automaton.initial)
+
+
+def _drop_redundant(transitions: list[Transition], initial: int) -> list[Transition]:
+    """Remove transitions whose removal changes no step, from the last one to the first.
+
+    Transition k is redundant if, for every sensor vector on which it fires, the transitions
+    after it (or, when none holds, the implicit transition to q0) lead to its own target. Decided
+    exactly when the state's conditions read at most three sensors together; otherwise only the
+    cases that need no tables: a last transition going to q0, or one followed by an always-true
+    transition to the same target.
+    """
+    kept = list(transitions)
+    k = len(kept) - 1
+    while k >= 0:
+        if _redundant(kept, k, initial):
+            del kept[k]
+        k -= 1
+    return kept
+
+
+def _redundant(transitions: list[Transition], k: int, initial: int) -> bool:
+    target = transitions[k].to
+    after = transitions[k + 1 :]
+    if not after:
+        return target == initial
+    if truth(after[0].cond).valid:
+        return after[0].to == target
+    sensors: frozenset[int] = frozenset()
+    for t in transitions:
+        sensors |= sensors_of(t.cond)
+    if len(sensors) > EXACT_SENSORS:
+        return False
+    axes = tuple(sorted(sensors))
+    shape = (MAX_NUMBER + 1,) * max(1, len(axes))
+    fires = np.broadcast_to(truth_table(transitions[k].cond, axes), shape)
+    for t in transitions[:k]:
+        fires = fires & ~np.broadcast_to(truth_table(t.cond, axes), shape)
+    # Where transition k fires, what the list without it would do: the first later transition
+    # that holds, else q0. Built from the last transition backwards.
+    outcome = np.full(shape, initial, dtype=np.int16)
+    for t in reversed(after):
+        outcome = np.where(truth_table(t.cond, axes), np.int16(t.to), outcome)
+    return bool(np.all(outcome[fires] == target))
 
 
 # Renderings ------------------------------------------------------------------------------------

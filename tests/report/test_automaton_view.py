@@ -274,3 +274,41 @@ def test_simplify_leaves_step_unchanged(
         q, r = automaton.step(q, v), simplified.step(r, v)
         assert q == r
     assert simplify(simplified) == simplified
+
+
+def test_simplify_drops_transitions_the_later_ones_make_redundant() -> None:
+    a = Automaton.from_json(
+        {
+            "initial": 1,
+            "states": [
+                {
+                    "id": 1,
+                    "op": "Move",
+                    "par": 5,
+                    "transitions": [
+                        {"to": 2, "cond": "h1 < 10"},  # h1 < 20 below covers it
+                        {"to": 2, "cond": "h1 < 20"},
+                        {"to": 1, "cond": "h3 > h1"},  # goes to q0 like the implicit one
+                        {"to": 3, "cond": "h2 = 7"},
+                    ],
+                },
+                {
+                    "id": 2,
+                    "op": "TurnLeft",
+                    "par": 5,
+                    "transitions": [
+                        {"to": 3, "cond": "(h1 = 4 AND h2 > h3)"},
+                        {"to": 3, "cond": "true"},
+                    ],
+                },
+                {"id": 3, "op": "TurnRight", "par": 5, "transitions": []},
+            ],
+        }
+    )
+    simplified = simplify(a)
+    assert [t["cond"] for t in simplified.to_json()["states"][0]["transitions"]] == [
+        "h1 < 20",
+        "h3 > h1",
+        "h2 = 7",
+    ]
+    assert simplified.to_json()["states"][1]["transitions"] == [{"to": 3, "cond": "true"}]
