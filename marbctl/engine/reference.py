@@ -24,7 +24,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk import ffi, lib
 
 from marbctl.engine.settings import Settings
 from marbctl.engine.trajectory import Trajectory
@@ -126,12 +125,7 @@ class ReferenceWorld:
             self._cone_rays.append([unique.setdefault(o, len(unique)) for o in row])
         self._rays = [(math.cos(o * DEG), math.sin(o * DEG)) for o in unique]
         self._hits = [_MISS] * len(self._rays)
-        # pymunk's Space.segment_query_first allocates a query record and three result objects
-        # per call; a cycle casts about 1,400 rays, so the reference calls the same Chipmunk
-        # function itself with one reused record and tells robots from walls by shape pointer.
-        self._cp_space = self.space._space
-        self._info = ffi.new("cpSegmentQueryInfo *")
-        self._robot_ptr = {disc._shape for disc in discs}
+        self._robot_shapes = set(discs)
         self._printed = settings.sensor_formula == "printed"
         self._b = [float(b) for b in CONE_B]
 
@@ -145,8 +139,8 @@ class ReferenceWorld:
         x, y = self.x[i], self.y[i]
         h = self.heading[i] * DEG
         ch, sh = math.cos(h), math.sin(h)
-        query = lib.cpSpaceSegmentQueryFirst
-        space, info, robots = self._cp_space, self._info, self._robot_ptr
+        query = self.space.segment_query_first
+        robots = self._robot_shapes
         group = self.filters[i]
         length = MAX_RANGE_MM
         hits = self._hits
@@ -155,11 +149,11 @@ class ReferenceWorld:
             # The direction as docs/model.md composes it: the heading vector rotated by the offset.
             ux = ch * co - sh * so
             uy = sh * co + ch * so
-            shape = query(space, start, (x + length * ux, y + length * uy), 0.0, group, info)
-            if shape:
-                hits[r] = (info.alpha * length, A_ROBOT if shape in robots else A_WALL)
-            else:
+            info = query(start, (x + length * ux, y + length * uy), 0.0, group)
+            if info is None:
                 hits[r] = _MISS
+            else:
+                hits[r] = (info.alpha * length, A_ROBOT if info.shape in robots else A_WALL)
         return [min([hits[r] for r in rays]) for rays in self._cone_rays]
 
     def sense(self, i: int) -> tuple[int, ...]:
