@@ -18,7 +18,6 @@ Layout (opcodes and commands are those of :mod:`marbctl.engine.kernel`):
 from __future__ import annotations
 
 from array import array
-from collections.abc import Sequence
 from operator import attrgetter
 from typing import NamedTuple
 
@@ -68,8 +67,8 @@ class Pool:
     Entries are never removed while the swarm lives (a run creates some ten thousand states);
     the pool keeps the compiled objects alive, so their ``id`` stays theirs. Conditions are
     compiled once too: transitions that share a condition object (Cross and mutation share all
-    they do not change) point at the same code words. New rows collect in lists and reach the
-    arrays in :meth:`flush`, once before each kernel call.
+    they do not change) point at the same code words. New rows collect in flat buffers and reach
+    the arrays in :meth:`flush`, once before each kernel call.
 
     Attributes:
         states, transitions, code: the arrays (module docstring), valid after :meth:`flush`.
@@ -79,9 +78,10 @@ class Pool:
         self.states = np.zeros((0, 4), dtype=np.int32)
         self.transitions = np.zeros((0, 3), dtype=np.int32)
         self.code = np.zeros((0, 3), dtype=np.int32)
-        self._states: list[tuple[int, int, int, int]] = []
-        self._transitions: list[tuple[int, int, int]] = []
-        self._words = array("i")  # the code words, flat: opcode, x, y, opcode, ...
+        # The rows, flat (4, 3 and 3 numbers per row), as the arrays will hold them.
+        self._states = array("i")
+        self._transitions = array("i")
+        self._words = array("i")
         self._flushed = (0, 0, 0)
         # Compiled objects by id; _alive holds them, so that no id is reused while the pool lives.
         self._alive: list[object] = []
@@ -164,12 +164,12 @@ class Pool:
         if index is not None:
             return index
         rows = self._transitions
-        first = len(rows)
+        first = len(rows) // 3
         for t in s.transitions:
             start, length = self.condition(t.cond)
-            rows.append((t.to, start, length))
-        index = len(self._states)
-        self._states.append((_COMMANDS[s.op], s.par, first, len(s.transitions)))
+            rows.extend((t.to, start, length))
+        index = len(self._states) // 4
+        self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions)))
         self._by_state[id(s)] = index
         self._alive.append(s)
         return index
@@ -193,33 +193,31 @@ class Pool:
 
     def flush(self) -> None:
         """Bring the arrays up to date with everything compiled so far."""
-        done_states, done_transitions, done_words = self._flushed
-        self.states = _append(self.states, self._states, done_states)
-        self.transitions = _append(self.transitions, self._transitions, done_transitions)
-        n_words = len(self._words) // 3
-        if n_words > done_words:
-            new = np.frombuffer(self._words[3 * done_words :], dtype=np.int32).reshape(-1, 3)
-            self.code = _append(self.code, new, done_words)
-        self._flushed = (len(self._states), len(self._transitions), n_words)
+        done = self._flushed
+        self.states = _append(self.states, self._states, done[0])
+        self.transitions = _append(self.transitions, self._transitions, done[1])
+        self.code = _append(self.code, self._words, done[2])
+        self._flushed = (
+            len(self._states) // 4, len(self._transitions) // 3, len(self._words) // 3
+        )
 
 
-def _append(array: np.ndarray, rows: Sequence[Sequence[int]] | np.ndarray, done: int) -> np.ndarray:
-    """Write rows[done:] (all new when ``rows`` is an array) after the first ``done`` rows.
+def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:
+    """Copy the rows of ``flat`` after the first ``done`` into ``target`` (rows of its width).
 
     The capacity doubles when they do not fit, so a run copies each row only a few times; rows
     beyond the used ones are zeros.
     """
-    is_new = isinstance(rows, np.ndarray)
-    new = rows if is_new else rows[done:]
-    end = done + len(new)
+    width = target.shape[1]
+    end = len(flat) // width
     if end == done:
-        return array
-    if end > array.shape[0]:
-        grown = np.zeros((max(2 * array.shape[0], end, 256), array.shape[1]), np.int32)
-        grown[:done] = array[:done]
-        array = grown
-    array[done:end] = new
-    return array
+        return target
+    if end > target.shape[0]:
+        grown = np.zeros((max(2 * target.shape[0], end, 256), width), np.int32)
+        grown[:done] = target[:done]
+        target = grown
+    target[done:end] = np.frombuffer(flat[width * done :], dtype=np.int32).reshape(-1, width)
+    return target
 
 
 def reachable_count(a: Automaton) -> int:

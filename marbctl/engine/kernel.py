@@ -18,6 +18,7 @@ from numba import njit
 
 from marbctl.world.sensors import (
     DEG,
+    MAX_RANGE_MM,
     ROBOT_RADIUS_MM,
     SENSORS,
     heading_vectors,
@@ -81,6 +82,8 @@ GATE_REWARD = 10
 _R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
 _D2 = (2.0 * ROBOT_RADIUS_MM) ** 2
 _NEAR = ROBOT_RADIUS_MM + 1.0
+# Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
+_REACH2 = (MAX_RANGE_MM + ROBOT_RADIUS_MM + 1.0) ** 2
 
 
 @njit(cache=True)
@@ -307,7 +310,7 @@ def run_cycles(
     ch = np.empty(n)
     sh = np.empty(n)
     sensors = np.zeros((n, SENSORS), dtype=np.int64)
-    work = np.empty((7, 8))
+    work = np.empty((8, 8))
     ray_work = np.empty((2, SENSORS * rays.shape[1]))
     stack = np.empty(max(code.shape[0], 1), dtype=np.int8)
     tried = np.zeros(n, dtype=np.bool_)
@@ -316,11 +319,35 @@ def run_cycles(
     # cos/sin of each heading, recomputed only when a robot turns (the same expression as
     # heading_vectors, so the values are those of a fresh computation).
     heading_vectors(poses, ch, sh)
+    # Readings depend on a robot's own pose and the positions of the robots within reach of it,
+    # nothing else: a robot that kept its pose while every robot that moved stayed out of reach
+    # (before and after its step) reads what it read the cycle before.
+    own_change = np.ones(n, dtype=np.bool_)  # pose changed last cycle (all, at the start)
+    movers = np.empty(n, dtype=np.int64)
+    from_x = np.empty(n)
+    from_y = np.empty(n)
+    n_movers = 0
     for t in range(t_start, t_end + 1):
         for i in range(n):
-            sense_robot(
-                i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work, sensors
-            )
+            stale = own_change[i]
+            if not stale:
+                px = poses[i, 0]
+                py = poses[i, 1]
+                for m in range(n_movers):
+                    j = movers[m]
+                    ax = poses[j, 0] - px
+                    ay = poses[j, 1] - py
+                    bx = from_x[m] - px
+                    by = from_y[m] - py
+                    if ax * ax + ay * ay < _REACH2 or bx * bx + by * by < _REACH2:
+                        stale = True
+                        break
+            if stale:
+                sense_robot(
+                    i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work,
+                    sensors,
+                )
+        n_movers = 0
         for i in range(n):
             # The automaton step (sensing is done for everyone, so stepping and moving robot by
             # robot is the same as stepping all, then moving all).
@@ -342,6 +369,7 @@ def run_cycles(
             # One cycle of the running action.
             tried[i] = False
             moved[i] = False
+            own_change[i] = False
             blocked = False
             kind_i = act_kind[i]
             if kind_i == ACT_MOVE:
@@ -392,8 +420,13 @@ def run_cycles(
                         if gate[1] < yc < gate[2]:
                             gate_passes[i] += 1
                             gate_snap[i] = True
+                    movers[n_movers] = i
+                    from_x[n_movers] = x
+                    from_y[n_movers] = y
+                    n_movers += 1
                     poses[i, 0] = nx
                     poses[i, 1] = ny
+                    own_change[i] = True
                     moved[i] = True
                     moving[i] += 1
             elif kind_i in (ACT_LEFT, ACT_RIGHT):
@@ -411,6 +444,7 @@ def run_cycles(
                     if h < 0.0:
                         h += 360.0
                 poses[i, 2] = h
+                own_change[i] = True
                 ch[i] = math.cos(h * DEG)
                 sh[i] = math.sin(h * DEG)
             if blocked:

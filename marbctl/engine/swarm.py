@@ -7,6 +7,7 @@ robot keeps its state if the id still exists, else it goes to q0 as a change of 
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Sequence
 
 import numpy as np
@@ -136,20 +137,20 @@ class Swarm:
             return
         robots = sorted(self._dirty)
         self._dirty.clear()
-        ids: list[int] = []
-        indices: list[int] = []
-        counts = []
+        ids = array("q")
+        indices = array("q")
+        counts = array("q")
         for r in robots:
             e = self._entries[r]
-            ids += e.ids
-            indices += e.indices
+            ids.extend(e.ids)
+            indices.extend(e.indices)
             counts.append(len(e.ids))
         k.load_maps(
             self.rmap,
             np.array(robots, dtype=np.int64),
-            np.array(counts, dtype=np.int64),
-            np.array(ids, dtype=np.int64),
-            np.array(indices, dtype=np.int64),
+            np.frombuffer(counts, dtype=np.int64),
+            np.frombuffer(ids, dtype=np.int64),
+            np.frombuffer(indices, dtype=np.int64),
         )
 
     def run(
