@@ -50,8 +50,11 @@ def main() -> int:
 
     file = load_experiment(ROOT / "experiments" / "paper2010.toml")
     specs = file.experiment.runs()
-    # Spread the samples over the factors: both tasks, both operators, small and large groups.
-    picks = [specs[i * len(specs) // (2 * args.samples) + 4] for i in range(args.samples)]
+    cells = file.experiment.cells()
+    # Spread the samples over the factors: cells are (memory, task, recombination) x p = 1..10,
+    # so stepping the first three by 3 and p by 3 visits both tasks, operators and group sizes.
+    picks = [specs[((3 * i) % 8) * 10 + (4 + 3 * i) % 10] for i in range(args.samples)]
+    assert all(spec.cell.index < len(cells) for spec in picks)
 
     datas: list[RunData] = []
     steps_per_s = []

@@ -62,6 +62,6 @@ def validate(
     typer.echo(f"robot-steps  {steps:,} (robots x cycles, summed over runs)")
     typer.echo(
         f"estimate     {_duration(estimate_seconds(steps, workers))} on {workers} workers, "
-        f"at {ROBOT_STEPS_PER_SECOND:,.0f} robot-steps/s per worker (measured on a 2-core "
-        "development machine; a guide, not a promise)"
+        f"at {ROBOT_STEPS_PER_SECOND:,.0f} robot-steps/s per worker (measured with "
+        "benchmarks/bench_store.py on a 2-core machine; a guide, not a promise)"
     )

@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
-from sqlalchemy.pool import NullPool
 
 #: How long a connection waits for a lock held by another process, in milliseconds.
 BUSY_TIMEOUT_MS = 60_000
@@ -78,8 +77,10 @@ def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
             rows that refer to the table.
     """
     wal = uses_wal(path)
-    # NullPool: a connection is opened per unit of work, so no pooled connection outlives a fork.
-    engine = create_engine(f"sqlite:///{path}", poolclass=NullPool)
+    # Pooled connections stay open between transactions: closing the last connection to a WAL
+    # database checkpoints and removes the log, which cost ~20 ms per stored run. Workers never
+    # inherit them (they are forked from a clean server, or run elsewhere).
+    engine = create_engine(f"sqlite:///{path}")
 
     @event.listens_for(engine, "connect")
     def _connect(dbapi_connection: Any, _record: Any) -> None:
