@@ -226,3 +226,29 @@ def test_genome_change_keeps_an_existing_state_and_otherwise_restarts_in_q0() ->
     x = swarm.poses[0].copy()
     swarm.run(3, 10)
     np.testing.assert_array_equal(swarm.poses[0], x)
+
+
+@pytest.mark.parametrize("mode", ["cone", "rays"])
+def test_kernel_readings_equal_sense_of_the_recorded_poses(mode: str) -> None:
+    # The kernel re-reads only robots whose pose or neighbourhood changed; every recorded reading
+    # must still be what the sensor model gives for the poses at the start of that cycle.
+    from marbctl.engine.evolution import run_simulation
+    from marbctl.world.placement import initial_poses
+    from marbctl.world.sensors import sense
+
+    change = {"sensor_mode": mode}
+    evolved = run_simulation(Settings(robots=12, cycles=3000, **change), 3).genomes
+    # Half of them drive and turn whenever something is near, so robots often come within reach.
+    driver = automaton(
+        (1, "Move", 4, [("h2 > 40", 3), ("true", 2)]),
+        (2, "Move", 4, [("h2 > 40", 3), ("true", 1)]),
+        (3, "TurnRight", 30, [("h2 < 10", 1)]),
+    )
+    genomes = [driver if i % 2 else g for i, g in enumerate(evolved)]
+    start = initial_poses(GATE_FIELD, 12, np.random.default_rng(9))
+    chosen = DEFAULTS.model_copy(update=change)
+    t = simulate(GATE_FIELD, start, genomes, chosen, 300)
+    assert t.moving_cycles.sum() > 500
+    for cycle in range(0, 300, 7):
+        expected = np.array(sense(GATE_FIELD, t.poses[cycle], chosen))
+        np.testing.assert_array_equal(t.sensors[cycle], expected, err_msg=f"cycle {cycle}")
