@@ -1,7 +1,8 @@
 """Write a small database at the current head, for tests/store/revisions/.
 
 Run it before adding a schema revision, so the test keeps one file of each past revision:
-``python -m tests.store.make_revision_db tests/store/revisions/<head>.db``.
+``python -m tests.store.make_revision_db tests/store/revisions/<head>.db``, then
+``git add -f`` the file (``*.db`` is ignored elsewhere in the repository).
 """
 
 from __future__ import annotations

@@ -91,7 +91,8 @@ def test_there_is_a_database_of_every_past_revision() -> None:
     missing = past - files
     assert not missing, (
         f"no database of revision(s) {sorted(missing)} in {REVISIONS}; before adding a revision, "
-        "write one with `python -m tests.store.make_revision_db tests/store/revisions/<head>.db`"
+        "write one with `python -m tests.store.make_revision_db tests/store/revisions/<head>.db` "
+        "and `git add -f` it"
     )
     assert files <= set(known_revisions())
 
