@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from marbctl.engine.settings import Settings
 from marbctl.experiment import (
+    SCHEMA_PATH,
     ExperimentFileError,
     derive_seed,
     estimate_seconds,
@@ -206,7 +207,7 @@ def test_estimate_scales_with_workers() -> None:
 
 
 def test_checked_in_schema_is_up_to_date() -> None:
-    checked_in = (ROOT / "schemas" / "experiment.schema.json").read_text()
+    checked_in = (ROOT / SCHEMA_PATH).read_text()
     assert checked_in == schema_text(), (
         "schemas/experiment.schema.json is stale; regenerate it with "
         "`python -m marbctl.experiment schemas/experiment.schema.json`"
