@@ -287,8 +287,8 @@ def _dask_pool(workers: int, scheduler: str | None) -> _Pool:
     executor = client.get_executor(pure=False)
 
     def stop() -> None:
-        # Tasks already running on the cluster finish there; their results are dropped.
-        executor.shutdown(wait=False, cancel_futures=True)
+        # Cancels every future; tasks already running on the cluster finish there unheard.
+        executor.shutdown(wait=False)
 
     return _Pool(executor, threads + 1, stop, release)
 

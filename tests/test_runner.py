@@ -340,3 +340,33 @@ def test_a_dead_worker_fails_its_run_and_stops_the_coordinator_cleanly(tmp_path:
         assert "BrokenProcessPool" in (storage.get_run(first.run_id).error or "")
         assert storage.kill_runs(me) == 1
         assert storage.get_run(second.run_id).status == "killed"
+
+
+class _InterruptAfterFirst:
+    """A listener that presses Ctrl-C when the first run is stored."""
+
+    def begin(self, todo: int, total: int, finished: int) -> None:
+        pass
+
+    def run_done(self, run: Any, status: str, duration_s: float) -> None:
+        raise KeyboardInterrupt
+
+
+def test_interrupting_a_dask_run_kills_what_it_holds(
+    tmp_path: Path, reference: dict[tuple[int, int], tuple[Any, ...]]
+) -> None:
+    distributed = pytest.importorskip("distributed")
+    db = tmp_path / "marb.db"
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+        ) as cluster,
+        Storage(db) as storage,
+    ):
+        options = RunnerOptions(executor="dask", scheduler=cluster.scheduler_address)
+        summary = run_experiment(file_of(), storage, options, _InterruptAfterFirst())
+        assert summary.interrupted and summary.killed >= 1
+        assert "running" not in statuses(db)
+        resumed = run_experiment(file_of(), storage, options)
+    assert resumed.finished == RUNS - summary.counts["finished"]
+    assert_complete_and_equal(db, reference)
