@@ -12,6 +12,7 @@ state id to pool entry.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -491,3 +492,31 @@ def run_cycles(
                 if int_fitness:
                     f = float(np.trunc(f))
                 fitness[i] = f
+
+
+def _drop_stale_cache() -> None:
+    """Forget the kernel's cached machine code if the sensor model's source changed.
+
+    numba validates a cached function against the file that defines it only, but the kernel
+    inlines the sensor model of marbctl/world/sensors.py: after a change there, the cached
+    kernel would still run the old sensors. A digest of that file, kept beside the cache, tells.
+    """
+    import contextlib
+    import hashlib
+    from pathlib import Path
+
+    import marbctl.world.sensors as sensors_module
+
+    digest = hashlib.sha256(Path(sensors_module.__file__).read_bytes()).hexdigest()
+    functions: list[Any] = [run_cycles, load_maps, first_overlap, delta, evaluate]
+    stamp = Path(functions[0]._cache.cache_path) / "kernel.sensors.sha256"
+    with contextlib.suppress(OSError):
+        if stamp.read_text() == digest:
+            return
+    for function in functions:
+        function._cache.flush()
+    with contextlib.suppress(OSError):  # a read-only installation: numba cannot cache there
+        stamp.write_text(digest)
+
+
+_drop_stale_cache()
