@@ -55,6 +55,20 @@ class _Throughput(ProgressColumn):
         return Text(f"{speed * 60:.1f} runs/min", style="progress.data.speed")
 
 
+def progress_columns() -> list[ProgressColumn]:
+    """The progress bar's columns: runs done of to do, failed, runs per minute, elapsed, ETA."""
+    return [
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("[red]{task.fields[failed]} failed"),
+        _Throughput(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    ]
+
+
 class _ProgressBar:
     """Draws the coordinator's progress: done / failed, throughput and time remaining."""
 
@@ -145,18 +159,7 @@ def run(
         scheduler=scheduler,
         retry_failed=retry_failed,
     )
-    console = Console(stderr=True)
-    progress = Progress(
-        TextColumn("[progress.description]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("[red]{task.fields[failed]} failed"),
-        _Throughput(),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=console,
-    )
+    progress = Progress(*progress_columns(), console=Console(stderr=True))
     previous = interrupt_on_sigterm()
     try:
         file_ = load_experiment(file)

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import io
 import sqlite3
 from pathlib import Path
 
 import pytest
+from rich.console import Console
+from rich.progress import Progress
 from typer.testing import CliRunner
 
 from marbctl.cli import app
+from marbctl.cli.run import _ProgressBar, progress_columns
 from marbctl.store import migration
 from marbctl.store.migration import head_revision
 
@@ -176,3 +180,17 @@ def test_every_command_has_help(cli: CliRunner, command: list[str]) -> None:
     result = cli.invoke(app, [*command, "--help"])
     assert result.exit_code == 0
     assert "Usage" in result.output and len(result.output) > 200
+
+
+def test_the_progress_bar_shows_done_failed_throughput_and_eta() -> None:
+    out = io.StringIO()
+    console = Console(file=out, force_terminal=True, width=120)
+    with Progress(*progress_columns(), console=console, auto_refresh=False) as progress:
+        bar = _ProgressBar(progress)
+        bar.begin(todo=4, total=6, finished=2)
+        bar.run_done(None, "finished", 1.0)  # type: ignore[arg-type]
+        bar.run_done(None, "failed", 1.0)  # type: ignore[arg-type]
+        progress.refresh()
+    text = out.getvalue()
+    assert "2/4" in text and "1 failed" in text
+    assert "runs/min" in text and "ETA" in text
