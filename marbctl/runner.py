@@ -174,8 +174,8 @@ class RunnerOptions:
 class RunListener(Protocol):
     """Receives the coordinator's progress (the CLI draws a progress bar from it)."""
 
-    def begin(self, todo: int, total: int, finished: int) -> None:
-        """Execution starts: ``todo`` runs to do of ``total``, ``finished`` already done."""
+    def begin(self, to_run: int, total: int, finished: int) -> None:
+        """Execution starts: ``to_run`` runs to execute of ``total``, ``finished`` already done."""
 
     def run_done(self, run: RunRecord, status: str, duration_s: float) -> None:
         """A run ended with ``status`` 'finished' or 'failed' after ``duration_s`` seconds."""
@@ -346,10 +346,10 @@ def run_experiment(
     try:
         released = storage.release_stale_runs(experiment_id, options.stale_after_s)
         counts = storage.status_counts(experiment_id)
-        todo = counts["pending"] + counts["killed"]
-        if todo:
+        to_run = counts["pending"] + counts["killed"]
+        if to_run:
             if listener is not None:
-                listener.begin(todo, sum(counts.values()), counts["finished"])
+                listener.begin(to_run, sum(counts.values()), counts["finished"])
             with _open_pool(options) as pool:
                 try:
                     finished, failed = _drive(

@@ -345,7 +345,7 @@ def test_a_dead_worker_fails_its_run_and_stops_the_coordinator_cleanly(tmp_path:
 class _InterruptAfterFirst:
     """A listener that presses Ctrl-C when the first run is stored."""
 
-    def begin(self, todo: int, total: int, finished: int) -> None:
+    def begin(self, to_run: int, total: int, finished: int) -> None:
         pass
 
     def run_done(self, run: Any, status: str, duration_s: float) -> None:

@@ -77,8 +77,8 @@ class _ProgressBar:
         self.task: TaskID | None = None
         self.failed = 0
 
-    def begin(self, todo: int, total: int, finished: int) -> None:
-        self.task = self.progress.add_task("runs", total=todo, failed=0)
+    def begin(self, to_run: int, total: int, finished: int) -> None:
+        self.task = self.progress.add_task("runs", total=to_run, failed=0)
 
     def run_done(self, run: RunRecord, status: str, duration_s: float) -> None:
         if self.task is None:

@@ -187,7 +187,7 @@ def test_the_progress_bar_shows_done_failed_throughput_and_eta() -> None:
     console = Console(file=out, force_terminal=True, width=120)
     with Progress(*progress_columns(), console=console, auto_refresh=False) as progress:
         bar = _ProgressBar(progress)
-        bar.begin(todo=4, total=6, finished=2)
+        bar.begin(to_run=4, total=6, finished=2)
         bar.run_done(None, "finished", 1.0)  # type: ignore[arg-type]
         bar.run_done(None, "failed", 1.0)  # type: ignore[arg-type]
         progress.refresh()
