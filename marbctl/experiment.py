@@ -14,6 +14,10 @@ An experiment file is TOML::
     memory_genome = [true, false]
     parents = [1, 2, 3]
 
+Values are checked against the settings model's types and bounds, strictly (``"5"`` is not an
+integer); a field file named in ``field`` is read by the worker that computes the run, relative to
+its working directory.
+
 The cells are the cartesian product of the ``[grid]`` lists (in the order of the settings model's
 fields, whatever the order in the file); the runs are the cells times the replicates, listed
 replicate by replicate so that a partly done study covers every cell.
