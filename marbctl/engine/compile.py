@@ -55,6 +55,7 @@ class Entry(NamedTuple):
 
 
 _STATE_ID = attrgetter("id")
+_AUTOMATON_CACHE = 2048
 
 
 def _operand(z: int | Sensor) -> int:
@@ -88,7 +89,7 @@ class Pool:
         self._by_state: dict[int, int] = {}
         # Every condition node seen: (node, first word, words, constant value or -1).
         self._by_condition: dict[int, tuple[Condition, int, int, int]] = {}
-        self._by_automaton: dict[int, Entry] = {}
+        self._by_automaton: dict[int, tuple[Automaton, Entry]] = {}
 
     def condition(self, c: Condition) -> tuple[int, int]:
         """(first code word, number of words) of a condition, compiling it on first sight.
@@ -176,19 +177,23 @@ class Pool:
 
     def automaton(self, a: Automaton) -> Entry:
         """An automaton's state ids and their pool indices, compiling new states."""
-        entry = self._by_automaton.get(id(a))
-        if entry is None:
-            states = a.states
-            # Mostly known states: look them all up at C speed, compile only if one is new.
-            indices = list(map(self._by_state.get, map(id, states)))
-            if None in indices:
-                for i, index in enumerate(indices):
-                    if index is None:
-                        indices[i] = self.state(states[i])
-            ids = list(map(_STATE_ID, states))
-            entry = Entry(ids, indices, frozenset(ids))  # type: ignore[arg-type]
-            self._by_automaton[id(a)] = entry
-            self._alive.append(a)
+        known = self._by_automaton.get(id(a))
+        if known is not None:
+            return known[1]
+        states = a.states
+        # Mostly known states: look them all up at C speed, compile only if one is new.
+        indices = list(map(self._by_state.get, map(id, states)))
+        if None in indices:
+            for i, index in enumerate(indices):
+                if index is None:
+                    indices[i] = self.state(states[i])
+        ids = list(map(_STATE_ID, states))
+        entry = Entry(ids, indices, frozenset(ids))  # type: ignore[arg-type]
+        # Automata come back (a neighbour's genome cloned, a Memory Genome restored) but most are
+        # seen once: a bounded cache, emptied when full, keeps the memory of a run flat.
+        if len(self._by_automaton) >= _AUTOMATON_CACHE:
+            self._by_automaton.clear()
+        self._by_automaton[id(a)] = (a, entry)
         return entry
 
     def flush(self) -> None:
