@@ -47,6 +47,7 @@ import marbctl
 from marbctl.engine.settings import Settings
 from marbctl.experiment import ExperimentFile
 from marbctl.store.storage import (
+    STALE_AFTER_S,
     Provenance,
     RunData,
     RunRecord,
@@ -168,7 +169,7 @@ class RunnerOptions:
     scheduler: str | None = None
     retry_failed: bool = False
     heartbeat_s: float = 5.0
-    stale_after_s: float = 60.0
+    stale_after_s: float = STALE_AFTER_S
 
 
 class RunListener(Protocol):

@@ -19,7 +19,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from marbctl.cli import app
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
 from marbctl.experiment import ExperimentFile, parse_experiment
@@ -254,6 +256,8 @@ def test_after_kill_9_the_stale_runs_are_detected_and_run_again(
     process.communicate(timeout=30)
     stale = statuses(db).get("running", 0)
     assert stale >= 1
+    status = CliRunner().invoke(app, ["status", "--db", str(db)])
+    assert f"faults: {stale} running runs belong to a coordinator that has stopped" in status.output
     summary = resume(db)
     assert summary.released == stale
     assert_complete_and_equal(db, reference)

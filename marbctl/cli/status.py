@@ -42,3 +42,9 @@ def status(
             f"{share:.1f} %",
         )
     Console(width=120).print(table)
+    for experiment in progress:
+        if experiment.stale:
+            typer.echo(
+                f"{experiment.name}: {experiment.stale} running runs belong to a coordinator "
+                "that has stopped; the next `marbctl run` of the file runs them again"
+            )

@@ -64,6 +64,10 @@ class RunNotFoundError(StoreError):
     """No run with that id in the database."""
 
 
+#: A coordinator whose heartbeat is older than this many seconds is dead (it beats every 5 s).
+STALE_AFTER_S = 60.0
+
+
 def utcnow() -> datetime:
     """The current time in UTC as a naive datetime (the store's timestamps are UTC)."""
     return datetime.now(UTC).replace(tzinfo=None)
@@ -150,6 +154,7 @@ class ExperimentProgress:
 
     name: str
     counts: dict[str, int]
+    stale: int = 0
 
     @property
     def total(self) -> int:
@@ -433,9 +438,21 @@ class Storage:
             rows = session.scalars(select(ExperimentModel).order_by(ExperimentModel.experiment_id))
             return [_experiment_record(row) for row in rows]
 
-    def progress(self) -> list[ExperimentProgress]:
-        """Runs by status of every experiment, in the order registered."""
+    def progress(self, stale_after_s: float = STALE_AFTER_S) -> list[ExperimentProgress]:
+        """Runs by status of every experiment, in the order registered.
+
+        ``stale`` counts the running runs whose coordinator is dead (see
+        :meth:`release_stale_runs`); the next ``marbctl run`` runs them again.
+        """
         with self._read() as session:
+            dead = _dead_coordinators(session, None, stale_after_s)
+            stale = dict(
+                session.execute(
+                    select(RunModel.experiment_id, func.count())
+                    .where(RunModel.status == "running", RunModel.coordinator_id.in_(dead))
+                    .group_by(RunModel.experiment_id)
+                ).all()
+            )
             names = session.execute(
                 select(ExperimentModel.experiment_id, ExperimentModel.name).order_by(
                     ExperimentModel.experiment_id
@@ -449,7 +466,7 @@ class Storage:
         by_id: dict[int, dict[str, int]] = {eid: dict.fromkeys(RUN_STATUSES, 0) for eid, _ in names}
         for eid, status, count in counts:
             by_id[eid][status] = count
-        return [ExperimentProgress(name, by_id[eid]) for eid, name in names]
+        return [ExperimentProgress(name, by_id[eid], stale.get(eid, 0)) for eid, name in names]
 
     def status_counts(self, experiment_id: int) -> dict[str, int]:
         """Runs of one experiment by status (every status present, zero where none)."""
@@ -511,22 +528,8 @@ class Storage:
         Returns:
             How many runs were released.
         """
-        host = socket.gethostname()
-        cutoff = utcnow() - timedelta(seconds=stale_after_s)
         with self._write() as session:
-            holders = session.execute(
-                select(CoordinatorModel)
-                .join(RunModel, RunModel.coordinator_id == CoordinatorModel.coordinator_id)
-                .where(RunModel.experiment_id == experiment_id, RunModel.status == "running")
-                .distinct()
-            ).scalars()
-            dead = [
-                holder.coordinator_id
-                for holder in holders
-                if holder.stopped_at is not None
-                or holder.heartbeat_at < cutoff
-                or (holder.host == host and not _pid_alive(holder.pid))
-            ]
+            dead = _dead_coordinators(session, experiment_id, stale_after_s)
             orphans = _update(
                 session,
                 update(RunModel)
@@ -740,6 +743,32 @@ class Storage:
                 )
                 for row in rows
             ]
+
+
+def _dead_coordinators(
+    session: Session, experiment_id: int | None, stale_after_s: float
+) -> list[str]:
+    """Coordinators holding running runs (of one experiment, or any) that are no longer alive.
+
+    Dead: stopped, silent for longer than ``stale_after_s``, or on this host without a process.
+    """
+    host = socket.gethostname()
+    cutoff = utcnow() - timedelta(seconds=stale_after_s)
+    query = (
+        select(CoordinatorModel)
+        .join(RunModel, RunModel.coordinator_id == CoordinatorModel.coordinator_id)
+        .where(RunModel.status == "running")
+        .distinct()
+    )
+    if experiment_id is not None:
+        query = query.where(RunModel.experiment_id == experiment_id)
+    return [
+        holder.coordinator_id
+        for holder in session.scalars(query)
+        if holder.stopped_at is not None
+        or holder.heartbeat_at < cutoff
+        or (holder.host == host and not _pid_alive(holder.pid))
+    ]
 
 
 def _update(session: Session, statement: Any) -> int:

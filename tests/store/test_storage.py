@@ -181,7 +181,9 @@ def test_stale_runs_of_a_silent_coordinator_are_released(storage: Storage) -> No
     storage.claim_runs(record.experiment_id, silent, 2)
     storage.claim_runs(record.experiment_id, alive, 2)
     _set_heartbeat(storage, silent, 120)
+    assert [p.stale for p in storage.progress(stale_after_s=60)] == [2]
     assert storage.release_stale_runs(record.experiment_id, stale_after_s=60) == 2
+    assert [p.stale for p in storage.progress(stale_after_s=60)] == [0]
     counts = storage.status_counts(record.experiment_id)
     assert counts["running"] == 2 and counts["pending"] == 6
     assert storage.release_stale_runs(record.experiment_id, stale_after_s=60) == 0
