@@ -374,3 +374,16 @@ def test_interrupting_a_dask_run_kills_what_it_holds(
         resumed = run_experiment(file_of(), storage, options)
     assert resumed.finished == RUNS - summary.counts["finished"]
     assert_complete_and_equal(db, reference)
+
+
+def test_the_worker_entry_point_runs_under_spawn() -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    task = RunTask(7, Settings(robots=2, cycles=200, record_interval=100).model_dump(), 3)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as executor:
+        outcome = executor.submit(execute_run, task).result(timeout=120)
+    direct = execute_run(task)
+    assert outcome.run_id == 7 and outcome.data is not None and direct.data is not None
+    assert outcome.data.snapshots.tobytes() == direct.data.snapshots.tobytes()
+    assert outcome.data.automata == direct.data.automata
