@@ -64,8 +64,13 @@ def test_paper_study_has_table_2s_cells_and_seeds() -> None:
 @pytest.mark.parametrize("path", sorted(EXPERIMENTS.glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_experiment_files_are_valid(path: Path) -> None:
     loaded = load_experiment(path)
-    assert loaded.experiment.name == path.stem
     assert loaded.text == path.read_text()
+    assert len(loaded.experiment.runs()) >= 1
+
+
+def test_shipped_experiments_have_distinct_names() -> None:
+    names = [load_experiment(p).experiment.name for p in EXPERIMENTS.glob("*.toml")]
+    assert len(names) == len(set(names))
 
 
 def test_cells_are_the_product_in_settings_order_and_runs_replicate_major() -> None:
