@@ -5,12 +5,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine.settings import Settings
-from marbctl.world.field import load_field
+from marbctl.world.field import Field, load_field
+from marbctl.world.placement import initial_poses
 from marbctl.world.sensors import (
+    CONE_B,
+    CONE_CENTRES_DEG,
+    CONE_HALF_WIDTHS_DEG,
     MAX_RANGE_MM,
     ray_angles,
     ray_directions,
@@ -118,3 +123,70 @@ def test_a_robot_between_sensor_and_wall_hides_the_wall() -> None:
     hidden = sense(EMPTY, [(1340.0, 490.0, 0.0), (1400.0, 490.0, 90.0)])[0]
     assert alone[1] == 26
     assert hidden[1] == math.floor(255 * 51 ** ((13 - 47 * 2) / 150))
+
+
+# An independent, slow statement of the exact cones: the closest point of a segment inside a
+# wedge is an end point, the foot of the perpendicular or a crossing of an edge ray; that of a
+# disc is along its centre's direction or on an edge ray.
+def _inside(u1: np.ndarray, u2: np.ndarray, q: np.ndarray) -> bool:
+    return bool(u1[0] * q[1] - u1[1] * q[0] >= -1e-12 and u2[0] * q[1] - u2[1] * q[0] <= 1e-12)
+
+
+def _segment_in_cone(a: np.ndarray, b: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> float:
+    d = b - a
+    points = [a, b]
+    t = -(a @ d) / (d @ d)
+    if 0 <= t <= 1:
+        points.append(a + t * d)
+    found = [float(np.hypot(*q)) for q in points if _inside(u1, u2, q)]
+    for u in (u1, u2):
+        den = u[0] * d[1] - u[1] * d[0]
+        if den != 0:
+            along = (a[0] * d[1] - a[1] * d[0]) / den
+            s = (a[0] * u[1] - a[1] * u[0]) / den
+            if 0 <= s <= 1 and along >= 0:
+                found.append(along)
+    return min(found, default=math.inf)
+
+
+def _disc_in_cone(c: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> float:
+    found = [float(np.hypot(*c)) - 13.0] if _inside(u1, u2, c) else []
+    for u in (u1, u2):
+        p = u @ c
+        h = u[0] * c[1] - u[1] * c[0]
+        if p > 0 and h * h <= 169.0:
+            found.append(p - math.sqrt(169.0 - h * h))
+    return min(found, default=math.inf)
+
+
+def _brute_force(field: Field, poses: np.ndarray) -> list[tuple[int, ...]]:
+    readings = []
+    for i, (x, y, heading) in enumerate(poses):
+        p = np.array([x, y])
+        row = []
+        for s in range(7):
+            edges = [
+                math.radians(heading + CONE_CENTRES_DEG[s] + side * CONE_HALF_WIDTHS_DEG[s])
+                for side in (-1, 1)
+            ]
+            u1, u2 = (np.array([math.cos(e), math.sin(e)]) for e in edges)
+            best, a = math.inf, 1.0
+            for x1, y1, x2, y2 in field.segments:
+                d = _segment_in_cone(np.array([x1, y1]) - p, np.array([x2, y2]) - p, u1, u2)
+                if d < best:
+                    best, a = d, 1.0
+            for j, (xj, yj, _) in enumerate(poses):
+                d = _disc_in_cone(np.array([xj, yj]) - p, u1, u2) if j != i else math.inf
+                if d < best:
+                    best, a = d, 2.0
+            row.append(sensor_value(best, a, CONE_B[s], False))
+        readings.append(tuple(row))
+    return readings
+
+
+@pytest.mark.parametrize("name", ["empty", "gate", "complex"])
+def test_exact_cones_agree_with_a_brute_force_statement(name: str) -> None:
+    field = load_field(name)
+    for seed in range(3):
+        poses = initial_poses(field, 30, np.random.default_rng(seed))
+        assert sense(field, poses) == _brute_force(field, poses)
