@@ -256,14 +256,35 @@ def test_simplify_fig2_and_the_empty_automaton() -> None:
     assert render_text(empty) == "(empty automaton)"
 
 
-@given(automata(max_states=5, max_sensor=4), st.lists(vectors(), min_size=1, max_size=30))
-@settings(max_examples=80, deadline=None)
+@given(
+    st.one_of(
+        automata(max_states=5, max_sensor=4),
+        automata(max_states=3, max_sensor=2, few_numbers=True),
+    ),
+    st.lists(vectors(), min_size=1, max_size=30),
+)
+@settings(max_examples=100, deadline=None)
 def test_simplify_leaves_step_unchanged(
     automaton: Automaton, inputs: list[tuple[int, ...]]
 ) -> None:
     simplified = simplify(automaton)
     assert len(simplified.states) <= len(automaton.states)
     assert simplified.initial == automaton.initial
+    # Random vectors rarely meet a condition's edges; add vectors made of the automaton's own
+    # numbers and their neighbours, where conditions change their value.
+    numbers = sorted(
+        {0, 255}
+        | {
+            n + d
+            for s in automaton.states
+            for t in s.transitions
+            for n in _numbers(t.cond)
+            for d in (-6, -5, -1, 0, 1, 5, 6)
+            if 0 <= n + d <= 255
+        }
+    )
+    rng = np.random.default_rng(len(numbers))
+    inputs = inputs + [tuple(int(x) for x in rng.choice(numbers, 7)) for _ in range(200)]
     # From every state kept, one step agrees; along any input sequence from q0, the runs agree.
     for state in simplified.states:
         for v in inputs:
