@@ -51,7 +51,6 @@ class Entry(NamedTuple):
 
     ids: list[int]
     indices: list[int]
-    id_set: frozenset[int]
 
 
 _STATE_ID = attrgetter("id")
@@ -166,9 +165,13 @@ class Pool:
             return index
         rows = self._transitions
         first = len(rows) // 3
+        conditions = self._by_condition
         for t in s.transitions:
-            start, length = self.condition(t.cond)
-            rows.extend((t.to, start, length))
+            known = conditions.get(id(t.cond))
+            if known is None:
+                rows.extend((t.to, *self.condition(t.cond)))
+            else:
+                rows.extend((t.to, known[1], known[2]))
         index = len(self._states) // 4
         self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions)))
         self._by_state[id(s)] = index
@@ -187,8 +190,7 @@ class Pool:
             for i, index in enumerate(indices):
                 if index is None:
                     indices[i] = self.state(states[i])
-        ids = list(map(_STATE_ID, states))
-        entry = Entry(ids, indices, frozenset(ids))  # type: ignore[arg-type]
+        entry = Entry(list(map(_STATE_ID, states)), indices)  # type: ignore[arg-type]
         # Automata come back (a neighbour's genome cloned, a Memory Genome restored) but most are
         # seen once: a bounded cache, emptied when full, keeps the memory of a run flat.
         if len(self._by_automaton) >= _AUTOMATON_CACHE:

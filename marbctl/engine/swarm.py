@@ -126,7 +126,7 @@ class Swarm:
             self.act_left[robot] = 0
             return
         self.initial[robot] = initial
-        if int(self.state[robot]) not in entry.id_set:
+        if int(self.state[robot]) not in entry.ids:
             self.state[robot] = initial
             self.fresh[robot] = True
 
