@@ -23,6 +23,7 @@ from marbctl.report.source import (
     load_experiment_data,
     parse_cell_filter,
     run_groups,
+    stored_group_counts,
 )
 from marbctl.report.tables import RECOMBINATIONS, Cell
 from marbctl.store.storage import Storage
@@ -65,11 +66,18 @@ def generate_report(
 
 
 def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, int]]:
-    found: dict[Cell, list[Group]] = defaultdict(list)
+    stored_counts = stored_group_counts(storage, data.experiment.experiment_id)
+    totals: dict[Cell, dict[Group, int]] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
-        if run.finished:
-            found[run.cell].extend(run_groups(storage, stored))
-    return {cell: count_groups(gs) for cell, gs in found.items()}
+        if not run.finished:
+            continue
+        counts = stored_counts.get(stored.run_id)
+        if counts is None:
+            counts = count_groups(run_groups(storage, stored))
+        total = totals.setdefault(run.cell, dict.fromkeys(Group, 0))
+        for group, n in counts.items():
+            total[group] += n
+    return totals
 
 
 def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:

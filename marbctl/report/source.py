@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sqlite3
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -210,3 +211,33 @@ def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = Fals
     return StoredGenome(
         Automaton.from_json(json.loads(a.automaton_json)), a.fitness, run, robot, kind
     )
+
+
+def stored_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[Group, int]]:
+    """Per finished run with stored groups, how many final robots fall into each group.
+
+    One SQL query over the documented ``automata`` and ``runs`` tables (docs/database.md),
+    through a read-only connection: for the paper's 2080 runs this replaces 2080 reads of
+    automata. Runs whose final automata lack a stored group (stored before schema revision 0002)
+    are left out, for :func:`run_groups` to classify.
+    """
+    uri = f"file:{storage.path.resolve()}?mode=ro"
+    connection = sqlite3.connect(uri, uri=True)
+    try:
+        rows = connection.execute(
+            "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
+            "JOIN runs AS r ON r.run_id = a.run_id "
+            "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
+            "GROUP BY a.run_id, a.behaviour_group",
+            (experiment_id,),
+        ).fetchall()
+    finally:
+        connection.close()
+    counts: dict[int, dict[Group, int]] = {}
+    incomplete = set()
+    for run_id, group, n in rows:
+        if group is None:
+            incomplete.add(run_id)
+            continue
+        counts.setdefault(run_id, dict.fromkeys(Group, 0))[Group(group)] += n
+    return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}

@@ -3,6 +3,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sqlite3
 from pathlib import Path
 
 import pytest
@@ -109,3 +110,24 @@ def test_stored_groups_agree_with_the_rule(tiny_db: Path) -> None:
             assert all(g is not None for g in stored)
             again = run_groups(storage, run, GroupRule(window=10_001))
             assert [g.value for g in again] == stored
+
+
+def test_runs_without_stored_groups_are_classified_on_the_fly(
+    tiny_db: Path, tmp_path: Path
+) -> None:
+    # As for a run stored before schema revision 0002: the report must count the same groups.
+    copy = tmp_path / "old.db"
+    source = sqlite3.connect(tiny_db)
+    target = sqlite3.connect(copy)
+    source.backup(target)
+    source.close()
+    target.execute("UPDATE automata SET behaviour_group = NULL WHERE run_id IN (1, 2)")
+    target.commit()
+    target.close()
+
+    def cells(db: Path) -> list[dict[str, object]]:
+        result = runner.invoke(app, ["report", "--db", str(db), "--format", "json"])
+        assert result.exit_code == 0, result.output
+        return json.loads(result.output)["cells"]
+
+    assert cells(copy) == cells(tiny_db)
