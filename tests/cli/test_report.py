@@ -131,3 +131,10 @@ def test_runs_without_stored_groups_are_classified_on_the_fly(
         return json.loads(result.output)["cells"]
 
     assert cells(copy) == cells(tiny_db)
+
+
+@pytest.mark.parametrize("command", ["report", "show-automaton", "replay"])
+def test_the_commands_have_help(command: str) -> None:
+    result = runner.invoke(app, [command, "--help"])
+    assert result.exit_code == 0
+    assert "Usage" in result.output and "--db" in result.output and len(result.output) > 500
