@@ -10,11 +10,12 @@ import pytest
 from typer.testing import CliRunner
 
 from marbctl.cli import app
+from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.report.document import CELL_COLUMNS
 from marbctl.report.groups import GroupRule
 from marbctl.report.source import run_groups
 from marbctl.store.storage import Storage
-from tests.cli.tiny_study import tiny_database
+from tests.cli.tiny_study import TINY, tiny_database
 
 runner = CliRunner()
 
@@ -138,3 +139,20 @@ def test_the_commands_have_help(command: str) -> None:
     result = runner.invoke(app, [command, "--help"])
     assert result.exit_code == 0
     assert "Usage" in result.output and "--db" in result.output and len(result.output) > 500
+
+
+def test_an_experiment_not_yet_run(tmp_path: Path) -> None:
+    db = tmp_path / "fresh.db"
+    with Storage(db) as storage:
+        storage.register_experiment(
+            ExperimentFile(Path("tiny-report.toml"), TINY, parse_experiment(TINY))
+        )
+    out = tmp_path / "rep"
+    result = runner.invoke(
+        app, ["report", "--db", str(db), "--format", "markdown", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "(0 of 16 runs finished)" in result.output
+    text = (out / "report.md").read_text()
+    assert "0 of 16 runs finished (0.0 %). The experiment is not finished" in text
+    assert "*no data*" in text
