@@ -480,7 +480,7 @@ def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> st
     links = 0
     gray_links = []
     if automaton.initial is not None:
-        lines.append("  start(( )) --> q" + str(automaton.initial))
+        lines.append(f'  start((" ")) --> q{automaton.initial}')
         links += 1
     for state in automaton.states:
         label = _mermaid_text(f"{state.id}: {state.op.value} {state.par}")

@@ -213,7 +213,7 @@ def test_dot_paints_dead_parts_gray_and_marks_the_initial_state() -> None:
 def test_mermaid_uses_entities_and_gray_link_styles() -> None:
     mermaid = render_mermaid(Automaton.from_json(FIG16_LIKE))
     lines = mermaid.splitlines()
-    assert lines[0] == "flowchart LR" and lines[1] == "  start(( )) --> q1"
+    assert lines[0] == "flowchart LR" and lines[1] == '  start((" ")) --> q1'
     assert '  q1 -->|"1: (h2 #gt; 40 AND t)"| q2' in lines
     assert "  class q3,q4,q5 inactive" in lines
     # Links count from 0 with the start arrow first: 1 -> 2 (1), 1 -> 3 (2), 1 -> 1 (3), ...
