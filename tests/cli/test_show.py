@@ -139,3 +139,14 @@ def test_stored_robots_that_do_not_exist(tiny_db: Path) -> None:
     assert no_run.exit_code == 1 and "no run 999" in no_run.output
     no_robot = runner.invoke(app, ["show-automaton", "1", "9", "--db", str(tiny_db)])
     assert no_robot.exit_code == 1 and "robots 0..3, not robot 9" in no_robot.output
+
+
+@pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz is not installed")
+def test_the_real_graphviz_lays_out_the_dot_text(fig16: Path, tmp_path: Path) -> None:
+    out = tmp_path / "fig16.svg"
+    result = runner.invoke(
+        app, ["show-automaton", str(fig16), "--format", "svg", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    svg = out.read_text()
+    assert "<svg" in svg and "1: Move 5" in svg and "#9e9e9e" in svg
