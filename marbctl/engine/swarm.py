@@ -49,6 +49,10 @@ class Swarm:
     Attributes:
         poses: (robots, 3) float64 x mm, y mm, heading degrees.
         genomes: each robot's current automaton.
+        state: (robots,) int32 current state id, 0 for none; fresh: (robots,) bool, the next
+            step counts as a change of state; act_kind, act_left: (robots,) the running action.
+        pool, rmap, initial: the compiled states, each robot's id -> pool index row (robots, 256)
+            and its q0's id (0 for an empty automaton).
         fitness: (robots,) float64.
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
         collisions, gate_passes, moving: (robots,) int64 cumulative counters.
