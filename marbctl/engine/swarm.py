@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from marbctl.engine import kernel as k
-from marbctl.engine.compile import Entry, Pool
+from marbctl.engine.compile import Pool
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.world.field import Field
@@ -81,7 +81,6 @@ class Swarm:
         # Pool index of each robot's state ids (-1: no such state), q0's id (0: empty).
         self.rmap = np.full((n, 256), -1, dtype=np.int32)
         self.initial = np.zeros(n, dtype=np.int32)
-        self._entries: list[Entry] = [self.pool.automaton(EMPTY)] * n
         self._dirty: set[int] = set()
         self.state = np.zeros(n, dtype=np.int32)
         self.fresh = np.ones(n, dtype=np.bool_)
@@ -118,8 +117,8 @@ class Swarm:
         if a is self.genomes[robot]:
             return
         self.genomes[robot] = a
-        entry = self.pool.automaton(a)
-        self._entries[robot] = entry
+        # Compiling waits for the next kernel call: a genome replaced again in the same cycle
+        # (reproduction, then restore, then mutation) is never compiled.
         self._dirty.add(robot)
         initial = a.initial
         if initial is None:
@@ -130,7 +129,7 @@ class Swarm:
             self.act_left[robot] = 0
             return
         self.initial[robot] = initial
-        if int(self.state[robot]) not in entry.ids:
+        if int(self.state[robot]) not in a:
             self.state[robot] = initial
             self.fresh[robot] = True
 
@@ -144,8 +143,9 @@ class Swarm:
         ids = array("q")
         indices = array("q")
         counts = array("q")
+        automaton = self.pool.automaton
         for r in robots:
-            e = self._entries[r]
+            e = automaton(self.genomes[r])
             ids.extend(e.ids)
             indices.extend(e.indices)
             counts.append(len(e.ids))
@@ -168,8 +168,8 @@ class Swarm:
         """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles)."""
         record = rec_poses is not None
         pool = self.pool
+        self._load_maps()  # compiles the new genomes' states, so before the flush
         pool.flush()
-        self._load_maps()
         k.run_cycles(
             t_start,
             t_end,
