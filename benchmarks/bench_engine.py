@@ -113,17 +113,18 @@ def pymunk_ratio(cycles: int, replay_cycles: int, all_in_rate: float) -> None:
 
 
 _START = (
-    "import time; t = time.perf_counter()\n"
+    "import time; t = time.perf_counter(); c = time.process_time()\n"
     "from marbctl.engine.evolution import run_simulation\n"
     "from marbctl.engine.settings import Settings\n"
     "run_simulation(Settings(robots=4, cycles=100), 0)\n"
-    "print(time.perf_counter() - t)\n"
+    "print(time.perf_counter() - t, time.process_time() - c)\n"
 )
 
 
 def cached_start() -> None:
     subprocess.run([sys.executable, "-c", _START], check=True, capture_output=True)  # warm
     inside = []
+    cpu = []
     outside = []
     for _ in range(3):
         start = time.perf_counter()
@@ -131,10 +132,12 @@ def cached_start() -> None:
             [sys.executable, "-c", _START], check=True, capture_output=True, text=True
         ).stdout
         outside.append(time.perf_counter() - start)
-        inside.append(float(out.strip()))
+        wall, used = (float(v) for v in out.split())
+        inside.append(wall)
+        cpu.append(used)
     print(
-        f"cached worker start: {min(inside):.2f} s from import to the first run's result "
-        f"({min(outside):.2f} s with the interpreter's own start)"
+        f"cached worker start: {min(inside):.2f} s from import to the first run's result, "
+        f"{min(cpu):.2f} s of it CPU ({min(outside):.2f} s with the interpreter's own start)"
     )
 
 
