@@ -24,7 +24,7 @@ import platform
 import signal
 import socket
 import subprocess
-import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterator
@@ -56,6 +56,9 @@ from marbctl.store.storage import (
 )
 
 ExecutorKind = Literal["local", "dask"]
+
+#: Seconds between the coordinator's checks for Ctrl-C / SIGTERM while it waits for runs.
+INTERRUPT_POLL_S = 0.2
 
 
 class ExecutorError(RuntimeError):
@@ -230,12 +233,13 @@ class _Pool:
 
 
 def _local_pool(workers: int) -> _Pool:
-    # forkserver: workers fork from a clean single-threaded server with the engine preloaded,
-    # so they start fast and never inherit the coordinator's threads or open database handles.
+    # forkserver: workers fork from a clean single-threaded server that has imported the engine
+    # and compiled its kernel (marbctl.worker_preload), so they start at once and never inherit
+    # the coordinator's threads or open database handles.
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
     if method == "forkserver":
-        context.set_forkserver_preload(["marbctl.runner", "marbctl.engine.evolution"])
+        context.set_forkserver_preload(["marbctl.runner", "marbctl.worker_preload"])
     executor = ProcessPoolExecutor(
         max_workers=workers, mp_context=context, initializer=_ignore_interrupts
     )
@@ -315,6 +319,40 @@ def _open_pool(options: RunnerOptions) -> Iterator[_Pool]:
             close()
 
 
+class _Interrupts:
+    """Ctrl-C and SIGTERM during a run: noted by the handler, acted on between transactions.
+
+    Raising KeyboardInterrupt wherever the signal lands could leave a store transaction open
+    with the write lock held, and the clean-up that marks the runs killed would then wait for
+    it; the coordinator instead checks :meth:`check` between its steps. A second signal does not
+    wait. Handlers are only installed in the main thread (Python allows no others).
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, _signum: int, _frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise KeyboardInterrupt if an interrupt was requested."""
+        if self.requested:
+            raise KeyboardInterrupt
+
+
 def run_experiment(
     file: ExperimentFile,
     storage: Storage,
@@ -330,12 +368,13 @@ def run_experiment(
         listener: receives progress.
 
     Returns:
-        What was done. On KeyboardInterrupt the runs in flight are marked killed and a summary
-        with ``interrupted=True`` is returned.
+        What was done. On Ctrl-C or SIGTERM (handled here when called from the main thread) or a
+        KeyboardInterrupt, the runs in flight are marked killed and a summary with
+        ``interrupted=True`` is returned.
 
     Raises:
         ExperimentChangedError: the name is registered with a different definition.
-        ExecutorError: the executor cannot be started.
+        ExecutorError: the executor cannot be started, or a worker process died.
     """
     options = options or RunnerOptions()
     record, new = storage.register_experiment(file)
@@ -345,22 +384,12 @@ def run_experiment(
     finished = failed = released = killed = 0
     interrupted = False
     try:
-        released = storage.release_stale_runs(experiment_id, options.stale_after_s)
-        counts = storage.status_counts(experiment_id)
-        to_run = counts["pending"] + counts["killed"]
-        if to_run:
-            if listener is not None:
-                listener.begin(to_run, sum(counts.values()), counts["finished"])
-            with _open_pool(options) as pool:
-                try:
-                    finished, failed = _drive(
-                        storage, experiment_id, coordinator, pool, options, listener
-                    )
-                except BaseException:
-                    # Interrupted, or the executor broke: every run this coordinator holds (in
-                    # flight, or claimed a moment before the interrupt) runs again later.
-                    killed = storage.kill_runs(coordinator)
-                    raise
+        with _Interrupts() as interrupts:
+            released, finished, failed, killed = _execute(
+                storage, experiment_id, coordinator, options, listener, interrupts
+            )
+    except _Interrupted as interruption:
+        interrupted, released, killed = True, interruption.released, interruption.killed
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -378,6 +407,47 @@ def run_experiment(
     )
 
 
+def _execute(
+    storage: Storage,
+    experiment_id: int,
+    coordinator: str,
+    options: RunnerOptions,
+    listener: RunListener | None,
+    interrupts: _Interrupts,
+) -> tuple[int, int, int, int]:
+    """Release stale runs, then drive a pool; returns (released, finished, failed, killed)."""
+    released = storage.release_stale_runs(experiment_id, options.stale_after_s)
+    counts = storage.status_counts(experiment_id)
+    to_run = counts["pending"] + counts["killed"]
+    if not to_run:
+        return released, 0, 0, 0
+    if listener is not None:
+        listener.begin(to_run, sum(counts.values()), counts["finished"])
+    interrupts.check()
+    with _open_pool(options) as pool:
+        try:
+            finished, failed = _drive(
+                storage, experiment_id, coordinator, pool, options, listener, interrupts
+            )
+        except BaseException as error:
+            # Interrupted, or the executor broke: every run this coordinator holds (in flight,
+            # or claimed a moment before) runs again later.
+            killed = storage.kill_runs(coordinator)
+            if isinstance(error, KeyboardInterrupt):
+                raise _Interrupted(released, killed) from None
+            raise
+    return released, finished, failed, 0
+
+
+class _Interrupted(KeyboardInterrupt):
+    """KeyboardInterrupt carrying what the coordinator did before it."""
+
+    def __init__(self, released: int, killed: int) -> None:
+        super().__init__()
+        self.released = released
+        self.killed = killed
+
+
 def _drive(
     storage: Storage,
     experiment_id: int,
@@ -385,6 +455,7 @@ def _drive(
     pool: _Pool,
     options: RunnerOptions,
     listener: RunListener | None,
+    interrupts: _Interrupts,
 ) -> tuple[int, int]:
     """Keep the pool full from the store until nothing is left to claim; returns (ok, failed)."""
     inflight: dict[Future[RunOutcome], RunRecord] = {}
@@ -392,6 +463,7 @@ def _drive(
     exhausted = False
     last_beat = time.monotonic()
     while True:
+        interrupts.check()
         if not exhausted and len(inflight) < pool.capacity:
             claimed = storage.claim_runs(experiment_id, coordinator, pool.capacity - len(inflight))
             exhausted = not claimed
@@ -406,7 +478,9 @@ def _drive(
                     ) from None
         if not inflight:
             return finished, failed
-        done, _ = wait(list(inflight), timeout=options.heartbeat_s, return_when=FIRST_COMPLETED)
+        # A short wait: an interrupt is acted on within INTERRUPT_POLL_S.
+        timeout = min(options.heartbeat_s, INTERRUPT_POLL_S)
+        done, _ = wait(list(inflight), timeout=timeout, return_when=FIRST_COMPLETED)
         for future in done:
             run = inflight.pop(future)
             status, duration = _store(storage, coordinator, run, future)
@@ -449,14 +523,3 @@ def _store(
         run.run_id, coordinator, outcome.error or "", outcome.duration_s, outcome.provenance
     )
     return ("failed" if stored else "discarded"), outcome.duration_s
-
-
-def interrupt_on_sigterm() -> Any:
-    """Make SIGTERM behave like Ctrl-C in this process; returns the previous handler."""
-
-    def handler(_signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    if sys.platform == "win32":
-        return None
-    return signal.signal(signal.SIGTERM, handler)

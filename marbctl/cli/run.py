@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -28,7 +27,6 @@ from marbctl.runner import (
     RunnerOptions,
     RunSummary,
     available_cores,
-    interrupt_on_sigterm,
     run_experiment,
 )
 from marbctl.store.migration import StoreError
@@ -160,7 +158,6 @@ def run(
         retry_failed=retry_failed,
     )
     progress = Progress(*progress_columns(), console=Console(stderr=True))
-    previous = interrupt_on_sigterm()
     try:
         file_ = load_experiment(file)
         where = f"dask at {scheduler}" if scheduler else f"{workers or available_cores()} workers"
@@ -170,9 +167,10 @@ def run(
     except (ExperimentError, StoreError, ExecutorError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1) from None
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    except KeyboardInterrupt:
+        # Before the runs started (the runner handles interrupts once they run).
+        typer.echo("interrupted before any run started", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     code = _report(summary, db)
     if code:
         raise typer.Exit(code)

@@ -1,0 +1,23 @@
+"""Imported by the runner's fork server: load the engine and its compiled kernel once.
+
+The local executor's workers fork from a server process that imports this module first, so each
+worker inherits the kernel already compiled (or loaded from numba's cache) instead of loading it
+again, which takes about a second per worker and per pool.
+"""
+
+from __future__ import annotations
+
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.settings import Settings
+
+
+def warm_up() -> None:
+    """Run a tiny simulation so the compiled functions the runs need are in memory."""
+    try:
+        run_simulation(Settings.model_validate({"robots": 2, "cycles": 200}), 0)
+    except Exception:
+        # Only a speed-up: a broken engine is reported by the runs themselves, with tracebacks.
+        return
+
+
+warm_up()
