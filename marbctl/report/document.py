@@ -20,7 +20,8 @@ from rich.console import Console
 from rich.table import Table
 
 from marbctl.report.findings import Finding, findings
-from marbctl.report.groups import GROUP_LABELS, Group
+from marbctl.report.groups import DEFAULT_RULE, GROUP_LABELS, Group
+from marbctl.report.source import Activity
 from marbctl.report.tables import (
     PUBLISHED_OVERALL,
     Cell,
@@ -52,6 +53,8 @@ CELL_COLUMNS = (
     "robot_low",
     "robot_high",
     "mean_fitness",
+    "moving_pct",
+    "collisions_per_1000",
     *(f"group_{g.value}" for g in Group),
 )
 
@@ -69,6 +72,8 @@ class Report:
         findings: per variant ("" for none), the paper's four findings on its runs.
         groups: per cell, the count of final robots in each behaviour group (cells of finished
             runs only).
+        activity: per cell, what its robots did over the last cycles of each finished run (the
+            exploit guard: moving share and collision rate).
         figures: caption -> paths of the figure's files, relative to the report's directory.
     """
 
@@ -79,6 +84,7 @@ class Report:
     tables: SuccessTables
     findings: dict[str, list[Finding]]
     groups: dict[Cell, dict[Group, int]] = field(default_factory=dict)
+    activity: dict[Cell, Activity] = field(default_factory=dict)
     figures: dict[str, list[Path]] = field(default_factory=dict)
 
     @property
@@ -103,6 +109,7 @@ def build_report(
     grid: Mapping[str, list[Any]],
     runs: Iterable[RunRecord],
     groups: Mapping[Cell, Mapping[Group, int]] | None = None,
+    activity: Mapping[Cell, Activity] | None = None,
 ) -> Report:
     """Tables and findings of an experiment's runs (finished or not)."""
     all_runs = list(runs)
@@ -117,6 +124,7 @@ def build_report(
         tables=success_tables(all_runs),
         findings={v: findings(rs) for v, rs in sorted(by_variant.items())},
         groups={c: dict(g) for c, g in (groups or {}).items()},
+        activity=dict(activity or {}),
     )
 
 
@@ -137,6 +145,7 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
     for row in report.tables.cells:
         cell, s = row.cell, row.summary
         counts = report.groups.get(cell, {})
+        active = report.activity.get(cell, Activity())
         rows.append(
             {
                 "variant": cell.variant,
@@ -155,6 +164,8 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
                     zip(("robot_pct", "robot_low", "robot_high"), _pct(s.robot_rate), strict=True)
                 ),
                 "mean_fitness": _num(s.mean_fitness, 4),
+                "moving_pct": _num(100 * active.moving_share, 1),
+                "collisions_per_1000": _num(active.collisions_per_1000, 2),
                 **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
             }
         )
@@ -340,6 +351,8 @@ CELL_HEADER = [
     "successful runs %",
     "successful robots %",
     "mean fitness",
+    "moving %",
+    "collisions / 1000 cycles",
     *(GROUP_LABELS[g] for g in Group),
 ]
 
@@ -349,6 +362,7 @@ def _cell_cells(report: Report) -> list[list[str]]:
     for row in report.tables.cells:
         s, cell = row.summary, row.cell
         counts = report.groups.get(cell)
+        active = report.activity.get(cell, Activity())
         rows.append(
             [
                 cell.set_key.label,
@@ -357,10 +371,20 @@ def _cell_cells(report: Report) -> list[list[str]]:
                 s.run_rate.percent(),
                 s.robot_rate.percent(),
                 _fitness(s.mean_fitness),
+                _share(active.moving_share),
+                _rate(active.collisions_per_1000),
                 *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
             ]
         )
     return rows
+
+
+def _share(value: float) -> str:
+    return "" if math.isnan(value) else f"{100 * value:.1f}"
+
+
+def _rate(value: float) -> str:
+    return "" if math.isnan(value) else f"{value:.1f}"
 
 
 def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -374,6 +398,14 @@ INTERVALS_NOTE = (
     "percentile bootstrap over runs (2000 resamples), because the robots of one run are not "
     "independent. Success: final fitness > 0 (robots), at least one successful robot (runs); "
     "mean fitness counts negative fitness as 0. Sets pool p = 2..10, as the paper's §5 does."
+)
+
+
+ACTIVITY_NOTE = (
+    f"Moving % and collisions are the robots' over the last {DEFAULT_RULE.window:,} cycles of "
+    "each run: a cell whose success comes with robots that hardly move (standing in a used-up "
+    "Move state) or are blocked most of the time (pressing against walls) found an exploit of "
+    "the fitness function, not collision avoidance."
 )
 
 
@@ -410,6 +442,7 @@ def to_markdown(report: Report) -> str:
     lines += [
         "",
         "Behaviour groups count the final robots of finished runs (docs/report.md gives the rule).",
+        ACTIVITY_NOTE,
         "",
     ]
     if report.figures:
@@ -455,5 +488,6 @@ def print_report(report: Report, console: Console) -> None:
     for row in _cell_cells(report):
         cells.add_row(*row)
     console.print(cells)
+    console.print(ACTIVITY_NOTE, style="dim")
     for caption, paths in report.figures.items():
         console.print(f"{caption}: {', '.join(str(p) for p in paths)}")

@@ -13,8 +13,9 @@ from marbctl.report.figures import (
     parent_count_figure,
     save,
 )
-from marbctl.report.groups import Group, count_groups
+from marbctl.report.groups import DEFAULT_RULE, Group, count_groups
 from marbctl.report.source import (
+    Activity,
     ExperimentData,
     ReportSourceError,
     cell_matches,
@@ -24,6 +25,7 @@ from marbctl.report.source import (
     parse_cell_filter,
     run_groups,
     stored_group_counts,
+    window_activity,
 )
 from marbctl.report.tables import RECOMBINATIONS, Cell
 from marbctl.store.storage import Storage
@@ -57,8 +59,15 @@ def generate_report(
         record = choose_experiment(storage, experiment)
         data = load_experiment_data(storage, record)
         groups = _groups(storage, data)
+        activity = _activity(storage, data)
         report = build_report(
-            record.name, record.description, record.settings, record.grid, data.runs, groups
+            record.name,
+            record.description,
+            record.settings,
+            record.grid,
+            data.runs,
+            groups,
+            activity,
         )
         if figures_dir is not None:
             _figures(storage, data, report, figures_dir, figures_prefix, cells)
@@ -77,6 +86,15 @@ def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, in
         total = totals.setdefault(run.cell, dict.fromkeys(Group, 0))
         for group, n in counts.items():
             total[group] += n
+    return totals
+
+
+def _activity(storage: Storage, data: ExperimentData) -> dict[Cell, Activity]:
+    per_run = window_activity(storage, data.experiment.experiment_id, DEFAULT_RULE.window)
+    totals: dict[Cell, Activity] = {}
+    for stored, run in zip(data.stored, data.runs, strict=True):
+        if stored.run_id in per_run:
+            totals[run.cell] = totals.get(run.cell, Activity()) + per_run[stored.run_id]
     return totals
 
 

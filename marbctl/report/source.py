@@ -241,3 +241,72 @@ def stored_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[
             continue
         counts.setdefault(run_id, dict.fromkeys(Group, 0))[Group(group)] += n
     return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}
+
+
+@dataclass(frozen=True)
+class Activity:
+    """What the robots of some runs did over the last cycles of each run, summed over robots.
+
+    The guard against exploits of the fitness function (MODEL.md §10): a "successful" population
+    that hardly moves (standing in a used-up Move state) or is blocked most of the time (pressing
+    against walls) does not avoid collisions.
+
+    Attributes:
+        robot_cycles: robots x cycles of the windows.
+        moving_cycles: cycles in which a robot actually moved.
+        collisions: collisions counted (under the run's ``collision_count`` rule).
+    """
+
+    robot_cycles: int = 0
+    moving_cycles: int = 0
+    collisions: int = 0
+
+    def __add__(self, other: Activity) -> Activity:
+        return Activity(
+            self.robot_cycles + other.robot_cycles,
+            self.moving_cycles + other.moving_cycles,
+            self.collisions + other.collisions,
+        )
+
+    @property
+    def moving_share(self) -> float:
+        """Share of robot-cycles spent moving, 0..1 (NaN without data)."""
+        return self.moving_cycles / self.robot_cycles if self.robot_cycles else math.nan
+
+    @property
+    def collisions_per_1000(self) -> float:
+        """Collisions per robot and 1000 cycles (NaN without data)."""
+        return 1000.0 * self.collisions / self.robot_cycles if self.robot_cycles else math.nan
+
+
+def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[int, Activity]:
+    """Per finished run, its robots' activity over the run's last ``window`` cycles.
+
+    The snapshots' counters are cumulative, so the window is the last record minus the latest
+    record at least ``window`` cycles before it (the start of the run, all zeros, where there is
+    none), as :func:`marbctl.report.groups.window_counts` takes it. One SQL query over the
+    documented ``runs`` and ``snapshots`` tables, read-only.
+    """
+    uri = f"file:{storage.path.resolve()}?mode=ro"
+    connection = sqlite3.connect(uri, uri=True)
+    try:
+        rows = connection.execute(
+            "WITH ends AS (SELECT s.run_id, MAX(s.cycle) AS cycle FROM snapshots AS s "
+            "  JOIN runs AS r ON r.run_id = s.run_id "
+            "  WHERE r.experiment_id = ? AND r.status = 'finished' GROUP BY s.run_id), "
+            "bounds AS (SELECT ends.run_id, ends.cycle AS stop, "
+            "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = ends.run_id "
+            "   AND x.cycle <= ends.cycle - ?) AS start FROM ends) "
+            "SELECT e.run_id, "
+            "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
+            "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
+            "  SUM(e.collisions - COALESCE(b.collisions, 0)) "
+            "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
+            "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
+            "  AND b.cycle = bounds.start "
+            "GROUP BY e.run_id",
+            (experiment_id, window),
+        ).fetchall()
+    finally:
+        connection.close()
+    return {run_id: Activity(int(rc), int(mv), int(col)) for run_id, rc, mv, col in rows}

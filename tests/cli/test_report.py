@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 from marbctl.cli import app
 from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.report.document import CELL_COLUMNS
-from marbctl.report.groups import GroupRule
-from marbctl.report.source import run_groups
+from marbctl.report.groups import GroupRule, window_counts
+from marbctl.report.source import Activity, run_groups, window_activity
 from marbctl.store.storage import Storage
 from tests.cli.tiny_study import TINY, tiny_database
 
@@ -156,3 +156,29 @@ def test_an_experiment_not_yet_run(tmp_path: Path) -> None:
     text = (out / "report.md").read_text()
     assert "0 of 16 runs finished (0.0 %). The experiment is not finished" in text
     assert "*no data*" in text
+
+
+@pytest.mark.parametrize("window", [1000, 1200, 10_000])
+def test_window_activity_agrees_with_the_snapshots(tiny_db: Path, window: int) -> None:
+    # The exploit guard's one SQL query against the per-robot windows the behaviour groups use:
+    # 1200 is no multiple of the record interval (500), 10,000 is longer than the runs.
+    with Storage(tiny_db, create=False) as storage:
+        activity = window_activity(storage, 1, window)
+        runs = [r for r in storage.runs(1) if r.status == "finished"]
+        assert sorted(activity) == sorted(r.run_id for r in runs)
+        for run in runs:
+            snapshots = storage.snapshots(run.run_id)
+            counts = window_counts(snapshots, run.robots or 0, window)
+            assert activity[run.run_id] == Activity(
+                robot_cycles=sum(c.cycles for c in counts),
+                moving_cycles=sum(c.moving_cycles for c in counts),
+                collisions=sum(c.collisions for c in counts),
+            )
+
+
+def test_report_shows_the_exploit_guard(tiny_db: Path) -> None:
+    result = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    for cell in json.loads(result.output)["cells"]:
+        assert 0.0 <= cell["moving_pct"] <= 100.0
+        assert cell["collisions_per_1000"] >= 0.0
