@@ -59,9 +59,9 @@ SCHEMA_PATH = Path("schemas") / "experiment.schema.json"
 #: Engine throughput used by :func:`estimate_seconds`, in robot-steps (one robot, one cycle) per
 #: second and per worker process. Measured with ``benchmarks/bench_store.py`` (four cells of the
 #: paper's study, 26 robots x 80,000 cycles, compiled kernel) on the project's shared 2-core
-#: development machine: 660,000 robot-steps/s with other jobs running. Runs differ by 2x between
-#: cells (automaton size, Cross, the gate), so the estimate is a guide.
-ROBOT_STEPS_PER_SECOND = 6.5e5
+#: development machine: 1.1 M robot-steps/s of wall time with other jobs running (load 4). Runs
+#: differ by 2x between cells (automaton size, Cross, the gate), so the estimate is a guide.
+ROBOT_STEPS_PER_SECOND = 1.0e6
 
 
 class ExperimentError(ValueError):
