@@ -19,7 +19,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from marbctl.report.findings import Finding, findings
+from marbctl.report.findings import Finding, Verdict, findings
 from marbctl.report.groups import DEFAULT_RULE, GROUP_LABELS, Group
 from marbctl.report.source import Activity
 from marbctl.report.tables import (
@@ -429,6 +429,9 @@ def to_markdown(report: Report) -> str:
         ]
     lines += ["## Findings", ""]
     for variant, fs in report.findings.items():
+        if all(f.verdict is Verdict.NO_DATA for f in fs):
+            # A screening of one set and one p says nothing about the paper's findings.
+            continue
         if variant:
             lines += [f"### Variant {variant}", ""]
         for f in fs:
@@ -437,6 +440,12 @@ def to_markdown(report: Report) -> str:
             lines += [f"- {d}" for d in f.details]
             if f.comparisons or f.details:
                 lines.append("")
+    if all(f.verdict is Verdict.NO_DATA for fs in report.findings.values() for f in fs):
+        lines += [
+            "None of the paper's findings can be tested on these runs: each compares sets, "
+            "parent counts or p = 1, and the runs do not vary them.",
+            "",
+        ]
     lines += ["## Per cell", ""]
     lines += _markdown_table(CELL_HEADER, _cell_cells(report))
     lines += [

@@ -136,11 +136,10 @@ def _figures(
     for variant in report.variants:
         suffix = f"_{_slug(variant)}" if variant else ""
         where = f" ({variant})" if variant else ""
+        cells = [row.cell for row in report.tables.cells if row.cell.variant == variant]
         for recombination in RECOMBINATIONS:
-            if any(
-                row.cell.recombination == recombination and row.cell.variant == variant
-                for row in report.tables.cells
-            ):
+            # A parent-count plot needs at least two parent counts to draw a line.
+            if len({c.parents for c in cells if c.recombination == recombination}) > 1:
                 stem = f"parents_{recombination}{suffix}"
                 figure = parent_count_figure(report.tables, recombination, variant)
                 add(
@@ -149,6 +148,9 @@ def _figures(
                     save(figure, out, stem),
                 )
         for factor, number in (("memory_genome", 4), ("recombination", 7)):
+            # Grouped bars compare the two levels of a factor: skip one the variant holds fixed.
+            if len({getattr(c, factor) for c in cells}) < 2:
+                continue
             stem = f"bars_{factor}{suffix}"
             figure = grouped_bars_figure(report.tables, factor, variant)
             label = "Memory Genome" if factor == "memory_genome" else "Cross vs trivial"
