@@ -441,11 +441,14 @@ def to_markdown(report: Report) -> str:
             if f.comparisons or f.details:
                 lines.append("")
     if all(f.verdict is Verdict.NO_DATA for fs in report.findings.values() for f in fs):
-        lines += [
-            "None of the paper's findings can be tested on these runs: each compares sets, "
-            "parent counts or p = 1, and the runs do not vary them.",
-            "",
-        ]
+        if report.tables.progress[0] == 0:
+            lines += ["*no data*: no run has finished yet.", ""]
+        else:
+            lines += [
+                "*no data*: each of the paper's findings compares sets, parent counts or p = 1, "
+                "and these runs do not vary them.",
+                "",
+            ]
     lines += ["## Per cell", ""]
     lines += _markdown_table(CELL_HEADER, _cell_cells(report))
     lines += [
