@@ -204,9 +204,7 @@ class Pool:
         self.states = _append(self.states, self._states, done[0])
         self.transitions = _append(self.transitions, self._transitions, done[1])
         self.code = _append(self.code, self._words, done[2])
-        self._flushed = (
-            len(self._states) // 4, len(self._transitions) // 3, len(self._words) // 3
-        )
+        self._flushed = (len(self._states) // 4, len(self._transitions) // 3, len(self._words) // 3)
 
 
 def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:

@@ -53,9 +53,7 @@ def _fitness_values(fitness: np.ndarray, integer: bool) -> list[float] | list[in
 class _Run:
     """The state of one run between kernel blocks."""
 
-    def __init__(
-        self, settings: Settings, seed: int, genomes: Sequence[Automaton] | None
-    ) -> None:
+    def __init__(self, settings: Settings, seed: int, genomes: Sequence[Automaton] | None) -> None:
         self.settings = settings
         self.seed = seed
         self.rng = np.random.default_rng(seed)

@@ -76,8 +76,13 @@ def _gate_wall(height: float) -> tuple[list[tuple[float, float, float, float]], 
     return walls, Gate(GATE_X_MM, low, high)
 
 
-def _make(name: str, segments: list[tuple[float, float, float, float]], gate: Gate | None,
-          width: float = WIDTH_MM, height: float = HEIGHT_MM) -> Field:
+def _make(
+    name: str,
+    segments: list[tuple[float, float, float, float]],
+    gate: Gate | None,
+    width: float = WIDTH_MM,
+    height: float = HEIGHT_MM,
+) -> Field:
     array = np.array(segments, dtype=np.float64).reshape(-1, 4)
     array.setflags(write=False)
     return Field(name, width, height, array, gate)

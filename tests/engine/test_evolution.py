@@ -114,14 +114,30 @@ AVOIDER = Automaton.from_json(
     {
         "initial": 1,
         "states": [
-            {"id": 1, "op": "Move", "par": 4,
-             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 3, "cond": "true"}]},
-            {"id": 3, "op": "Move", "par": 4,
-             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
-            {"id": 2, "op": "TurnLeft", "par": 10,
-             "transitions": [{"to": 4, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
-            {"id": 4, "op": "TurnLeft", "par": 10,
-             "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}]},
+            {
+                "id": 1,
+                "op": "Move",
+                "par": 4,
+                "transitions": [{"to": 2, "cond": AHEAD}, {"to": 3, "cond": "true"}],
+            },
+            {
+                "id": 3,
+                "op": "Move",
+                "par": 4,
+                "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}],
+            },
+            {
+                "id": 2,
+                "op": "TurnLeft",
+                "par": 10,
+                "transitions": [{"to": 4, "cond": AHEAD}, {"to": 1, "cond": "true"}],
+            },
+            {
+                "id": 4,
+                "op": "TurnLeft",
+                "par": 10,
+                "transitions": [{"to": 2, "cond": AHEAD}, {"to": 1, "cond": "true"}],
+            },
         ],
     }
 )

@@ -31,9 +31,7 @@ def test_no_robot_starts_inside_a_box() -> None:
     field = field_from_dict({"boxes": [[100, 100, 1240, 780]]}, name="big box")
     assert len(closed_chains(field.segments)) == 1
     poses = initial_poses(field, 30, np.random.default_rng(1))
-    inside = (
-        (poses[:, 0] > 100) & (poses[:, 0] < 1340) & (poses[:, 1] > 100) & (poses[:, 1] < 880)
-    )
+    inside = (poses[:, 0] > 100) & (poses[:, 0] < 1340) & (poses[:, 1] > 100) & (poses[:, 1] < 880)
     assert not inside.any()
 
 
