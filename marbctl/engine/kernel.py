@@ -258,6 +258,7 @@ def run_cycles(
     collisions: np.ndarray,
     gate_passes: np.ndarray,
     moving: np.ndarray,
+    snap_offset: np.ndarray,
     record: bool,
     rec_poses: np.ndarray,
     rec_sensors: np.ndarray,
@@ -286,6 +287,7 @@ def run_cycles(
         gate_snap: (robots,) bool, the gate was passed since the last snapshot.
         blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
         collisions, gate_passes, moving: (robots,) int64 cumulative counters.
+        snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
         record: fill the three recording arrays.
         rec_poses: (cycles + 1, robots, 3) poses after each cycle at row t - t_start + 1.
         rec_sensors: (cycles, robots, 7) readings of each cycle.
@@ -345,7 +347,17 @@ def run_cycles(
                         break
             if stale:
                 sense_robot(
-                    i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work,
+                    i,
+                    poses,
+                    ch,
+                    sh,
+                    segments,
+                    edges,
+                    rays,
+                    use_rays,
+                    printed,
+                    work,
+                    ray_work,
                     sensors,
                 )
         n_movers = 0
@@ -468,8 +480,8 @@ def run_cycles(
                     rec_sensors[row, i, k] = sensors[i, k]
                 rec_states[row, i] = state[i]
 
-        if t % t_snap == 0:
-            for i in range(n):
+        for i in range(n):
+            if (t + t_snap - snap_offset[i]) % t_snap == 0:
                 if move_state:
                     credit = state[i] > 0 and states[rmap[i, state[i]], 0] == MOVE
                 else:

@@ -207,8 +207,8 @@ def simulate_reference(
         automata: one automaton per robot, stepped with its own ``step``.
         settings: the run's settings. Those that shape a replay are honoured (``sensor_formula``,
             ``sensor_rays``, ``action_restart``, ``collision_count``, ``move_credit``,
-            ``contact``, ``fitness_arithmetic``, ``move_op``, ``task``, ``t_snap``, ``t_evap``,
-            ``evaporation``); ``sensor_mode`` must be ``"rays"``.
+            ``contact``, ``fitness_arithmetic``, ``move_op``, ``task``, ``t_snap``,
+            ``snapshot_phase``, ``t_evap``, ``evaporation``); ``sensor_mode`` must be ``"rays"``.
         cycles: the number of cycles to simulate.
 
     Returns:
@@ -240,6 +240,7 @@ def simulate_reference(
     need_moved = settings.move_credit == "moved"
     slide = settings.contact == "slide"
     int_fitness = settings.fitness_arithmetic == "int"
+    offsets = settings.snapshot_offsets(n)
     move_state = settings.move_op == "state"
     gate = field.gate
     gate_task = settings.task == "gate_passing"
@@ -298,8 +299,8 @@ def simulate_reference(
         out_states[t - 1] = [0 if q is None else q for q in state]
         out_poses[t] = world.poses()
 
-        if t % settings.t_snap == 0:
-            for i in range(n):
+        for i in range(n):
+            if (t - offsets[i]) % settings.t_snap == 0:
                 if move_state:
                     q = state[i]
                     credit = q is not None and labels[i][q][0] == Command.Move

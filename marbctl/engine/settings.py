@@ -95,6 +95,22 @@ class Settings(BaseModel):
     memory_restore: Literal["after_reproduction", "before_reproduction"] = Field(
         "after_reproduction", description="Order of the Memory Genome restore and reproduction."
     )
+    snapshot_phase: Literal["global", "per_robot"] = Field(
+        "global",
+        description=(
+            "Fitness snapshots of all robots on the same cycles, or each robot on its own phase "
+            '("for every robot separately", §3), spread evenly over t_snap.'
+        ),
+    )
+
+    def snapshot_offsets(self, robots: int) -> list[int]:
+        """Each of ``robots`` robots' snapshot phase in cycles: robot i's snapshots follow the
+        cycles t with (t - offset_i) mod t_snap = 0. All 0 for ``global``; ``per_robot`` spreads
+        them evenly, offset_i = floor(i * t_snap / robots), so no random draw is spent and a
+        replay of the same swarm has the same phases."""
+        if self.snapshot_phase == "global":
+            return [0] * robots
+        return [i * self.t_snap // robots for i in range(robots)]
 
     @property
     def field_name(self) -> str:

@@ -96,6 +96,7 @@ class Swarm:
         self.collisions = np.zeros(n, dtype=np.int64)
         self.gate_passes = np.zeros(n, dtype=np.int64)
         self.moving = np.zeros(n, dtype=np.int64)
+        self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
         self.genomes: list[Automaton] = [EMPTY] * n
         # Placeholders of the recording arrays' types, so one compiled kernel serves both uses.
         self._no_poses = np.zeros((0, 0, 0))
@@ -199,6 +200,7 @@ class Swarm:
             self.collisions,
             self.gate_passes,
             self.moving,
+            self.snap_offset,
             record,
             rec_poses if rec_poses is not None else self._no_poses,
             rec_sensors if rec_sensors is not None else self._no_sensors,
