@@ -40,7 +40,9 @@ def report(
             help=(
                 "Directory for the report and its figures (PNG and SVG in OUT/figures). "
                 "markdown writes OUT/report.md (default ./report); json and csv write "
-                "OUT/report.json or OUT/cells.csv instead of printing; text draws the figures."
+                "OUT/report.json or OUT/cells.csv instead of printing; text draws the figures. "
+                "A path ending in .md, .json or .csv names the document itself (figures go "
+                "to figures/ beside it)."
             ),
         ),
     ] = None,
@@ -73,6 +75,9 @@ def report(
 
     if fmt is ReportFormat.markdown and out is None:
         out = DEFAULT_MARKDOWN_DIR
+    document: str | None = None
+    if out is not None and out.suffix in (".md", ".json", ".csv"):
+        out, document = out.parent, out.name
     figures = (
         out / "figures"
         if out is not None and fmt in (ReportFormat.markdown, ReportFormat.text)
@@ -95,6 +100,7 @@ def report(
     if out is None:
         typer.echo(text, nl=False)
         return
+    name = document or name
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(text, encoding="utf-8")
     done, total = result.tables.progress

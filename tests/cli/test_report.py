@@ -182,3 +182,15 @@ def test_report_shows_the_exploit_guard(tiny_db: Path) -> None:
     for cell in json.loads(result.output)["cells"]:
         assert 0.0 <= cell["moving_pct"] <= 100.0
         assert cell["collisions_per_1000"] >= 0.0
+
+
+def test_out_may_name_the_document(tiny_db: Path, tmp_path: Path) -> None:
+    target = tmp_path / "results" / "tiny.md"
+    result = runner.invoke(
+        app, ["report", "--db", str(tiny_db), "--format", "markdown", "--out", str(target)]
+    )
+    assert result.exit_code == 0, result.output
+    text = target.read_text()
+    assert "](figures/" in text
+    assert (tmp_path / "results" / "figures").is_dir()
+    assert not (tmp_path / "results" / "tiny.md" / "report.md").exists()
