@@ -283,6 +283,10 @@ def single_parent_finding(runs: Sequence[RunRecord]) -> Finding:
     return Finding(2, claim, verdict, summary, (comparison,) if others else ())
 
 
+#: Finding 3 is supported only where the bootstrap puts the optimum in 4..7 this often.
+CONFIDENT_OPTIMUM = 0.95
+
+
 def best_parents_finding(
     runs: Sequence[RunRecord], resamples: int = 2000, seed: int = 0
 ) -> Finding:
@@ -291,6 +295,9 @@ def best_parents_finding(
     The optimum is the p with the highest mean per-run share of successful robots over all sets;
     its uncertainty is a bootstrap over runs within each p (how often the resampled optimum falls
     in 4..7). The test compares the runs with p in 4..7 against those with p in 2, 3, 8, 9, 10.
+    Supported: the optimum lies in 4..7, the test is significant, and the bootstrap puts the
+    optimum in 4..7 in at least :data:`CONFIDENT_OPTIMUM` of the resamples (a flat top reaching
+    past 7 is only partly the paper's finding).
     """
     claim = "The best number of parents lies between 4 and 7."
     by_p: dict[int, np.ndarray] = {}
@@ -332,7 +339,7 @@ def best_parents_finding(
         )
     in_range = best in BEST_PARENTS
     significant = comparison.verdict is Verdict.SUPPORTED
-    if in_range and significant:
+    if in_range and significant and support >= CONFIDENT_OPTIMUM:
         verdict = Verdict.SUPPORTED
     elif in_range or significant:
         verdict = Verdict.PARTLY

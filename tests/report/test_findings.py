@@ -79,3 +79,14 @@ def test_findings_without_data() -> None:
     assert result[0].verdict is Verdict.NO_DATA
     assert result[1].verdict is Verdict.NO_DATA
     assert result[2].verdict is Verdict.NO_DATA
+
+
+def test_a_flat_top_reaching_past_seven_is_only_partly_the_best_p_finding() -> None:
+    # Success rises to p = 5 and stays there: the optimum may land anywhere in 5..10, so the
+    # bootstrap cannot place it in 4..7 with confidence, whatever the test says.
+    def rising(memory_genome: bool, task: str, recombination: str, parents: int) -> float:
+        return 0.0 if parents == 1 else min(0.2 * (parents - 1), 0.8)
+
+    result = findings(make_runs(rising, seeds=26))[2]
+    assert result.number == 3
+    assert result.verdict is Verdict.PARTLY
