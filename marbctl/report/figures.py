@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -49,9 +50,11 @@ def save(
     paths = []
     for fmt in formats:
         path = directory / f"{stem}.{fmt}"
-        # A fixed date keeps SVG output byte-stable between runs of the same report.
+        # A fixed date and a fixed salt for the ids of clip paths keep SVG output byte-stable
+        # between runs of the same report, so regenerated results diff only where data changed.
         metadata = {"Date": None} if fmt == "svg" else {}
-        figure.savefig(path, format=fmt, dpi=120, bbox_inches="tight", metadata=metadata)
+        with matplotlib.rc_context({"svg.hashsalt": "marbctl"}):
+            figure.savefig(path, format=fmt, dpi=120, bbox_inches="tight", metadata=metadata)
         paths.append(path)
     return paths
 

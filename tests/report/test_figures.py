@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 from marbctl.report.figures import (
     fitness_over_time_figure,
@@ -67,3 +68,13 @@ def test_fitness_over_time_draws_seeds_faint_and_the_mean_bold(tmp_path: Path) -
     assert list(bold.get_ydata()) == [1.0, 2.0, 3.0, 3.0, 4.0]
     save(figure, tmp_path, "fig6", formats=("png",))
     assert (tmp_path / "fig6.png").stat().st_size > 1000
+
+
+def test_svg_output_is_byte_stable(tmp_path: Path) -> None:
+    def draw(directory: Path) -> bytes:
+        figure = Figure()
+        figure.add_subplot().bar([1, 2], [3, 4])
+        (path,) = save(figure, directory, "bars", formats=("svg",))
+        return path.read_bytes()
+
+    assert draw(tmp_path / "a") == draw(tmp_path / "b")
