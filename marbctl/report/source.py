@@ -221,18 +221,14 @@ def stored_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[
     automata. Runs whose final automata lack a stored group (stored before schema revision 0002)
     are left out, for :func:`run_groups` to classify.
     """
-    uri = f"file:{storage.path.resolve()}?mode=ro"
-    connection = sqlite3.connect(uri, uri=True)
-    try:
-        rows = connection.execute(
-            "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
-            "JOIN runs AS r ON r.run_id = a.run_id "
-            "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
-            "GROUP BY a.run_id, a.behaviour_group",
-            (experiment_id,),
-        ).fetchall()
-    finally:
-        connection.close()
+    rows = _read_only_query(
+        storage,
+        "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
+        "JOIN runs AS r ON r.run_id = a.run_id "
+        "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
+        "GROUP BY a.run_id, a.behaviour_group",
+        (experiment_id,),
+    )
     counts: dict[int, dict[Group, int]] = {}
     incomplete = set()
     for run_id, group, n in rows:
@@ -287,26 +283,32 @@ def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[i
     none), as :func:`marbctl.report.groups.window_counts` takes it. One SQL query over the
     documented ``runs`` and ``snapshots`` tables, read-only.
     """
-    uri = f"file:{storage.path.resolve()}?mode=ro"
-    connection = sqlite3.connect(uri, uri=True)
+    rows = _read_only_query(
+        storage,
+        "WITH ends AS (SELECT s.run_id, MAX(s.cycle) AS cycle FROM snapshots AS s "
+        "  JOIN runs AS r ON r.run_id = s.run_id "
+        "  WHERE r.experiment_id = ? AND r.status = 'finished' GROUP BY s.run_id), "
+        "bounds AS (SELECT ends.run_id, ends.cycle AS stop, "
+        "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = ends.run_id "
+        "   AND x.cycle <= ends.cycle - ?) AS start FROM ends) "
+        "SELECT e.run_id, "
+        "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
+        "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
+        "  SUM(e.collisions - COALESCE(b.collisions, 0)) "
+        "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
+        "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
+        "  AND b.cycle = bounds.start "
+        "GROUP BY e.run_id",
+        (experiment_id, window),
+    )
+    return {run_id: Activity(int(rc), int(mv), int(col)) for run_id, rc, mv, col in rows}
+
+
+def _read_only_query(storage: Storage, sql: str, parameters: tuple[Any, ...]) -> list[Any]:
+    """Rows of one query over a read-only connection to the store's file (the report's fast
+    path for aggregates the storage API has no call for)."""
+    connection = sqlite3.connect(f"file:{storage.path.resolve()}?mode=ro", uri=True)
     try:
-        rows = connection.execute(
-            "WITH ends AS (SELECT s.run_id, MAX(s.cycle) AS cycle FROM snapshots AS s "
-            "  JOIN runs AS r ON r.run_id = s.run_id "
-            "  WHERE r.experiment_id = ? AND r.status = 'finished' GROUP BY s.run_id), "
-            "bounds AS (SELECT ends.run_id, ends.cycle AS stop, "
-            "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = ends.run_id "
-            "   AND x.cycle <= ends.cycle - ?) AS start FROM ends) "
-            "SELECT e.run_id, "
-            "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
-            "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
-            "  SUM(e.collisions - COALESCE(b.collisions, 0)) "
-            "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
-            "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
-            "  AND b.cycle = bounds.start "
-            "GROUP BY e.run_id",
-            (experiment_id, window),
-        ).fetchall()
+        return connection.execute(sql, parameters).fetchall()
     finally:
         connection.close()
-    return {run_id: Activity(int(rc), int(mv), int(col)) for run_id, rc, mv, col in rows}
