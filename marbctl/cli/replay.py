@@ -75,7 +75,10 @@ def replay_command(
         bool,
         typer.Option(
             "--json",
-            help="Print per-robot fitness, collisions, gate_passes, moving_cycles (and groups).",
+            help=(
+                "Print per-robot fitness, collisions, gate_passes, moving_cycles, blocked_cycles "
+                "(and groups)."
+            ),
         ),
     ] = False,
     db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
@@ -134,7 +137,8 @@ def replay_command(
         for i in range(robots):
             typer.echo(
                 f"robot {i}: fitness {t.fitness[i]:g}, collisions {t.collisions[i]}, gate passes "
-                f"{t.gate_passes[i]}, moving {100 * t.moving_cycles[i] / cycles:.1f} % of cycles, "
+                f"{t.gate_passes[i]}, moving {100 * t.moving_cycles[i] / cycles:.1f} % and "
+                f"blocked {100 * t.blocked_cycles[i] / cycles:.1f} % of cycles, "
                 f"{GROUP_LABELS[result.groups[i]]}"
             )
     if out is not None:

@@ -110,6 +110,7 @@ class _Run:
         rows["collisions"] = swarm.collisions
         rows["gate_passes"] = swarm.gate_passes
         rows["moving_cycles"] = swarm.moving
+        rows["blocked_cycles"] = swarm.blocked
         self.records.append(rows)
 
     def run(self) -> RunResult:
@@ -153,6 +154,7 @@ class _Run:
             collisions=swarm.collisions.copy(),
             gate_passes=swarm.gate_passes.copy(),
             moving_cycles=swarm.moving.copy(),
+            blocked_cycles=swarm.blocked.copy(),
             snapshots=(
                 np.concatenate(self.records) if self.records else np.zeros(0, SNAPSHOT_DTYPE)
             ),

@@ -258,6 +258,7 @@ def run_cycles(
     collisions: np.ndarray,
     gate_passes: np.ndarray,
     moving: np.ndarray,
+    blocked_cycles: np.ndarray,
     snap_offset: np.ndarray,
     record: bool,
     rec_poses: np.ndarray,
@@ -287,6 +288,8 @@ def run_cycles(
         gate_snap: (robots,) bool, the gate was passed since the last snapshot.
         blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
         collisions, gate_passes, moving: (robots,) int64 cumulative counters.
+        blocked_cycles: (robots,) int64 cumulative count of cycles with a blocked step, whatever
+            the collision_count rule (the exploit guard's measure of pressing against obstacles).
         snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
         record: fill the three recording arrays.
         rec_poses: (cycles + 1, robots, 3) poses after each cycle at row t - t_start + 1.
@@ -461,6 +464,7 @@ def run_cycles(
                 ch[i] = math.cos(h * DEG)
                 sh[i] = math.sin(h * DEG)
             if blocked:
+                blocked_cycles[i] += 1
                 count = True
                 if counting == COLLISION_CONTACT:
                     count = not blocked_prev[i]

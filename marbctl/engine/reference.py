@@ -258,6 +258,7 @@ def simulate_reference(
     collisions = [0] * n
     gate_passes = [0] * n
     moving = [0] * n
+    blocked_cycles = [0] * n
 
     out_poses = np.empty((cycles + 1, n, 3), dtype=np.float64)
     out_sensors = np.empty((cycles, n, 7), dtype=np.uint8)
@@ -287,6 +288,8 @@ def simulate_reference(
                 if gate is not None and _passes(gate, world, i, out_poses[t - 1, i]):
                     gate_passes[i] += 1
                     gate_snap[i] = True
+            if blocked:
+                blocked_cycles[i] += 1
             if blocked and (
                 counting == "blocked_cycle"
                 or (counting == "contact" and not blocked_prev[i])
@@ -327,6 +330,7 @@ def simulate_reference(
         collisions=np.array(collisions, dtype=np.int64),
         gate_passes=np.array(gate_passes, dtype=np.int64),
         moving_cycles=np.array(moving, dtype=np.int64),
+        blocked_cycles=np.array(blocked_cycles, dtype=np.int64),
     )
 
 

@@ -77,4 +77,5 @@ def simulate(
         collisions=swarm.collisions.copy(),
         gate_passes=swarm.gate_passes.copy(),
         moving_cycles=swarm.moving.copy(),
+        blocked_cycles=swarm.blocked.copy(),
     )

@@ -27,6 +27,7 @@ SNAPSHOT_DTYPE = np.dtype(
         ("collisions", np.int64),
         ("gate_passes", np.int64),
         ("moving_cycles", np.int64),
+        ("blocked_cycles", np.int64),  # cycles with a blocked step, whatever collision_count says
     ]
 )
 
@@ -45,6 +46,7 @@ class RunResult:
         collisions: collisions per robot over the whole run, shape (robots,).
         gate_passes: gate passes per robot over the whole run, shape (robots,).
         moving_cycles: cycles per robot in which it actually moved, shape (robots,).
+        blocked_cycles: cycles per robot in which its step was blocked, shape (robots,).
         snapshots: recorded population, a structured array of :data:`SNAPSHOT_DTYPE`.
     """
 
@@ -57,6 +59,7 @@ class RunResult:
     collisions: np.ndarray
     gate_passes: np.ndarray
     moving_cycles: np.ndarray
+    blocked_cycles: np.ndarray
     snapshots: np.ndarray
 
     @property

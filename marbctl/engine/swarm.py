@@ -55,7 +55,8 @@ class Swarm:
             and its q0's id (0 for an empty automaton).
         fitness: (robots,) float64.
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
-        collisions, gate_passes, moving: (robots,) int64 cumulative counters.
+        collisions, gate_passes, moving, blocked: (robots,) int64 cumulative counters (blocked:
+            cycles with a blocked step, whatever the collision_count rule).
     """
 
     def __init__(
@@ -96,6 +97,7 @@ class Swarm:
         self.collisions = np.zeros(n, dtype=np.int64)
         self.gate_passes = np.zeros(n, dtype=np.int64)
         self.moving = np.zeros(n, dtype=np.int64)
+        self.blocked = np.zeros(n, dtype=np.int64)
         self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
         self.genomes: list[Automaton] = [EMPTY] * n
         # Placeholders of the recording arrays' types, so one compiled kernel serves both uses.
@@ -200,6 +202,7 @@ class Swarm:
             self.collisions,
             self.gate_passes,
             self.moving,
+            self.blocked,
             self.snap_offset,
             record,
             rec_poses if rec_poses is not None else self._no_poses,

@@ -23,6 +23,8 @@ class Trajectory:
         collisions: (robots,) int64: collisions counted over the replay.
         gate_passes: (robots,) int64: gate passes over the replay.
         moving_cycles: (robots,) int64: cycles in which the robot actually moved.
+        blocked_cycles: (robots,) int64: cycles in which the robot's step was blocked (whatever
+            the ``collision_count`` rule counts as a collision).
     """
 
     poses: np.ndarray
@@ -32,3 +34,4 @@ class Trajectory:
     collisions: np.ndarray
     gate_passes: np.ndarray
     moving_cycles: np.ndarray
+    blocked_cycles: np.ndarray

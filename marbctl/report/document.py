@@ -54,6 +54,7 @@ CELL_COLUMNS = (
     "robot_high",
     "mean_fitness",
     "moving_pct",
+    "blocked_pct",
     "collisions_per_1000",
     *(f"group_{g.value}" for g in Group),
 )
@@ -73,7 +74,7 @@ class Report:
         groups: per cell, the count of final robots in each behaviour group (cells of finished
             runs only).
         activity: per cell, what its robots did over the last cycles of each finished run (the
-            exploit guard: moving share and collision rate).
+            exploit guard: moving share, blocked share and collision rate).
         figures: caption -> paths of the figure's files, relative to the report's directory.
     """
 
@@ -165,6 +166,7 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
                 ),
                 "mean_fitness": _num(s.mean_fitness, 4),
                 "moving_pct": _num(100 * active.moving_share, 1),
+                "blocked_pct": _num(100 * active.blocked_share, 1),
                 "collisions_per_1000": _num(active.collisions_per_1000, 2),
                 **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
             }
@@ -352,6 +354,7 @@ CELL_HEADER = [
     "successful robots %",
     "mean fitness",
     "moving %",
+    "blocked %",
     "collisions / 1000 cycles",
     *(GROUP_LABELS[g] for g in Group),
 ]
@@ -372,6 +375,7 @@ def _cell_cells(report: Report) -> list[list[str]]:
                 s.robot_rate.percent(),
                 _fitness(s.mean_fitness),
                 _share(active.moving_share),
+                _share(active.blocked_share),
                 _rate(active.collisions_per_1000),
                 *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
             ]
@@ -402,9 +406,11 @@ INTERVALS_NOTE = (
 
 
 ACTIVITY_NOTE = (
-    f"Moving % and collisions are the robots' over the last {DEFAULT_RULE.window:,} cycles of "
-    "each run: a cell whose success comes with robots that hardly move (standing in a used-up "
-    "Move state) or are blocked most of the time (pressing against walls) found an exploit of "
+    f"Moving %, blocked % and collisions are the robots' over the last "
+    f"{DEFAULT_RULE.window:,} cycles of each run (blocked: cycles whose step was blocked, "
+    "whatever the run's collision_count rule counts; empty for runs stored before it was "
+    "recorded): a cell whose success comes with robots that hardly move (standing in a used-up "
+    "Move state) or are blocked much of the time (pressing against walls) found an exploit of "
     "the fitness function, not collision avoidance."
 )
 

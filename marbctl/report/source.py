@@ -251,23 +251,39 @@ class Activity:
         robot_cycles: robots x cycles of the windows.
         moving_cycles: cycles in which a robot actually moved.
         collisions: collisions counted (under the run's ``collision_count`` rule).
+        blocked_cycles: cycles in which a robot's step was blocked, whatever the rule; None if
+            some of the runs were stored before schema revision 0004, which did not record it.
     """
 
     robot_cycles: int = 0
     moving_cycles: int = 0
     collisions: int = 0
+    blocked_cycles: int | None = 0
 
     def __add__(self, other: Activity) -> Activity:
+        blocked = (
+            None
+            if self.blocked_cycles is None or other.blocked_cycles is None
+            else self.blocked_cycles + other.blocked_cycles
+        )
         return Activity(
             self.robot_cycles + other.robot_cycles,
             self.moving_cycles + other.moving_cycles,
             self.collisions + other.collisions,
+            blocked,
         )
 
     @property
     def moving_share(self) -> float:
         """Share of robot-cycles spent moving, 0..1 (NaN without data)."""
         return self.moving_cycles / self.robot_cycles if self.robot_cycles else math.nan
+
+    @property
+    def blocked_share(self) -> float:
+        """Share of robot-cycles with a blocked step, 0..1 (NaN without data or not recorded)."""
+        if not self.robot_cycles or self.blocked_cycles is None:
+            return math.nan
+        return self.blocked_cycles / self.robot_cycles
 
     @property
     def collisions_per_1000(self) -> float:
@@ -294,14 +310,21 @@ def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[i
         "SELECT e.run_id, "
         "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
         "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
-        "  SUM(e.collisions - COALESCE(b.collisions, 0)) "
+        "  SUM(e.collisions - COALESCE(b.collisions, 0)), "
+        # NULL (not recorded before revision 0004) makes the difference and the sum NULL; COUNT
+        # tells a run recorded throughout from one that is not.
+        "  SUM(e.blocked_cycles - COALESCE(b.blocked_cycles, 0)), "
+        "  COUNT(e.blocked_cycles) = COUNT(*) AND COUNT(b.blocked_cycles) = COUNT(b.robot) "
         "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
         "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
         "  AND b.cycle = bounds.start "
         "GROUP BY e.run_id",
         (experiment_id, window),
     )
-    return {run_id: Activity(int(rc), int(mv), int(col)) for run_id, rc, mv, col in rows}
+    return {
+        run_id: Activity(int(rc), int(mv), int(col), int(bl) if recorded else None)
+        for run_id, rc, mv, col, bl, recorded in rows
+    }
 
 
 def _read_only_query(storage: Storage, sql: str, parameters: tuple[Any, ...]) -> list[Any]:

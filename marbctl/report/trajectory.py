@@ -212,13 +212,15 @@ class Replay:
     groups: list[Group]
 
     def counts(self) -> dict[str, list[float] | list[int] | list[str]]:
-        """Per-robot fitness, collisions, gate passes, moving cycles and groups, as JSON lists."""
+        """Per-robot fitness, collisions, gate passes, moving and blocked cycles and groups, as
+        JSON lists."""
         t = self.trajectory
         return {
             "fitness": [float(f) for f in t.fitness],
             "collisions": [int(c) for c in t.collisions],
             "gate_passes": [int(g) for g in t.gate_passes],
             "moving_cycles": [int(m) for m in t.moving_cycles],
+            "blocked_cycles": [int(b) for b in t.blocked_cycles],
             "groups": [g.value for g in self.groups],
         }
 

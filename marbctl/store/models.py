@@ -136,6 +136,9 @@ class SnapshotModel(StoreBase):
     collisions: Mapped[int] = mapped_column(Integer)
     gate_passes: Mapped[int] = mapped_column(Integer)
     moving_cycles: Mapped[int] = mapped_column(Integer)
+    # Cycles with a blocked step, whatever the collision_count rule; NULL for runs stored before
+    # schema revision 0004.
+    blocked_cycles: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class AutomatonModel(StoreBase):

@@ -703,7 +703,10 @@ class Storage:
             return [_run_record(row) for row in session.scalars(query.order_by(RunModel.run_id))]
 
     def snapshots(self, run_id: int) -> np.ndarray:
-        """A run's snapshots as a structured array of ``SNAPSHOT_DTYPE``, by cycle then robot."""
+        """A run's snapshots as a structured array of ``SNAPSHOT_DTYPE``, by cycle then robot.
+
+        ``blocked_cycles`` is -1 in runs stored before schema revision 0004 (not recorded).
+        """
         from marbctl.engine.result import SNAPSHOT_DTYPE
 
         names = SNAPSHOT_DTYPE.names or ()
@@ -718,9 +721,14 @@ class Storage:
                 .all()
             )
         stored = names.index("stored_fitness")
-        # SQLite stores NaN as NULL; the engine's "nothing stored" is NaN.
+        # SQLite stores NaN as NULL; the engine's "nothing stored" is NaN. Runs stored before
+        # revision 0004 have no blocked-cycles count: -1 there.
+        blocked = names.index("blocked_cycles")
+        missing = {stored: np.nan, blocked: -1}
         fixed = [
-            tuple(np.nan if i == stored and value is None else value for i, value in enumerate(r))
+            tuple(
+                missing[i] if value is None and i in missing else value for i, value in enumerate(r)
+            )
             for r in rows
         ]
         return np.array(fixed, dtype=SNAPSHOT_DTYPE)

@@ -32,7 +32,14 @@ def test_json_counts_per_robot(avoider: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
-    assert set(data) == {"fitness", "collisions", "gate_passes", "moving_cycles", "groups"}
+    assert set(data) == {
+        "fitness",
+        "collisions",
+        "gate_passes",
+        "moving_cycles",
+        "blocked_cycles",
+        "groups",
+    }
     assert all(len(v) == 3 for v in data.values())
     assert all(m > 1000 for m in data["moving_cycles"])  # it drives
     assert data["gate_passes"] == [0, 0, 0]  # the empty field has no gate

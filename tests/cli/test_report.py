@@ -6,6 +6,7 @@ import json
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -173,7 +174,21 @@ def test_window_activity_agrees_with_the_snapshots(tiny_db: Path, window: int) -
                 robot_cycles=sum(c.cycles for c in counts),
                 moving_cycles=sum(c.moving_cycles for c in counts),
                 collisions=sum(c.collisions for c in counts),
+                blocked_cycles=blocked_in_window(snapshots, window),
             )
+
+
+def blocked_in_window(snapshots: np.ndarray, window: int) -> int:
+    """Blocked cycles of all robots between the last record and the latest one at least
+    ``window`` cycles before it (the run's start where there is none), from the array."""
+    cycles = np.unique(snapshots["cycle"])
+    stop = cycles[-1]
+    earlier = cycles[cycles <= stop - window]
+    end = snapshots[snapshots["cycle"] == stop]["blocked_cycles"].sum()
+    start = (
+        snapshots[snapshots["cycle"] == earlier[-1]]["blocked_cycles"].sum() if len(earlier) else 0
+    )
+    return int(end - start)
 
 
 def test_report_shows_the_exploit_guard(tiny_db: Path) -> None:

@@ -59,11 +59,15 @@ def test_result_shapes_and_records() -> None:
     np.testing.assert_array_equal(last["fitness"], r.fitness)
     np.testing.assert_array_equal(last["collisions"], r.collisions)
     np.testing.assert_array_equal(last["moving_cycles"], r.moving_cycles)
+    np.testing.assert_array_equal(last["blocked_cycles"], r.blocked_cycles)
+    # Under the default rule every blocked cycle is one collision.
+    np.testing.assert_array_equal(r.blocked_cycles, r.collisions)
     np.testing.assert_array_equal(last["states"], [len(a.states) for a in r.genomes])
     # Counters are cumulative.
     by_robot = r.snapshots.reshape(4, 10)
     assert np.all(np.diff(by_robot["collisions"], axis=0) >= 0)
     assert np.all(np.diff(by_robot["moving_cycles"], axis=0) >= 0)
+    assert np.all(np.diff(by_robot["blocked_cycles"], axis=0) >= 0)
     # Stored fitness is NaN exactly where nothing is stored.
     stored = [g is not None for g in r.memory_genomes]
     np.testing.assert_array_equal(~np.isnan(r.memory_fitness), stored)

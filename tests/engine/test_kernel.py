@@ -141,6 +141,9 @@ def test_collision_counting_alternatives() -> None:
     assert one(pose, stuck, 20, collision_count="contact").collisions[0] == 1
     assert one(pose, stuck, 20, collision_count="snapshot").collisions[0] == 1
     assert one(pose, stuck, 20, collision_count="blocked_cycle").collisions[0] == 5
+    # The blocked cycles are counted whatever the rule counts as a collision.
+    for rule in ("contact", "snapshot", "blocked_cycle"):
+        assert one(pose, stuck, 20, collision_count=rule).blocked_cycles.tolist() == [5]
 
 
 def test_robots_block_each_other_and_move_in_index_order() -> None:

@@ -392,6 +392,7 @@ def assert_same(kernel: Trajectory, reference: Trajectory) -> None:
     np.testing.assert_array_equal(kernel.collisions, reference.collisions)
     np.testing.assert_array_equal(kernel.gate_passes, reference.gate_passes)
     np.testing.assert_array_equal(kernel.moving_cycles, reference.moving_cycles)
+    np.testing.assert_array_equal(kernel.blocked_cycles, reference.blocked_cycles)
     np.testing.assert_array_equal(kernel.fitness, reference.fitness)
 
 

@@ -89,6 +89,7 @@ def _snapshots(
                 int(collisions * c),
                 int(passes * c),
                 int(moving * c),
+                int(collisions * c),
             )
             k += 1
     return rows

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import sqlite3
 from pathlib import Path
@@ -10,6 +11,7 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
+from marbctl.report.source import window_activity
 from marbctl.store import migration
 from marbctl.store.connection import make_engine
 from marbctl.store.migration import (
@@ -111,9 +113,26 @@ def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_
         (progress,) = storage.progress()
         assert progress.done == 2
         finished = storage.runs(storage.get_experiment(progress.name).experiment_id, "finished")
-        assert len(storage.snapshots(finished[0].run_id)) > 0
+        snapshots = storage.snapshots(finished[0].run_id)
+        assert len(snapshots) > 0
+        # Revision 0004 added the blocked-cycles count; older runs read as not recorded.
+        assert (snapshots["blocked_cycles"] == -1).all()
     with sqlite3.connect(path) as connection:
         assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0
+
+
+def test_runs_stored_before_0004_have_no_blocked_share_in_the_report(tmp_path: Path) -> None:
+    path = tmp_path / "0003.db"
+    shutil.copy(REVISIONS / "0003.db", path)
+    upgrade(path)
+    with Storage(path) as storage:
+        (progress,) = storage.progress()
+        experiment_id = storage.get_experiment(progress.name).experiment_id
+        activity = window_activity(storage, experiment_id, 1000)
+    assert len(activity) == 2
+    for active in activity.values():
+        assert active.blocked_cycles is None and math.isnan(active.blocked_share)
+        assert active.moving_share >= 0
 
 
 def test_the_migrations_give_each_table_the_models_rowid_choice(db_path: Path) -> None:
