@@ -20,7 +20,6 @@ from numba import njit
 from marbctl.world.sensors import (
     DEG,
     MAX_RANGE_MM,
-    ROBOT_RADIUS_MM,
     SENSORS,
     heading_vectors,
     segment_distance2,
@@ -69,7 +68,8 @@ CFG_RAYS = 9
 CFG_PRINTED = 10
 CFG_MEMORY = 11
 CFG_HAS_GATE = 12
-CFG_SIZE = 13
+CFG_CENTRE_ONLY = 13  # robot_sensing = "centre"
+CFG_SIZE = 14
 
 COLLISION_BLOCKED = 0
 COLLISION_CONTACT = 1
@@ -79,12 +79,6 @@ MOVE_STEP_MM = 4
 TURN_STEP_DEG = 10
 COLLISION_PENALTY = 3
 GATE_REWARD = 10
-
-_R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
-_D2 = (2.0 * ROBOT_RADIUS_MM) ** 2
-_NEAR = ROBOT_RADIUS_MM + 1.0
-# Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
-_REACH2 = (MAX_RANGE_MM + ROBOT_RADIUS_MM + 1.0) ** 2
 
 
 @njit(cache=True)
@@ -197,12 +191,18 @@ def load_maps(
 
 
 @njit(cache=True)
-def first_overlap(i: int, x: float, y: float, poses: np.ndarray, segments: np.ndarray) -> int:
-    """The first object robot ``i`` would overlap with its centre at (x, y), or -1.
+def first_overlap(
+    i: int, x: float, y: float, poses: np.ndarray, segments: np.ndarray, radius: float
+) -> int:
+    """The first object robot ``i`` (body radius ``radius`` mm, like every robot) would
+    overlap with its centre at (x, y), or -1.
 
     Returns:
         A segment index k (walls come first), or n_segments + j for robot j, or -1 if free.
     """
+    r2 = radius * radius
+    d2 = (2.0 * radius) * (2.0 * radius)
+    near = radius + 1.0
     for k in range(segments.shape[0]):
         x1 = segments[k, 0]
         y1 = segments[k, 1]
@@ -210,20 +210,20 @@ def first_overlap(i: int, x: float, y: float, poses: np.ndarray, segments: np.nd
         y2 = segments[k, 3]
         # A bounding-box test first (a millimetre to spare against rounding): most walls are far.
         if (
-            x < min(x1, x2) - _NEAR
-            or x > max(x1, x2) + _NEAR
-            or y < min(y1, y2) - _NEAR
-            or y > max(y1, y2) + _NEAR
+            x < min(x1, x2) - near
+            or x > max(x1, x2) + near
+            or y < min(y1, y2) - near
+            or y > max(y1, y2) + near
         ):
             continue
-        if segment_distance2(x, y, x1, y1, x2, y2) < _R2:
+        if segment_distance2(x, y, x1, y1, x2, y2) < r2:
             return k
     for j in range(poses.shape[0]):
         if j == i:
             continue
         dx = x - poses[j, 0]
         dy = y - poses[j, 1]
-        if dx * dx + dy * dy < _D2:
+        if dx * dx + dy * dy < d2:
             return segments.shape[0] + j
     return -1
 
@@ -234,6 +234,7 @@ def run_cycles(
     t_end: int,
     cfg: np.ndarray,
     evaporation: float,
+    radius: float,
     segments: np.ndarray,
     gate: np.ndarray,
     edges: np.ndarray,
@@ -271,6 +272,7 @@ def run_cycles(
         t_start, t_end: the block's first and last cycle.
         cfg: (CFG_SIZE,) int64 configuration (the CFG_* indices).
         evaporation: the divisor E.
+        radius: the robots' body radius, mm.
         segments: (n, 4) float64 walls, mm.
         gate: (3,) float64 gate x, y_low, y_high in mm (ignored without CFG_HAS_GATE).
         edges, rays: the sensor direction tables of marbctl.world.sensors.sensor_tables.
@@ -310,6 +312,9 @@ def run_cycles(
     printed = cfg[CFG_PRINTED] != 0
     memory = cfg[CFG_MEMORY] != 0
     has_gate = cfg[CFG_HAS_GATE] != 0
+    centre_only = cfg[CFG_CENTRE_ONLY] != 0
+    # Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
+    reach2 = (MAX_RANGE_MM + radius + 1.0) * (MAX_RANGE_MM + radius + 1.0)
     n_segments = segments.shape[0]
     gx = gate[0]
 
@@ -345,7 +350,7 @@ def run_cycles(
                     ay = poses[j, 1] - py
                     bx = from_x[m] - px
                     by = from_y[m] - py
-                    if ax * ax + ay * ay < _REACH2 or bx * bx + by * by < _REACH2:
+                    if ax * ax + ay * ay < reach2 or bx * bx + by * by < reach2:
                         stale = True
                         break
             if stale:
@@ -359,6 +364,8 @@ def run_cycles(
                     rays,
                     use_rays,
                     printed,
+                    radius,
+                    centre_only,
                     work,
                     ray_work,
                     sensors,
@@ -400,7 +407,7 @@ def run_cycles(
                 my = s * sh[i]
                 nx = x + mx
                 ny = y + my
-                hit = first_overlap(i, nx, ny, poses, segments)
+                hit = first_overlap(i, nx, ny, poses, segments, radius)
                 go = hit < 0
                 if not go:
                     blocked = True
@@ -429,7 +436,7 @@ def run_cycles(
                         if md < 0.0:
                             nx = x + (mx - md * nnx)
                             ny = y + (my - md * nny)
-                            go = first_overlap(i, nx, ny, poses, segments) < 0
+                            go = first_overlap(i, nx, ny, poses, segments, radius) < 0
                 if go and (nx != x or ny != y):
                     if has_gate and (x < gx) != (nx < gx):
                         yc = y + (ny - y) * (gx - x) / (nx - x)

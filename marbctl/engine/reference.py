@@ -35,7 +35,6 @@ from marbctl.world.sensors import (
     CONE_B,
     DEG,
     MAX_RANGE_MM,
-    ROBOT_RADIUS_MM,
     SENSOR_OFFSET_MM,
     ray_angles,
 )
@@ -85,7 +84,7 @@ class ReferenceWorld:
     Args:
         field: the walls.
         poses: (robots, 3) start poses: x mm, y mm, heading degrees.
-        settings: ``sensor_rays`` and ``sensor_formula``.
+        settings: ``sensor_rays``, ``sensor_formula`` and ``body_radius``.
     """
 
     def __init__(self, field: Field, poses: np.ndarray, settings: Settings) -> None:
@@ -105,7 +104,7 @@ class ReferenceWorld:
         for i in range(len(self.x)):
             body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             body.position = (self.x[i], self.y[i])
-            disc = pymunk.Circle(body, ROBOT_RADIUS_MM)
+            disc = pymunk.Circle(body, settings.body_radius)
             group = pymunk.ShapeFilter(group=i + 1)
             disc.filter = group
             self.space.add(body, disc)
@@ -115,7 +114,7 @@ class ReferenceWorld:
             discs.append(disc)
         # The candidate position of a motion step is tried with a probe that is not in the space.
         self._probe_body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        self._probe = pymunk.Circle(self._probe_body, ROBOT_RADIUS_MM)
+        self._probe = pymunk.Circle(self._probe_body, settings.body_radius)
 
         # A ray shared by two cones (sensor 1 lies inside sensor 2) is cast once per sensing.
         offsets = ray_angles(settings)
@@ -208,7 +207,8 @@ def simulate_reference(
         settings: the run's settings. Those that shape a replay are honoured (``sensor_formula``,
             ``sensor_rays``, ``action_restart``, ``collision_count``, ``move_credit``,
             ``contact``, ``fitness_arithmetic``, ``move_op``, ``task``, ``t_snap``,
-            ``snapshot_phase``, ``t_evap``, ``evaporation``); ``sensor_mode`` must be ``"rays"``.
+            ``snapshot_phase``, ``t_evap``, ``evaporation``, ``body_radius``); ``sensor_mode``
+            must be ``"rays"`` (so ``robot_sensing`` is ``"body"``).
         cycles: the number of cycles to simulate.
 
     Returns:

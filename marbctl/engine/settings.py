@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Task = Literal["collision_avoidance", "gate_passing"]
 Recombination = Literal["trivial", "cross"]
@@ -61,6 +61,22 @@ class Settings(BaseModel):
         9, ge=2, le=64, description="Rays per sensor cone in 'rays' mode, edges included."
     )
     body: Literal["disc"] = Field("disc", description="Robot body for collision and sensing.")
+    body_radius: float = Field(
+        13.0,
+        ge=5.0,
+        le=30.0,
+        description=(
+            "Radius of the disc body, mm: 13 inscribes the Jasmine's 26 x 26 mm square, 18.38 "
+            "circumscribes it (a square body's collisions lie between the two)."
+        ),
+    )
+    robot_sensing: Literal["body", "centre"] = Field(
+        "body",
+        description=(
+            "A cone sees another robot wherever part of its disc lies in the cone (body), or "
+            "only if its centre does (centre; exact cones only)."
+        ),
+    )
 
     # Readings of the paper's open passages (MODEL.md §10).
     action_restart: Literal["on_change", "every_step"] = Field(
@@ -102,6 +118,15 @@ class Settings(BaseModel):
             '("for every robot separately", §3), spread evenly over t_snap.'
         ),
     )
+
+    @model_validator(mode="after")
+    def _check_combinations(self) -> Settings:
+        if self.robot_sensing == "centre" and self.sensor_mode == "rays":
+            raise ValueError(
+                "robot_sensing 'centre' needs sensor_mode 'cone': a ray hits a robot's disc "
+                "wherever it lies"
+            )
+        return self
 
     def snapshot_offsets(self, robots: int) -> list[int]:
         """Each of ``robots`` robots' snapshot phase in cycles: robot i's snapshots follow the

@@ -40,6 +40,7 @@ def kernel_config(settings: Settings, field: Field) -> np.ndarray:
     cfg[k.CFG_PRINTED] = settings.sensor_formula == "printed"
     cfg[k.CFG_MEMORY] = settings.memory_genome
     cfg[k.CFG_HAS_GATE] = field.gate is not None
+    cfg[k.CFG_CENTRE_ONLY] = settings.robot_sensing == "centre"
     return cfg
 
 
@@ -178,6 +179,7 @@ class Swarm:
             t_end,
             self.cfg,
             float(self.settings.evaporation),
+            float(self.settings.body_radius),
             self.segments,
             self.gate,
             self.edges,

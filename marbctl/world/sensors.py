@@ -16,7 +16,8 @@ from numba import njit
 from marbctl.engine.settings import Settings
 from marbctl.world.field import Field
 
-#: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``).
+#: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``): the default of the
+#: ``body_radius`` setting, the disc inscribed in the Jasmine's 26 x 26 mm square.
 ROBOT_RADIUS_MM = 13.0
 #: Distance of the sensors from the robot's centre, the ``r`` of d(x), mm.
 SENSOR_OFFSET_MM = 13.0
@@ -43,7 +44,6 @@ EDGE_OFFSETS_DEG = np.array([-30.0, 30.0, 90.0, 150.0, 210.0, 270.0, -10.0, 10.0
 # Each sensor's right (clockwise) and left edge, as indices into EDGE_OFFSETS_DEG.
 _RIGHT = np.array([6, 0, 1, 2, 3, 4, 5])
 _LEFT = np.array([7, 1, 2, 3, 4, 5, 0])
-_R2 = ROBOT_RADIUS_MM * ROBOT_RADIUS_MM
 _DEFAULTS = Settings.model_validate({})
 _RANGE2 = MAX_RANGE_MM * MAX_RANGE_MM
 _FAR = MAX_RANGE_MM + 1.0
@@ -209,17 +209,18 @@ def ray_segment_distance(ax: float, ay: float, dx: float, dy: float, ux: float, 
 
 
 @njit(cache=True)
-def ray_disc_distance(cx: float, cy: float, ux: float, uy: float) -> float:
-    """Hit distance of a ray from the origin along (ux, uy) with a robot disc centred at (cx, cy).
+def ray_disc_distance(cx: float, cy: float, ux: float, uy: float, r2: float) -> float:
+    """Hit distance of a ray from the origin along (ux, uy) with a robot disc centred at (cx, cy)
+    of squared radius r2 (mm²).
 
     Returns:
         The distance to the first hit, mm, or inf if the ray misses within MAX_RANGE_MM.
     """
     p = ux * cx + uy * cy
     h = ux * cy - uy * cx
-    if h * h > _R2:
+    if h * h > r2:
         return np.inf
-    t = p - math.sqrt(_R2 - h * h)
+    t = p - math.sqrt(r2 - h * h)
     if t < 0.0 or t > MAX_RANGE_MM:
         return np.inf
     return t
@@ -240,6 +241,8 @@ def sense_robot(
     rays: np.ndarray,
     use_rays: bool,
     printed: bool,
+    radius: float,
+    centre_only: bool,
     work: np.ndarray,
     ray_work: np.ndarray,
     out: np.ndarray,
@@ -260,6 +263,9 @@ def sense_robot(
         rays: (7, n_rays, 2) cos/sin of the ray offsets (rays mode).
         use_rays: rays mode instead of exact cones.
         printed: the printed formula.
+        radius: the robots' body radius, mm.
+        centre_only: a cone sees another robot only if its centre lies in the cone
+            (``robot_sensing = "centre"``; exact cones only), not wherever part of its disc does.
         work: (8, 8) float64 work space.
         ray_work: (2, 7 * n_rays) float64 work space (rays mode).
         out: (robots, 7) integer readings; row i receives robot i's, 0..255.
@@ -370,7 +376,8 @@ def sense_robot(
         work[_LIMIT, s] = lim
         if lim > reach:
             reach = lim
-    reach2 = (reach + ROBOT_RADIUS_MM) * (reach + ROBOT_RADIUS_MM)
+    r2 = radius * radius
+    reach2 = (reach + radius) * (reach + radius)
     for j in range(poses.shape[0]):
         if j == i:
             continue
@@ -379,13 +386,15 @@ def sense_robot(
         d2 = cx * cx + cy * cy
         if d2 >= reach2:
             continue
-        lower = math.sqrt(d2) - ROBOT_RADIUS_MM
+        lower = math.sqrt(d2) - radius
         if use_rays:
             for s in range(SENSORS):
                 if lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
                     continue
                 for r in range(nr):
-                    t = ray_disc_distance(cx, cy, ray_work[0, s * nr + r], ray_work[1, s * nr + r])
+                    t = ray_disc_distance(
+                        cx, cy, ray_work[0, s * nr + r], ray_work[1, s * nr + r], r2
+                    )
                     if t < work[_DIST, s]:
                         work[_DIST, s] = t
                         work[_KIND, s] = A_ROBOT
@@ -399,16 +408,18 @@ def sense_robot(
             l1 = _LEFT[s]
             if work[_CA, r1] >= 0.0 and work[_CA, l1] <= 0.0:
                 d = lower
+            elif centre_only:
+                continue
             else:
                 d = np.inf
                 h = work[_CA, r1]
                 p = work[_EX, r1] * cx + work[_EY, r1] * cy
-                if p > 0.0 and h * h <= _R2:
-                    d = p - math.sqrt(_R2 - h * h)
+                if p > 0.0 and h * h <= r2:
+                    d = p - math.sqrt(r2 - h * h)
                 h = work[_CA, l1]
                 p = work[_EX, l1] * cx + work[_EY, l1] * cy
-                if p > 0.0 and h * h <= _R2:
-                    t = p - math.sqrt(_R2 - h * h)
+                if p > 0.0 and h * h <= r2:
+                    t = p - math.sqrt(r2 - h * h)
                     if t < d:
                         d = t
             if d < work[_DIST, s]:
@@ -439,9 +450,11 @@ def sense_all(
     rays: np.ndarray,
     use_rays: bool,
     printed: bool,
+    radius: float,
+    centre_only: bool,
     out: np.ndarray,
 ) -> None:
-    """Readings of every robot, out (robots, 7) integer."""
+    """Readings of every robot, out (robots, 7) integer (arguments as for sense_robot)."""
     n = poses.shape[0]
     ch = np.empty(n)
     sh = np.empty(n)
@@ -449,7 +462,22 @@ def sense_all(
     work = np.empty((8, 8))
     ray_work = np.empty((2, SENSORS * rays.shape[1]))
     for i in range(n):
-        sense_robot(i, poses, ch, sh, segments, edges, rays, use_rays, printed, work, ray_work, out)
+        sense_robot(
+            i,
+            poses,
+            ch,
+            sh,
+            segments,
+            edges,
+            rays,
+            use_rays,
+            printed,
+            radius,
+            centre_only,
+            work,
+            ray_work,
+            out,
+        )
 
 
 def sensor_tables(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
@@ -473,7 +501,8 @@ def sense(
         poses: (robots, 3) x mm, y mm, heading degrees (origin at the field's lower-left corner,
             heading 0 along +x, counter-clockwise); every pose is a robot, so robots see each
             other.
-        settings: ``sensor_mode``, ``sensor_rays`` and ``sensor_formula``; defaults if None.
+        settings: ``sensor_mode``, ``sensor_rays``, ``sensor_formula``, ``body_radius`` and
+            ``robot_sensing``; defaults if None.
 
     Returns:
         One tuple of seven readings 0..255 per robot.
@@ -489,6 +518,8 @@ def sense(
         rays,
         settings.sensor_mode == "rays",
         settings.sensor_formula == "printed",
+        settings.body_radius,
+        settings.robot_sensing == "centre",
         out,
     )
     return [tuple(int(v) for v in row) for row in out]

@@ -135,6 +135,27 @@ def test_a_step_up_to_exact_contact_is_allowed() -> None:
     np.testing.assert_array_equal(t.collisions, [1])
 
 
+def test_the_body_radius_decides_where_a_step_is_blocked() -> None:
+    # 24 mm from the right wall, driving at it: a 13 mm disc stops 16 mm from it after two steps
+    # of 4 mm (a third would leave 12 mm), a 18.38 mm disc 20 mm from it after one.
+    mover = automaton((1, "Move", 40, []))
+    small = one((1416.0, 490.0, 0.0), mover, 10)
+    large = one((1416.0, 490.0, 0.0), mover, 10, body_radius=18.38)
+    assert small.poses[-1, 0, 0] == 1424.0 and small.blocked_cycles.tolist() == [8]
+    assert large.poses[-1, 0, 0] == 1420.0 and large.blocked_cycles.tolist() == [9]
+    # Robots keep twice the radius between centres.
+    pair = np.array([(500.0, 490.0, 0.0), (540.0, 490.0, 0.0)])
+    ahead = automaton((1, "Move", 40, []))
+    t = simulate(
+        EMPTY_FIELD,
+        pair,
+        [ahead, automaton((1, "Stop", 1, []))],
+        DEFAULTS.model_copy(update={"body_radius": 18.38}),
+        10,
+    )
+    assert t.poses[-1, 0, 0] == 500.0 and t.blocked_cycles.tolist() == [10, 0]
+
+
 def test_collision_counting_alternatives() -> None:
     stuck = automaton((1, "Move", 20, []))
     pose = (1426.0, 490.0, 0.0)

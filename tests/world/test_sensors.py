@@ -149,17 +149,23 @@ def _segment_in_cone(a: np.ndarray, b: np.ndarray, u1: np.ndarray, u2: np.ndarra
     return min(found, default=math.inf)
 
 
-def _disc_in_cone(c: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> float:
-    found = [float(np.hypot(*c)) - 13.0] if _inside(u1, u2, c) else []
+def _disc_in_cone(
+    c: np.ndarray, u1: np.ndarray, u2: np.ndarray, radius: float, centre_only: bool
+) -> float:
+    found = [float(np.hypot(*c)) - radius] if _inside(u1, u2, c) else []
+    if centre_only:
+        return min(found, default=math.inf)
     for u in (u1, u2):
         p = u @ c
         h = u[0] * c[1] - u[1] * c[0]
-        if p > 0 and h * h <= 169.0:
-            found.append(p - math.sqrt(169.0 - h * h))
+        if p > 0 and h * h <= radius * radius:
+            found.append(p - math.sqrt(radius * radius - h * h))
     return min(found, default=math.inf)
 
 
-def _brute_force(field: Field, poses: np.ndarray) -> list[tuple[int, ...]]:
+def _brute_force(
+    field: Field, poses: np.ndarray, radius: float = 13.0, centre_only: bool = False
+) -> list[tuple[int, ...]]:
     readings = []
     for i, (x, y, heading) in enumerate(poses):
         p = np.array([x, y])
@@ -176,7 +182,8 @@ def _brute_force(field: Field, poses: np.ndarray) -> list[tuple[int, ...]]:
                 if d < best:
                     best, a = d, 1.0
             for j, (xj, yj, _) in enumerate(poses):
-                d = _disc_in_cone(np.array([xj, yj]) - p, u1, u2) if j != i else math.inf
+                c = np.array([xj, yj]) - p
+                d = _disc_in_cone(c, u1, u2, radius, centre_only) if j != i else math.inf
                 if d < best:
                     best, a = d, 2.0
             row.append(sensor_value(best, a, CONE_B[s], False))
@@ -190,3 +197,33 @@ def test_exact_cones_agree_with_a_brute_force_statement(name: str) -> None:
     for seed in range(3):
         poses = initial_poses(field, 30, np.random.default_rng(seed))
         assert sense(field, poses) == _brute_force(field, poses)
+
+
+@pytest.mark.parametrize(
+    ("radius", "sensing"), [(18.38, "body"), (13.0, "centre"), (9.0, "centre")]
+)
+def test_body_radius_and_robot_sensing_agree_with_the_brute_force_statement(
+    radius: float, sensing: str
+) -> None:
+    settings = Settings(body_radius=radius, robot_sensing=sensing)
+    for seed in range(3):
+        # A crowded swarm (60 robots) so that many robots straddle cone edges.
+        poses = initial_poses(EMPTY, 60, np.random.default_rng(seed))
+        expected = _brute_force(EMPTY, poses, radius, sensing == "centre")
+        assert sense(EMPTY, poses, settings) == expected
+
+
+def test_a_robot_straddling_a_cone_edge_is_seen_by_its_body_not_its_centre() -> None:
+    # Robot 1 lies 40 mm away at 35 degrees: its centre is in sensor 3's cone (30..90 degrees),
+    # and part of its disc reaches into sensor 2's (-30..30).
+    other = (100.0 + 40.0 * math.cos(math.radians(35)), 490.0 + 40.0 * math.sin(math.radians(35)))
+    poses = [(100.0, 490.0, 0.0), (*other, 0.0)]
+    body = sense(EMPTY, poses)[0]
+    centre = sense(EMPTY, poses, Settings(robot_sensing="centre"))[0]
+    assert body[1] > 0 and centre[1] == 0
+    assert body[2] == centre[2] == math.floor(255 * 51 ** ((13 - 27 * 2) / 150))
+
+
+def test_robot_sensing_centre_needs_exact_cones() -> None:
+    with pytest.raises(ValueError, match="robot_sensing 'centre' needs sensor_mode 'cone'"):
+        Settings(robot_sensing="centre", sensor_mode="rays")
