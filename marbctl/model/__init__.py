@@ -25,7 +25,7 @@ from marbctl.model.condition import (
     Sensor,
     parse_condition,
 )
-from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, mutate
+from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, FreshOperands, mutate
 from marbctl.model.recombination import TieRule, clone_best, cross
 
 __all__ = [
@@ -44,6 +44,7 @@ __all__ = [
     "Condition",
     "ConditionSyntaxError",
     "Const",
+    "FreshOperands",
     "Or",
     "Sensor",
     "State",

@@ -9,12 +9,16 @@ generator's bit stream and reads every random choice off it as digits of a mixed
 (``x, i = divmod(x, n)`` gives i uniform in ``range(n)``; the bias is below n / 2**64 per digit,
 and no mutation consumes more than about 40 of the 64 bits). A change rebuilds only the path from
 the automaton down to the changed node; every other state, transition and subtree is shared.
+
+``mutate(..., fresh_operands=...)`` chooses how M9 draws the operands of a fresh comparison (a
+``true``/``false`` that becomes one): ``"uniform"`` (MODEL.md §5) or ``"balanced"`` (MODEL.md §10's
+untested "how conditions first arise"). The choice selects a table of operators once per call.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Final
+from typing import Final, Literal
 
 import numpy as np
 
@@ -51,10 +55,24 @@ from marbctl.model.condition import (
     new_or,
 )
 
-__all__ = ["MUTATIONS", "MUTATION_WEIGHTS", "MutationKind", "mutate"]
+__all__ = [
+    "FRESH_OPERANDS",
+    "MUTATIONS",
+    "MUTATION_WEIGHTS",
+    "FreshOperands",
+    "MutationKind",
+    "mutate",
+]
 
 MutationKind = str
 """The name of an atomic mutation, "M1".."M11"."""
+
+FreshOperands = Literal["uniform", "balanced"]
+"""How M9 draws a fresh comparison's operands: a uniform pair of B+ ∪ H with at least one sensor,
+or sensor–sensor, sensor–number and number–sensor with probability 1/3 each."""
+
+FRESH_OPERANDS: Final[tuple[FreshOperands, ...]] = ("uniform", "balanced")
+"""The values of ``FreshOperands`` in order, the default first."""
 
 MUTATION_WEIGHTS: Final = {
     "M1": 4,
@@ -99,6 +117,31 @@ def _fresh_operands(x: int) -> tuple[int, Operand, Operand]:
         return x, SENSORS[i], _operand(j)
     i, j = divmod(r - _N_SENSOR_LEFT, N_SENSORS)
     return x, i + MIN_NUMBER, SENSORS[j]
+
+
+def _fresh_operands_balanced(x: int) -> tuple[int, Operand, Operand]:
+    """A pair of kind sensor–sensor, sensor–number or number–sensor (1/3 each), and the rest of x.
+
+    Digits in order: the kind (x mod 3), then the left operand, then the right one; a sensor is
+    uniform in h1..h7 (x mod 7), a number uniform in 1..255 (x mod 255). Under ``uniform`` only
+    49 of the 3619 pairs compare two sensors (1.35 %), so conditions relating two directions
+    hardly ever arise; this reading gives them a third.
+    """
+    x, kind = divmod(x, 3)
+    if kind == 0:
+        x, i = divmod(x, N_SENSORS)
+        x, j = divmod(x, N_SENSORS)
+        return x, SENSORS[i], SENSORS[j]
+    if kind == 1:
+        x, i = divmod(x, N_SENSORS)
+        x, n = divmod(x, _N_VALUES)
+        return x, SENSORS[i], n + MIN_NUMBER
+    x, n = divmod(x, _N_VALUES)
+    x, j = divmod(x, N_SENSORS)
+    return x, n + MIN_NUMBER, SENSORS[j]
+
+
+_FreshDraw = Callable[[int], tuple[int, Operand, Operand]]
 
 
 # Automaton surgery -------------------------------------------------------------------------------
@@ -244,13 +287,16 @@ _TOWARDS_FALSE: Final[dict[str, tuple[str, ...]]] = {
 }
 
 
-def _ladder_step(leaf: Condition, x: int) -> Condition:
-    """Move a constant or comparison one step along M9's ladder, direction and fork from x."""
+def _ladder_step(leaf: Condition, x: int, fresh: _FreshDraw) -> Condition:
+    """Move a constant or comparison one step along M9's ladder, direction and fork from x.
+
+    ``fresh`` draws the operands when a constant becomes a comparison.
+    """
     x, up = divmod(x, 2)
     if type(leaf) is Const:
         if (leaf is TRUE) == bool(up):
             return leaf
-        x, a, b = _fresh_operands(x)
+        x, a, b = fresh(x)
         return new_compare("=" if up else "!=", a, b)
     c: Compare = leaf  # type: ignore[assignment]
     nxt = (_TOWARDS_TRUE if up else _TOWARDS_FALSE)[c.op]
@@ -260,15 +306,15 @@ def _ladder_step(leaf: Condition, x: int) -> Condition:
     return new_compare(op, c.left, c.right)
 
 
-def _step_leaf(c: Condition, k: int, x: int) -> Condition:
+def _step_leaf(c: Condition, k: int, x: int, fresh: _FreshDraw) -> Condition:
     """Apply M9 to the k-th leaf (constant or comparison) in preorder."""
     if not isinstance(c, Binary):
-        return _ladder_step(c, x)
+        return _ladder_step(c, x, fresh)
     left = c.left
     n = (left._counts[0] + 1) // 2  # a binary tree with s nodes has (s + 1) / 2 leaves
     if k < n:
-        return _rebuild(c, _step_leaf(left, k, x), c.right)
-    return _rebuild(c, left, _step_leaf(c.right, k - n, x))
+        return _rebuild(c, _step_leaf(left, k, x, fresh), c.right)
+    return _rebuild(c, left, _step_leaf(c.right, k - n, x, fresh))
 
 
 def _change_number(c: Condition, k: int, delta: int) -> Condition:
@@ -443,15 +489,20 @@ def _m8_complexify(a: Automaton, x: int) -> Automaton:
     return _with_condition(a, i, j, _complexify(cond, k, bool(x % 2)))
 
 
-def _m9_ladder(a: Automaton, x: int) -> Automaton:
-    """M9: move a random atomic part one step towards true or false along the ladder."""
-    picked = _pick_condition(a, x)
-    if picked is None:
-        return a
-    x, i, j, cond = picked
-    x, k = divmod(x, (cond._counts[0] + 1) // 2)
-    new = _step_leaf(cond, k, x)
-    return a if new is cond else _with_condition(a, i, j, new)
+def _m9_ladder(fresh: _FreshDraw) -> Callable[[Automaton, int], Automaton]:
+    """M9 with fresh comparisons' operands drawn by ``fresh``."""
+
+    def m9_ladder(a: Automaton, x: int) -> Automaton:
+        """M9: move a random atomic part one step towards true or false along the ladder."""
+        picked = _pick_condition(a, x)
+        if picked is None:
+            return a
+        x, i, j, cond = picked
+        x, k = divmod(x, (cond._counts[0] + 1) // 2)
+        new = _step_leaf(cond, k, x, fresh)
+        return a if new is cond else _with_condition(a, i, j, new)
+
+    return m9_ladder
 
 
 def _m10_change_number(a: Automaton, x: int) -> Automaton:
@@ -491,15 +542,26 @@ _ATOMIC: Final[dict[str, Callable[[Automaton, int], Automaton]]] = {
     "M6": _m6_change_operation,
     "M7": _m7_simplify,
     "M8": _m8_complexify,
-    "M9": _m9_ladder,
+    "M9": _m9_ladder(_fresh_operands),
     "M10": _m10_change_number,
     "M11": _m11_change_sensor,
 }
-_ATOMIC_OF_DIGIT: Final = tuple(_ATOMIC[k] for k in _KIND_OF_DIGIT)
+# One operator table per reading of M9's fresh operands; only M9 differs between them.
+_ATOMIC_BY_FRESH: Final[dict[str, dict[str, Callable[[Automaton, int], Automaton]]]] = {
+    "uniform": _ATOMIC,
+    "balanced": {**_ATOMIC, "M9": _m9_ladder(_fresh_operands_balanced)},
+}
+_ATOMIC_OF_DIGIT_BY_FRESH: Final = {
+    name: tuple(table[k] for k in _KIND_OF_DIGIT) for name, table in _ATOMIC_BY_FRESH.items()
+}
 
 
 def mutate(
-    automaton: Automaton, rng: np.random.Generator, kind: MutationKind | None = None
+    automaton: Automaton,
+    rng: np.random.Generator,
+    kind: MutationKind | None = None,
+    *,
+    fresh_operands: FreshOperands = "uniform",
 ) -> tuple[Automaton, MutationKind, bool]:
     """Apply the mutation operator once (MODEL.md §5).
 
@@ -508,21 +570,30 @@ def mutate(
         rng: the run's generator; exactly one 64-bit value of its bit stream is consumed.
         kind: force this atomic mutation ("M1".."M11"); None draws one with Table 1's
             probabilities.
+        fresh_operands: how M9 draws a fresh comparison's operands (``FreshOperands``); the
+            other atomic mutations and the kind's draw do not depend on it.
 
     Returns:
         (result, kind, applied). When ``applied`` is False the mutation had no effect and
         ``result`` is ``automaton`` itself, so anything derived from it stays valid.
 
     Raises:
-        ValueError: ``kind`` is not one of ``MUTATIONS``.
+        ValueError: ``kind`` is not one of ``MUTATIONS``, or ``fresh_operands`` is not one of
+            ``FRESH_OPERANDS``.
     """
+    of_digit = _ATOMIC_OF_DIGIT_BY_FRESH.get(fresh_operands)
+    if of_digit is None:
+        raise ValueError(
+            f"unknown fresh_operands {fresh_operands!r} (expected one of "
+            f"{', '.join(FRESH_OPERANDS)})"
+        )
     x: int = rng.bit_generator.random_raw()
     if kind is None:
         x, r = divmod(x, _TOTAL_WEIGHT)
         kind = _KIND_OF_DIGIT[r]
-        result = _ATOMIC_OF_DIGIT[r](automaton, x)
+        result = of_digit[r](automaton, x)
     else:
-        op = _ATOMIC.get(kind)
+        op = _ATOMIC_BY_FRESH[fresh_operands].get(kind)
         if op is None:
             raise ValueError(f"unknown mutation {kind!r} (expected one of {', '.join(MUTATIONS)})")
         result = op(automaton, x)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections import Counter
 from collections.abc import Callable
 
@@ -31,7 +32,12 @@ from marbctl.model import (
     mutate,
 )
 from marbctl.model.automaton import index, positions, shape, transition_starts
-from marbctl.model.mutation import _incoming
+from marbctl.model.mutation import (
+    FRESH_OPERANDS,
+    FreshOperands,
+    _fresh_operands_balanced,
+    _incoming,
+)
 from tests.model.strategies import automata, few_examples, sensor_values
 
 # The ladder of M9 as undirected edges: false — = — ~ — {<= — < | >= — >} — !~ — != — true.
@@ -250,17 +256,16 @@ EXPECT: dict[str, Callable[[Automaton, Automaton], None]] = {
 # The shared invariants ---------------------------------------------------------------------------
 
 
-@few_examples
-@given(a=automata(), seed=st.integers(0, 2**32 - 1), warm=st.booleans())
-def test_every_atomic_mutation_keeps_automata_valid(
-    kind: str, a: Automaton, seed: int, warm: bool
+def check_chain(
+    kind: str, a: Automaton, seed: int, warm: bool, fresh: FreshOperands = "uniform"
 ) -> None:
+    """Six forced mutations of one kind from a: each result valid and as the kind describes."""
     rng = np.random.default_rng(seed)
     for _ in range(6):
         if warm:  # also exercise the operators' incremental index updates
             _incoming(a)
         before = a.to_json()
-        b, reported, applied = mutate(a, rng, kind)
+        b, reported, applied = mutate(a, rng, kind, fresh_operands=fresh)
         assert reported == kind
         assert a.to_json() == before, "the input is never changed"
         check_valid(b)
@@ -272,7 +277,25 @@ def test_every_atomic_mutation_keeps_automata_valid(
         a = b
 
 
-def test_mixed_mutation_chains_keep_automata_valid() -> None:
+@few_examples
+@given(a=automata(), seed=st.integers(0, 2**32 - 1), warm=st.booleans())
+def test_every_atomic_mutation_keeps_automata_valid(
+    kind: str, a: Automaton, seed: int, warm: bool
+) -> None:
+    check_chain(kind, a, seed, warm)
+
+
+@few_examples
+@given(a=automata(), seed=st.integers(0, 2**32 - 1), warm=st.booleans())
+def test_m9_with_balanced_operands_keeps_automata_valid(
+    a: Automaton, seed: int, warm: bool
+) -> None:
+    # Only M9 depends on fresh_operands (test_fresh_operands_change_only_m9).
+    check_chain("M9", a, seed, warm, "balanced")
+
+
+@pytest.mark.parametrize("fresh", FRESH_OPERANDS)
+def test_mixed_mutation_chains_keep_automata_valid(fresh: FreshOperands) -> None:
     rng = np.random.default_rng(7)
     a = EMPTY
     seen = Counter[tuple[str, bool]]()
@@ -280,7 +303,7 @@ def test_mixed_mutation_chains_keep_automata_valid() -> None:
         if step % 3 == 0:
             _incoming(a)
             index(a)
-        b, kind, applied = mutate(a, rng)
+        b, kind, applied = mutate(a, rng, fresh_operands=fresh)
         seen[kind, applied] += 1
         check_valid(b)
         if applied:
@@ -417,6 +440,109 @@ def test_m9_fresh_comparisons_draw_operands_with_a_sensor_uniformly() -> None:
     sensor_left = sum(isinstance(c.left, Sensor) for c in made)  # type: ignore[attr-defined]
     # 7 * 262 of the 3619 pairs with a sensor have it on the left.
     assert abs(sensor_left / len(made) - 7 * 262 / 3619) < 0.05
+
+
+def fresh_comparisons(fresh: FreshOperands, n: int, seed: int) -> list[Compare]:
+    """The comparisons M9 makes from ``false`` in n tries (about half move towards false)."""
+    a = Automaton([State(1, "Move", 1, [Transition(FALSE, 1)])], 1)
+    rng = np.random.default_rng(seed)
+    made = []
+    for _ in range(n):
+        b, _, applied = mutate(a, rng, "M9", fresh_operands=fresh)
+        if applied:
+            c = b.states[0].transitions[0].cond
+            assert isinstance(c, Compare) and c.op == "="
+            made.append(c)
+    return made
+
+
+def operand_kinds(made: list[Compare]) -> Counter[str]:
+    return Counter(
+        ("s" if isinstance(c.left, Sensor) else "n") + ("s" if isinstance(c.right, Sensor) else "n")
+        for c in made
+    )
+
+
+def test_m9_balanced_operands_give_each_kind_a_third() -> None:
+    made = fresh_comparisons("balanced", 12_000, seed=31)
+    assert 5700 < len(made) < 6300
+    kinds = operand_kinds(made)
+    assert set(kinds) == {"ss", "sn", "ns"}, "never two numbers"
+    observed = [kinds["ss"], kinds["sn"], kinds["ns"]]
+    assert chisquare(observed).pvalue > 0.01
+    # The test has power: the uniform reading compares two sensors in 49 of 3619 pairs.
+    uniform = operand_kinds(fresh_comparisons("uniform", 12_000, seed=31))
+    assert uniform["ss"] / uniform.total() < 0.03
+    assert chisquare([uniform["ss"], uniform["sn"], uniform["ns"]]).pvalue < 1e-9
+    # Within a kind, sensors are uniform in h1..h7 and numbers in 1..255.
+    sensors = Counter(op.index for c in made for op in (c.left, c.right) if isinstance(op, Sensor))
+    assert sorted(sensors) == list(range(1, 8))
+    assert chisquare([sensors[i] for i in range(1, 8)]).pvalue > 0.01
+    numbers = [op for c in made for op in (c.left, c.right) if isinstance(op, int)]
+    assert min(numbers) >= 1 and max(numbers) <= 255
+    assert chisquare(np.bincount(np.array(numbers) - 1, minlength=255)).pvalue > 0.001
+
+
+def test_m9_balanced_operands_read_these_digits() -> None:
+    """docs/model.md: kind x mod 3, then the left operand, then the right one."""
+    rest = 12345
+    pair = _fresh_operands_balanced
+    assert pair(0 + 3 * (2 + 7 * (5 + 7 * rest))) == (rest, Sensor(3), Sensor(6))
+    assert pair(1 + 3 * (4 + 7 * (199 + 255 * rest))) == (rest, Sensor(5), 200)
+    assert pair(2 + 3 * (0 + 255 * (6 + 7 * rest))) == (rest, 1, Sensor(7))
+
+
+# The default reading's draws, recorded before fresh_operands existed: a run at the default
+# must mutate exactly as before, bit for bit.
+DEFAULT_CHAIN_SHA256 = "9a431c164175e2d9df39d134f8e1a0c960545e563c306bc69531243cbd83e7dd"
+DEFAULT_M9_FROM_FALSE = [
+    "false", "164 = h7", "false", "false", "h5 = 255", "24 = h2",
+    "false", "false", "false", "false", "245 = h2", "81 = h6",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("explicit", [False, True])
+def test_the_default_fresh_operands_mutate_as_before(explicit: bool) -> None:
+    options: dict[str, FreshOperands] = {"fresh_operands": "uniform"} if explicit else {}
+    rng = np.random.default_rng(2026)
+    a = EMPTY
+    h = hashlib.sha256()
+    for _ in range(3000):
+        b, kind, applied = mutate(a, rng, **options)
+        h.update(f"{kind}{applied}{b.to_json()}".encode())
+        if len(b.states) <= 6 and b.n_transitions <= 12:
+            a = b
+    assert h.hexdigest() == DEFAULT_CHAIN_SHA256
+    start = Automaton([State(1, "Move", 1, [Transition(FALSE, 1)])], 1)
+    rng = np.random.default_rng(5)
+    made = [mutate(start, rng, "M9", **options)[0].states[0].transitions[0].cond for _ in range(12)]
+    assert [str(c) for c in made] == DEFAULT_M9_FROM_FALSE
+
+
+def test_fresh_operands_change_only_m9() -> None:
+    """Same generator, same kinds and, except where M9 makes a comparison, the same results."""
+    r1, r2 = np.random.default_rng(8), np.random.default_rng(8)
+    a = EMPTY
+    fresh_made = 0
+    for _ in range(2000):
+        b1, k1, applied1 = mutate(a, r1)
+        b2, k2, applied2 = mutate(a, r2, fresh_operands="balanced")
+        assert k1 == k2 and applied1 == applied2
+        if b1 != b2:
+            assert k1 == "M9"
+            old, new1 = changed_condition(a, b1)
+            assert changed_condition(a, b2)[0] == old
+            assert old.size == new1.size
+            fresh_made += 1
+        a = b1 if len(b1.states) <= 6 and b1.n_transitions <= 12 else a
+    assert fresh_made > 20
+    assert r1.random() == r2.random(), "one 64-bit value per call either way"
+
+
+def test_unknown_fresh_operands_are_refused() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="'skewed'.*uniform, balanced"):
+        mutate(EMPTY, rng, fresh_operands="skewed")  # type: ignore[arg-type]
 
 
 # Completeness (the proof sketch of §3 as a test) ------------------------------------------------
