@@ -58,7 +58,13 @@ class _Run:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         field = load_field(settings.field_name)
-        poses = initial_poses(field, settings.robots, self.rng)
+        poses = initial_poses(
+            field,
+            settings.robots,
+            self.rng,
+            clearance=settings.start_clearance,
+            region=settings.start_region,
+        )
         self.swarm = Swarm(field, poses, settings, genomes)
         self.memory: list[Automaton | None] = [None] * settings.robots
         self.records: list[np.ndarray] = []
@@ -89,8 +95,9 @@ class _Run:
     def mutate(self) -> None:
         swarm = self.swarm
         rng = self.rng
+        fresh = self.settings.fresh_operands
         for i in range(swarm.n):
-            child, _, applied = mutate(swarm.genomes[i], rng)
+            child, _, applied = mutate(swarm.genomes[i], rng, fresh_operands=fresh)
             if applied:
                 swarm.set_genome(i, child)
 

@@ -102,6 +102,32 @@ class Settings(BaseModel):
             '("for every robot separately", §3), spread evenly over t_snap.'
         ),
     )
+    fresh_operands: Literal["uniform", "balanced"] = Field(
+        "uniform",
+        description=(
+            "Operands of a comparison M9 makes from true/false: a uniform pair of B+ ∪ H with at "
+            "least one sensor, or sensor–sensor, sensor–number, number–sensor with 1/3 each."
+        ),
+    )
+
+    # Initial placement (MODEL.md §3; the starting density is a candidate of §10).
+    start_clearance: float = Field(
+        0.0,
+        ge=0.0,
+        description=(
+            "Free space in mm each robot keeps at the start to every wall and every other robot, "
+            "beyond touching."
+        ),
+    )
+    start_region: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Robots start in the centred rectangle of this fraction of the field's width and "
+            "height (density × 1/start_region²)."
+        ),
+    )
 
     def snapshot_offsets(self, robots: int) -> list[int]:
         """Each of ``robots`` robots' snapshot phase in cycles: robot i's snapshots follow the

@@ -240,14 +240,21 @@ def replay(
         settings: the run's settings (fitness by ``settings.task``).
         robots: swarm size.
         cycles: cycles to run.
-        seed: seed of the start poses (uniform and non-overlapping, as in a run).
+        seed: seed of the start poses (uniform and non-overlapping, as in a run, with the
+            settings' start_clearance and start_region).
         engine: "kernel" or "pymunk".
 
     Raises:
         EngineError: an unknown engine.
         PlacementError: the swarm does not fit into the field.
     """
-    poses = initial_poses(field, robots, np.random.default_rng(seed))
+    poses = initial_poses(
+        field,
+        robots,
+        np.random.default_rng(seed),
+        clearance=settings.start_clearance,
+        region=settings.start_region,
+    )
     trajectory = simulate(field, poses, [automaton] * robots, settings, cycles, engine=engine)
     groups = classify_trajectory(
         cycles,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,6 +13,9 @@ from marbctl.engine.evolution import _Run, parent_groups, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
+from marbctl.model.mutation import mutate
+from marbctl.world.field import load_field
+from marbctl.world.placement import initial_poses
 
 SHORT = Settings(robots=10, cycles=2000, record_interval=500)
 
@@ -95,6 +99,9 @@ ALTERNATIVES = [
     {"field": "complex"},
     {"memory_genome": False},
     {"parents": 1},
+    {"fresh_operands": "balanced"},
+    {"start_clearance": 30.0},
+    {"start_region": 0.5},
 ]
 
 
@@ -105,6 +112,25 @@ def test_every_alternative_runs(change: dict[str, object]) -> None:
     assert r.settings == settings
     assert r.snapshots.shape == (40,)
     assert np.all(np.isfinite(r.fitness))
+
+
+def test_a_run_places_and_mutates_with_its_settings(monkeypatch: pytest.MonkeyPatch) -> None:
+    settings = SHORT.model_copy(
+        update={"fresh_operands": "balanced", "start_clearance": 25.0, "start_region": 0.6}
+    )
+    expected = initial_poses(
+        load_field("empty"), 10, np.random.default_rng(4), clearance=25.0, region=0.6
+    )
+    np.testing.assert_array_equal(_Run(settings, 4, None).swarm.poses, expected)
+    seen = []
+
+    def recording_mutate(*args: Any, **kwargs: Any) -> Any:
+        seen.append(kwargs.get("fresh_operands"))
+        return mutate(*args, **kwargs)
+
+    monkeypatch.setattr("marbctl.engine.evolution.mutate", recording_mutate)
+    run_simulation(settings.model_copy(update={"cycles": 200}), 4)
+    assert seen == ["balanced"] * 20
 
 
 AHEAD = "((h2 > 20 OR h1 > 20) OR (h3 > 60 OR h7 > 60))"

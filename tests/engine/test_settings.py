@@ -1,0 +1,42 @@
+"""Settings: the candidates' fields, their defaults and bounds."""
+
+from __future__ import annotations
+
+from typing import get_args
+
+import pytest
+from pydantic import ValidationError
+
+from marbctl.engine.settings import Settings
+from marbctl.model.mutation import FRESH_OPERANDS
+
+
+def test_the_candidates_default_to_today_s_reading() -> None:
+    s = Settings()
+    assert (s.fresh_operands, s.start_clearance, s.start_region) == ("uniform", 0.0, 1.0)
+
+
+def test_fresh_operands_offers_what_mutate_accepts() -> None:
+    annotation = Settings.model_fields["fresh_operands"].annotation
+    assert get_args(annotation) == FRESH_OPERANDS
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"fresh_operands": "skewed"},
+        {"start_clearance": -0.5},
+        {"start_region": 0.0},
+        {"start_region": 1.01},
+    ],
+)
+def test_out_of_range_candidates_are_refused(change: dict[str, object]) -> None:
+    (name,) = change
+    with pytest.raises(ValidationError, match=name):
+        Settings.model_validate(change)
+
+
+def test_the_bounds_themselves_are_allowed() -> None:
+    s = Settings(start_clearance=0.0, start_region=1.0, fresh_operands="balanced")
+    assert Settings(start_region=1e-3).start_region == 1e-3
+    assert s.fresh_operands == "balanced"
