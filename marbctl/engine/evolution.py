@@ -64,6 +64,7 @@ class _Run:
             self.rng,
             clearance=settings.start_clearance,
             region=settings.start_region,
+            radius=settings.body_radius,
         )
         self.swarm = Swarm(field, poses, settings, genomes)
         self.memory: list[Automaton | None] = [None] * settings.robots

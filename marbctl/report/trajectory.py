@@ -256,6 +256,7 @@ def replay(
         np.random.default_rng(seed),
         clearance=settings.start_clearance,
         region=settings.start_region,
+        radius=settings.body_radius,
     )
     trajectory = simulate(field, poses, [automaton] * robots, settings, cycles, engine=engine)
     groups = classify_trajectory(

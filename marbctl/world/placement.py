@@ -75,6 +75,7 @@ def initial_poses(
     *,
     clearance: float = 0.0,
     region: float = 1.0,
+    radius: float = ROBOT_RADIUS_MM,
 ) -> np.ndarray:
     """Uniformly random poses of a swarm, by rejection (docs/model.md, "Initial placement").
 
@@ -88,6 +89,7 @@ def initial_poses(
         region: robots start in the centred rectangle of ``region`` × width by ``region`` ×
             height, 0 < region <= 1 (setting ``start_region``). The defaults (0, 1) give the
             same draws and poses as a placement without these options.
+        radius: the robots' body radius R, mm (setting ``body_radius``).
 
     Returns:
         (robots, 3) float64: x mm, y mm, heading degrees in [0, 360).
@@ -101,7 +103,7 @@ def initial_poses(
         raise ValueError(f"start_clearance: expected a finite number of mm >= 0, got {clearance}")
     if not 0.0 < region <= 1.0:
         raise ValueError(f"start_region: expected a fraction in (0, 1], got {region}")
-    r = ROBOT_RADIUS_MM
+    r = radius
     wall_distance = r + clearance
     robot_distance_sq = (2 * r + clearance) ** 2
     # The region's margins; with region = 1 they are exactly 0.0, so the bounds are (R, width - R)

@@ -420,6 +420,7 @@ VARIANTS = {
         "collision_count": "snapshot",
         "task": "gate_passing",
     },
+    "large_body_slide": {"body_radius": 18.38, "contact": "slide", "collision_count": "contact"},
 }
 
 
@@ -429,7 +430,7 @@ def test_the_engines_agree_on_random_swarms(name: str, variant: str) -> None:
     rng = np.random.default_rng([7, len(name), len(variant)])
     field = load_field(name)
     settings = Settings(sensor_mode="rays", t_snap=20, t_evap=70, **VARIANTS[variant])
-    poses = initial_poses(field, 16, rng)
+    poses = initial_poses(field, 16, rng, radius=settings.body_radius)
     automata = [random_automaton(rng) for _ in range(16)]
     out = both(field, poses, automata, settings, 200)
     # Not a vacuous agreement: the swarm moved, met obstacles and scored.

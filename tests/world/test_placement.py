@@ -190,3 +190,11 @@ def test_invalid_options_are_refused(clearance: float, region: float, message: s
         initial_poses(
             load_field("empty"), 3, np.random.default_rng(0), clearance=clearance, region=region
         )
+
+
+def test_a_larger_body_keeps_its_radius_to_walls_and_twice_it_to_robots() -> None:
+    radius = 18.38
+    field = load_field("complex")
+    poses = initial_poses(field, 40, np.random.default_rng(5), radius=radius)
+    assert robot_distances(poses[:, :2]).min() > 2 * radius
+    assert wall_distances(field, poses[:, :2]).min() > radius
