@@ -415,6 +415,18 @@ ACTIVITY_NOTE = (
 )
 
 
+def _no_findings_note(report: Report) -> str:
+    """Why no finding has data, or "" if some has."""
+    if not all(f.verdict is Verdict.NO_DATA for fs in report.findings.values() for f in fs):
+        return ""
+    if report.tables.progress[0] == 0:
+        return "no run has finished yet."
+    return (
+        "each of the paper's findings compares sets, parent counts or p = 1, and these runs do "
+        "not vary them."
+    )
+
+
 def to_markdown(report: Report) -> str:
     """The report as a Markdown document; figure paths are relative to its directory."""
     lines = [f"# Report: {report.name}", ""]
@@ -446,15 +458,9 @@ def to_markdown(report: Report) -> str:
             lines += [f"- {d}" for d in f.details]
             if f.comparisons or f.details:
                 lines.append("")
-    if all(f.verdict is Verdict.NO_DATA for fs in report.findings.values() for f in fs):
-        if report.tables.progress[0] == 0:
-            lines += ["*no data*: no run has finished yet.", ""]
-        else:
-            lines += [
-                "*no data*: each of the paper's findings compares sets, parent counts or p = 1, "
-                "and these runs do not vary them.",
-                "",
-            ]
+    note = _no_findings_note(report)
+    if note:
+        lines += [f"*no data*: {note}", ""]
     lines += ["## Per cell", ""]
     lines += _markdown_table(CELL_HEADER, _cell_cells(report))
     lines += [
@@ -495,11 +501,16 @@ def print_report(report: Report, console: Console) -> None:
     if note:
         console.print(note, style="yellow")
     for variant, fs in report.findings.items():
+        if all(f.verdict is Verdict.NO_DATA for f in fs):
+            continue
         console.print(f"\n[bold]Findings{f' ({variant})' if variant else ''}[/bold]")
         for f in fs:
             console.print(f"{f.number}. {f.claim} [bold]{f.verdict.value}[/bold]: {f.summary}")
             for c in f.comparisons:
                 console.print(f"   - {c.describe()}", style="dim")
+    note = _no_findings_note(report)
+    if note:
+        console.print(f"\n[bold]Findings[/bold]: no data: {note}")
     cells = Table(title="Per cell", title_justify="left")
     for name in CELL_HEADER:
         cells.add_column(name, justify="left" if name == "set" else "right")

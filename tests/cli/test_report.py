@@ -157,6 +157,11 @@ def test_an_experiment_not_yet_run(tmp_path: Path) -> None:
     text = (out / "report.md").read_text()
     assert "0 of 16 runs finished (0.0 %). The experiment is not finished" in text
     assert "*no data*" in text
+    # The text format says it once too, not four empty findings per variant.
+    plain = runner.invoke(app, ["report", "--db", str(db)])
+    assert plain.exit_code == 0, plain.output
+    assert "Findings: no data: no run has finished yet." in plain.output
+    assert "1. The Memory Genome" not in plain.output
 
 
 @pytest.mark.parametrize("window", [1000, 1200, 10_000])
