@@ -25,6 +25,7 @@ from marbctl.report.source import Activity
 from marbctl.report.tables import (
     PUBLISHED_OVERALL,
     Cell,
+    EffectRow,
     Proportion,
     RunRecord,
     SetKey,
@@ -92,6 +93,14 @@ class Report:
     def variants(self) -> list[str]:
         """The variants, in the order of the tables."""
         return list(dict.fromkeys(row.key.variant for row in self.tables.sets)) or [""]
+
+    def effect_activity(self, row: EffectRow) -> Activity:
+        """The exploit guard's counts pooled like an effect row: its variants, p >= 2."""
+        total = Activity()
+        for cell, active in self.activity.items():
+            if cell.variant in row.variants and cell.parents >= 2:
+                total = total + active
+        return total
 
     def set_groups(self, key: SetKey) -> dict[Group, int]:
         """Group counts of a set pooled over p >= 2."""
@@ -219,6 +228,16 @@ def to_json(report: Report) -> dict[str, Any]:
         "grid": dict(report.grid),
         "cells": cell_rows(report),
         "sets": sets,
+        "effects": [
+            {
+                "setting": row.key,
+                "value": row.value,
+                **_summary_dict(row.summary),
+                "moving_pct": _num(100 * report.effect_activity(row).moving_share, 1),
+                "blocked_pct": _num(100 * report.effect_activity(row).blocked_share, 1),
+            }
+            for row in report.tables.effects
+        ],
         "overall": {
             **_summary_dict(report.tables.overall),
             "published_robot_pct": PUBLISHED_OVERALL[0] if report.tables.paper_design else None,
@@ -346,6 +365,43 @@ SET_HEADER = [
     "Δ robots",
 ]
 
+EFFECT_HEADER = [
+    "setting",
+    "value",
+    "runs",
+    "successful runs %",
+    "successful robots %",
+    "mean fitness",
+    "moving %",
+    "blocked %",
+]
+
+EFFECTS_NOTE = (
+    "Each value of a varied setting pooled over every other setting of the grid and p >= 2: in a "
+    "factorial screening, the setting's main effect. Moving and blocked % as in the per-cell table."
+)
+
+
+def _effect_cells(report: Report) -> list[list[str]]:
+    rows = []
+    for row in report.tables.effects:
+        s = row.summary
+        active = report.effect_activity(row)
+        rows.append(
+            [
+                row.key,
+                row.value,
+                f"{s.runs}/{s.runs_total}",
+                s.run_rate.percent(),
+                s.robot_rate.percent(),
+                _fitness(s.mean_fitness),
+                _share(active.moving_share),
+                _share(active.blocked_share),
+            ]
+        )
+    return rows
+
+
 CELL_HEADER = [
     "set",
     "p",
@@ -445,6 +501,10 @@ def to_markdown(report: Report) -> str:
             "in percentage points.",
             "",
         ]
+    if report.tables.effects:
+        lines += ["## Per setting (p >= 2)", ""]
+        lines += _markdown_table(EFFECT_HEADER, _effect_cells(report))
+        lines += ["", EFFECTS_NOTE, ""]
     lines += ["## Findings", ""]
     for variant, fs in report.findings.items():
         if all(f.verdict is Verdict.NO_DATA for f in fs):
@@ -500,6 +560,14 @@ def print_report(report: Report, console: Console) -> None:
     note = comparability_note(report)
     if note:
         console.print(note, style="yellow")
+    if report.tables.effects:
+        effects = Table(title="Per setting (p >= 2)", title_justify="left")
+        for name in EFFECT_HEADER:
+            effects.add_column(name, justify="left" if name in ("setting", "value") else "right")
+        for row in _effect_cells(report):
+            effects.add_row(*row)
+        console.print(effects)
+        console.print(EFFECTS_NOTE, style="dim")
     for variant, fs in report.findings.items():
         if all(f.verdict is Verdict.NO_DATA for f in fs):
             continue

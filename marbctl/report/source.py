@@ -50,15 +50,18 @@ class ExperimentData:
         return [s for s, r in zip(self.stored, self.runs, strict=True) if r.cell == cell]
 
 
+def variant_pairs(cell_values: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
+    """The settings of a cell beyond the paper's factors, as (key, value text) sorted by key."""
+    return tuple(
+        (key, value if isinstance(value, str) else json.dumps(value))
+        for key, value in sorted(cell_values.items())
+        if key not in FACTORS
+    )
+
+
 def variant_of(cell_values: Mapping[str, Any]) -> str:
     """The settings of a cell beyond the paper's factors, as "key=value, ..." sorted by key."""
-    parts = []
-    for key in sorted(cell_values):
-        if key in FACTORS:
-            continue
-        value = cell_values[key]
-        parts.append(f"{key}={value if isinstance(value, str) else json.dumps(value)}")
-    return ", ".join(parts)
+    return ", ".join(f"{key}={value}" for key, value in variant_pairs(cell_values))
 
 
 def choose_experiment(storage: Storage, name: str | None) -> ExperimentRecord:
@@ -101,6 +104,7 @@ def record_of(run: StoredRun) -> RunRecord:
         mean_fitness=run.mean_fitness if run.mean_fitness is not None else math.nan,
         variant=variant_of(run.cell_values),
         run_id=run.run_id,
+        varied=variant_pairs(run.cell_values),
     )
 
 

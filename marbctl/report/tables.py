@@ -63,6 +63,7 @@ class RunRecord:
         mean_fitness: mean final fitness, negatives as 0.
         variant: the other settings this experiment varies, as "key=value, ..." ("" for none).
         run_id: the run's id in the store, where it has one.
+        varied: the same settings as ``variant``, as (key, value text) pairs in its order.
     """
 
     memory_genome: bool
@@ -76,6 +77,7 @@ class RunRecord:
     mean_fitness: float = 0.0
     variant: str = ""
     run_id: int | None = None
+    varied: tuple[tuple[str, str], ...] = ()
 
     @property
     def finished(self) -> bool:
@@ -234,6 +236,24 @@ class SetRow:
 
 
 @dataclass(frozen=True)
+class EffectRow:
+    """One value of one setting the experiment varies beyond the paper's factors, pooled over
+    every other factor and p >= 2: the setting's main effect in a factorial screening.
+
+    Attributes:
+        key: the setting.
+        value: its value, as text.
+        summary: the pooled figures of the runs with that value.
+        variants: the variants (``RunRecord.variant``) of those runs, to pool per-cell data.
+    """
+
+    key: str
+    value: str
+    summary: Summary
+    variants: frozenset[str]
+
+
+@dataclass(frozen=True)
 class SuccessTables:
     """Everything the success part of a report shows.
 
@@ -244,6 +264,8 @@ class SuccessTables:
         paper_design: whether the experiment covers all eight sets at p = 1..10, so the overall
             figures compare with the paper's §6.
         progress: (finished runs, all runs).
+        effects: per varied setting beyond the paper's factors (with two values or more) and
+            value, the pooled figures (:func:`setting_effects`).
     """
 
     cells: list[CellRow]
@@ -251,6 +273,7 @@ class SuccessTables:
     overall: Summary
     paper_design: bool
     progress: tuple[int, int] = field(default=(0, 0))
+    effects: list[EffectRow] = field(default_factory=list)
 
     @property
     def overall_differences(self) -> tuple[float, float] | None:
@@ -342,6 +365,27 @@ def summarize(runs: Iterable[RunRecord]) -> Summary:
     )
 
 
+def setting_effects(runs: Iterable[RunRecord]) -> list[EffectRow]:
+    """Each varied setting's values, each pooled over every other factor and p >= 2.
+
+    Settings come in the order of the runs' ``varied`` pairs, values in the order they first
+    appear among the runs (an experiment's runs follow its grid); a setting with one value only
+    is left out.
+    """
+    groups: dict[str, dict[str, list[RunRecord]]] = {}
+    for run in runs:
+        if run.parents < 2:
+            continue
+        for key, value in run.varied:
+            groups.setdefault(key, {}).setdefault(value, []).append(run)
+    return [
+        EffectRow(key, value, summarize(rs), frozenset(r.variant for r in rs))
+        for key, values in groups.items()
+        if len(values) >= 2
+        for value, rs in values.items()
+    ]
+
+
 def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
     """The per-cell table, the per-set table (p >= 2) and the overall figures.
 
@@ -369,6 +413,7 @@ def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
         overall=overall,
         paper_design=is_paper_design(all_runs),
         progress=(finished, len(all_runs)),
+        effects=setting_effects(all_runs),
     )
 
 

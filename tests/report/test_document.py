@@ -93,3 +93,33 @@ def test_an_unfinished_experiment_says_how_far_it_is() -> None:
     print_report(report, console)
     out = console.file.getvalue()  # type: ignore[attr-defined]
     assert "3 of 10 runs finished" in out and "Success per set" in out and "Findings" in out
+
+
+def test_a_screening_report_has_the_per_setting_table() -> None:
+    runs = [
+        RunRecord(
+            True,
+            "collision_avoidance",
+            "trivial",
+            5,
+            seed,
+            robots=10,
+            successful_robots=seed if contact == "contact" else 0,
+            variant=f"collision_count={contact}",
+            varied=(("collision_count", contact),),
+        )
+        for contact in ("blocked_cycle", "contact")
+        for seed in range(4)
+    ]
+    report = build_report("screen", "", {}, {"collision_count": ["blocked_cycle", "contact"]}, runs)
+    text = to_markdown(report)
+    assert "## Per setting (p >= 2)" in text
+    row = next(line for line in text.splitlines() if line.startswith("| collision_count | contact"))
+    assert "| 4/4 | 75.0 [" in row
+    data = json.loads(json.dumps(to_json(report)))
+    assert [(e["setting"], e["value"], e["successful_runs"]) for e in data["effects"]] == [
+        ("collision_count", "blocked_cycle", 0),
+        ("collision_count", "contact", 3),
+    ]
+    # Without recorded activity the guard's columns stay empty.
+    assert data["effects"][0]["moving_pct"] is None

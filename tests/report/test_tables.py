@@ -12,6 +12,7 @@ from marbctl.report.tables import (
     RunRecord,
     SetKey,
     cluster_bootstrap,
+    setting_effects,
     success_tables,
     summarize,
     wilson,
@@ -160,3 +161,46 @@ def test_variants_are_separate_sets() -> None:
     tables = success_tables(runs)
     assert [row.key.variant for row in tables.sets] == ["", "contact=slide"]
     assert np.isclose(tables.sets[1].summary.run_rate.estimate, 1 / 3)
+
+
+def _screening_runs() -> list[RunRecord]:
+    """A 2 x 2 screening (a in x, y; b in 1, 2) at p = 5, plus p = 1 runs that must not count."""
+    runs = []
+    for a in ("y", "x"):
+        for b in ("1", "2"):
+            for seed in range(4):
+                for parents in (1, 5):
+                    runs.append(
+                        RunRecord(
+                            True,
+                            "collision_avoidance",
+                            "trivial",
+                            parents,
+                            seed,
+                            robots=10,
+                            # a = x succeeds in every run with 5 robots, a = y in none; b no matter.
+                            successful_robots=5 if a == "x" and parents > 1 else 0,
+                            variant=f"a={a}, b={b}, c=z",
+                            varied=(("a", a), ("b", b), ("c", "z")),
+                        )
+                    )
+    return runs
+
+
+def test_setting_effects_pool_each_value_over_the_other_settings() -> None:
+    effects = setting_effects(_screening_runs())
+    # Values in the order the runs bring them; c has one value only and is left out.
+    assert [(e.key, e.value) for e in effects] == [("a", "y"), ("a", "x"), ("b", "1"), ("b", "2")]
+    by = {(e.key, e.value): e for e in effects}
+    assert by["a", "x"].summary.runs == 8 and by["a", "x"].summary.run_rate.estimate == 1.0
+    assert by["a", "y"].summary.successful_robots == 0
+    for b in ("1", "2"):
+        summary = by["b", b].summary
+        assert summary.runs == 8 and summary.successful_runs == 4
+        assert math.isclose(summary.robot_rate.estimate, 20 / 80)
+    assert by["a", "x"].variants == {"a=x, b=1, c=z", "a=x, b=2, c=z"}
+    assert success_tables(_screening_runs()).effects == effects
+
+
+def test_no_effects_without_settings_beyond_the_paper_factors(paper_runs: list[RunRecord]) -> None:
+    assert setting_effects(paper_runs) == []
