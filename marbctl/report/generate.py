@@ -32,6 +32,9 @@ from marbctl.store.storage import Storage
 
 #: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
 DEFAULT_TIME_PARENTS = 6
+#: With more sets than this (a screening's variants), no fitness-over-time figure is drawn unless
+#: cells are named: a figure per variant of a 64-cell grid would be 20 MB of near-identical plots.
+DEFAULT_TIME_SETS = 8
 
 
 def generate_report(
@@ -112,6 +115,8 @@ def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
     by_set: dict[object, list[Cell]] = defaultdict(list)
     for cell in present:
         by_set[cell.set_key].append(cell)
+    if len(by_set) > DEFAULT_TIME_SETS:
+        return []
     picks = []
     for cells in by_set.values():
         below = [c for c in cells if c.parents <= DEFAULT_TIME_PARENTS]
