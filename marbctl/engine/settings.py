@@ -119,10 +119,12 @@ class Settings(BaseModel):
         ),
     )
     fresh_operands: Literal["uniform", "balanced"] = Field(
-        "uniform",
+        "balanced",
         description=(
-            "Operands of a comparison M9 makes from true/false: a uniform pair of B+ ∪ H with at "
-            "least one sensor, or sensor–sensor, sensor–number, number–sensor with 1/3 each."
+            "Operands of a comparison M9 makes from true/false: sensor–sensor, sensor–number, "
+            "number–sensor with 1/3 each (balanced; the paper's examples compare sensors with "
+            "sensors and with numbers), or a uniform pair of B+ ∪ H with at least one sensor "
+            "(1.35 % sensor–sensor). The default since the reproduction study (docs/model.md)."
         ),
     )
 

@@ -11,8 +11,9 @@ and no mutation consumes more than about 40 of the 64 bits). A change rebuilds o
 the automaton down to the changed node; every other state, transition and subtree is shared.
 
 ``mutate(..., fresh_operands=...)`` chooses how M9 draws the operands of a fresh comparison (a
-``true``/``false`` that becomes one): ``"uniform"`` (MODEL.md §5) or ``"balanced"`` (MODEL.md §10's
-untested "how conditions first arise"). The choice selects a table of operators once per call.
+``true``/``false`` that becomes one): ``"balanced"`` (the default, chosen by the reproduction
+study, docs/model.md) or ``"uniform"`` (MODEL.md §5's uniform pair). The choice selects a table of
+operators once per call.
 """
 
 from __future__ import annotations
@@ -561,7 +562,7 @@ def mutate(
     rng: np.random.Generator,
     kind: MutationKind | None = None,
     *,
-    fresh_operands: FreshOperands = "uniform",
+    fresh_operands: FreshOperands = "balanced",
 ) -> tuple[Automaton, MutationKind, bool]:
     """Apply the mutation operator once (MODEL.md §5).
 

@@ -11,9 +11,11 @@ from marbctl.engine.settings import Settings
 from marbctl.model.mutation import FRESH_OPERANDS
 
 
-def test_the_candidates_default_to_today_s_reading() -> None:
+def test_the_candidates_defaults() -> None:
     s = Settings()
-    assert (s.fresh_operands, s.start_clearance, s.start_region) == ("uniform", 0.0, 1.0)
+    # Balanced fresh comparisons won the reproduction study's screening and check (docs/model.md).
+    assert (s.fresh_operands, s.start_clearance, s.start_region) == ("balanced", 0.0, 1.0)
+    assert (s.body_radius, s.robot_sensing) == (13.0, "body")
 
 
 def test_fresh_operands_offers_what_mutate_accepts() -> None:

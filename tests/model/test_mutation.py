@@ -432,7 +432,7 @@ def test_m9_fresh_comparisons_draw_operands_with_a_sensor_uniformly() -> None:
     rng = np.random.default_rng(5)
     made = []
     for _ in range(4000):
-        b, _, applied = mutate(a, rng, "M9")
+        b, _, applied = mutate(a, rng, "M9", fresh_operands="uniform")
         if applied:
             made.append(b.states[0].transitions[0].cond)
     assert 1800 < len(made) < 2200  # towards false, false stays false
@@ -492,8 +492,8 @@ def test_m9_balanced_operands_read_these_digits() -> None:
     assert pair(2 + 3 * (0 + 255 * (6 + 7 * rest))) == (rest, 1, Sensor(7))
 
 
-# The default reading's draws, recorded before fresh_operands existed: a run at the default
-# must mutate exactly as before, bit for bit.
+# The uniform reading's draws, recorded before fresh_operands existed (it was the only reading
+# then): fresh_operands = "uniform" must mutate exactly as before, bit for bit.
 DEFAULT_CHAIN_SHA256 = "9a431c164175e2d9df39d134f8e1a0c960545e563c306bc69531243cbd83e7dd"
 DEFAULT_M9_FROM_FALSE = [
     "false", "164 = h7", "false", "false", "h5 = 255", "24 = h2",
@@ -501,9 +501,8 @@ DEFAULT_M9_FROM_FALSE = [
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize("explicit", [False, True])
-def test_the_default_fresh_operands_mutate_as_before(explicit: bool) -> None:
-    options: dict[str, FreshOperands] = {"fresh_operands": "uniform"} if explicit else {}
+def test_the_uniform_fresh_operands_mutate_as_before_the_option() -> None:
+    options: dict[str, FreshOperands] = {"fresh_operands": "uniform"}
     rng = np.random.default_rng(2026)
     a = EMPTY
     h = hashlib.sha256()
@@ -525,8 +524,8 @@ def test_fresh_operands_change_only_m9() -> None:
     a = EMPTY
     fresh_made = 0
     for _ in range(2000):
-        b1, k1, applied1 = mutate(a, r1)
-        b2, k2, applied2 = mutate(a, r2, fresh_operands="balanced")
+        b1, k1, applied1 = mutate(a, r1, fresh_operands="uniform")
+        b2, k2, applied2 = mutate(a, r2)  # balanced, the default
         assert k1 == k2 and applied1 == applied2
         if b1 != b2:
             assert k1 == "M9"
