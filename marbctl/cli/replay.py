@@ -112,11 +112,16 @@ def replay_command(
             settings = settings.model_copy(update={"sensor_mode": "rays"})
         result = replay(automaton, world, settings, robots, cycles, seed, engine.value)
         if out is not None and out.suffix.lower() == ".gif":
-            frames = save_animation(world, result.trajectory.poses, out)
+            frames = save_animation(
+                world, result.trajectory.poses, out, radius=settings.body_radius
+            )
             message = f"wrote {out} ({frames} frames)"
         elif out is not None:
             title = f"{where}\n{world.name} field, {robots} robot(s), {cycles} cycles"
-            save_trajectory(trajectory_figure(world, result.trajectory.poses, title), out)
+            figure = trajectory_figure(
+                world, result.trajectory.poses, title, radius=settings.body_radius
+            )
+            save_trajectory(figure, out)
             message = f"wrote {out}"
     except (
         ReferenceSettingError,

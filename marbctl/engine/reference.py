@@ -225,6 +225,11 @@ def simulate_reference(
             "sensor_mode: the pymunk reference senses along rays only, expected 'rays', got "
             f"{settings.sensor_mode!r}"
         )
+    if settings.robot_sensing != "body":
+        raise ReferenceSettingError(
+            "robot_sensing: a ray hits a robot's disc wherever it lies, expected 'body', got "
+            f"{settings.robot_sensing!r}"
+        )
     start = np.asarray(poses, dtype=np.float64)
     if start.ndim != 2 or start.shape[1] != 3:
         raise ValueError(f"poses: expected shape (robots, 3), got {start.shape}")

@@ -26,8 +26,7 @@ from marbctl.model.automaton import Automaton
 from marbctl.report.groups import Group, classify_trajectory
 from marbctl.world.field import Field
 from marbctl.world.placement import initial_poses
-
-ROBOT_RADIUS_MM = 13.0
+from marbctl.world.sensors import ROBOT_RADIUS_MM
 
 #: Path colours; the first robot, the one a replay is usually about, is drawn darkest.
 _COLOURS = ("#1f3b73", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
@@ -70,13 +69,16 @@ def draw_field(axes: Axes, field: Field) -> None:
     axes.set_ylabel("y (mm)")
 
 
-def trajectory_figure(field: Field, poses: np.ndarray, title: str = "") -> Figure:
+def trajectory_figure(
+    field: Field, poses: np.ndarray, title: str = "", radius: float = ROBOT_RADIUS_MM
+) -> Figure:
     """A still picture of a replay: the field, each robot's path, its start (x) and end (disc).
 
     Args:
         field: the world.
         poses: (cycles + 1, robots, 3): x mm, y mm, heading degrees; row 0 is the start.
         title: the figure's title.
+        radius: the robots' body radius, mm (the run's ``body_radius``).
 
     Raises:
         ValueError: poses of the wrong shape.
@@ -101,7 +103,7 @@ def trajectory_figure(field: Field, poses: np.ndarray, title: str = "") -> Figur
         axes.add_patch(
             Circle(
                 (poses[-1, r, 0], poses[-1, r, 1]),
-                ROBOT_RADIUS_MM,
+                radius,
                 facecolor=colour,
                 edgecolor="black",
                 linewidth=0.5,
@@ -134,6 +136,7 @@ def save_animation(
     fps: int = 20,
     trail: int = 150,
     max_frames: int = MAX_FRAMES,
+    radius: float = ROBOT_RADIUS_MM,
 ) -> int:
     """Write a GIF of the swarm: robots as discs with a heading tick and a fading trail.
 
@@ -144,6 +147,7 @@ def save_animation(
         fps: frames per second of the GIF.
         trail: cycles of path drawn behind each robot.
         max_frames: frames at most (plus the last pose); longer replays skip cycles.
+        radius: the robots' body radius, mm (the run's ``body_radius``).
 
     Returns:
         The number of frames written.
@@ -168,8 +172,7 @@ def save_animation(
     colours = [_COLOURS[r % len(_COLOURS)] for r in range(robots)]
     trails = [axes.plot([], [], color=c, linewidth=0.8, alpha=0.6)[0] for c in colours]
     discs = [
-        Circle((0.0, 0.0), ROBOT_RADIUS_MM, facecolor=c, edgecolor="black", linewidth=0.5)
-        for c in colours
+        Circle((0.0, 0.0), radius, facecolor=c, edgecolor="black", linewidth=0.5) for c in colours
     ]
     for disc in discs:
         axes.add_patch(disc)
@@ -183,9 +186,7 @@ def save_animation(
             trails[r].set_data(poses[start : t + 1, r, 0], poses[start : t + 1, r, 1])
             discs[r].center = (x, y)
             angle = np.radians(heading)
-            ticks[r].set_data(
-                [x, x + ROBOT_RADIUS_MM * np.cos(angle)], [y, y + ROBOT_RADIUS_MM * np.sin(angle)]
-            )
+            ticks[r].set_data([x, x + radius * np.cos(angle)], [y, y + radius * np.sin(angle)])
         title.set_text(f"cycle {t}")
         return [*trails, *discs, *ticks, title]
 

@@ -110,6 +110,15 @@ def test_the_printed_formula_is_selectable() -> None:
     assert world.sense(0)[4] == behind
 
 
+def test_centre_only_robot_sensing_is_refused() -> None:
+    # A replay switches to rays with model_copy, which does not validate the combination.
+    settings = Settings(robot_sensing="centre").model_copy(update={"sensor_mode": "rays"})
+    with pytest.raises(ReferenceSettingError, match="robot_sensing"):
+        simulate_reference(
+            load_field("empty"), np.array([[100.0, 490.0, 0.0]]), [EMPTY], settings, 1
+        )
+
+
 def test_the_exact_cones_are_refused() -> None:
     with pytest.raises(ReferenceSettingError, match="sensor_mode"):
         simulate_reference(

@@ -61,3 +61,11 @@ def test_animation_is_a_gif_with_bounded_frames(tmp_path: Path) -> None:
 def test_poses_of_the_wrong_shape_are_refused() -> None:
     with pytest.raises(ValueError, match=r"\(cycles \+ 1, robots, 3\)"):
         trajectory_figure(load_field("empty"), np.zeros((5, 2)))
+
+
+def test_end_discs_have_the_runs_body_radius() -> None:
+    poses = _circle(10, 2)
+    default = trajectory_figure(load_field("empty"), poses)
+    large = trajectory_figure(load_field("empty"), poses, radius=18.38)
+    assert [p.get_radius() for p in default.axes[0].patches] == [13.0, 13.0]
+    assert [p.get_radius() for p in large.axes[0].patches] == [18.38, 18.38]
