@@ -59,11 +59,6 @@ def variant_pairs(cell_values: Mapping[str, Any]) -> tuple[tuple[str, str], ...]
     )
 
 
-def variant_of(cell_values: Mapping[str, Any]) -> str:
-    """The settings of a cell beyond the paper's factors, as "key=value, ..." sorted by key."""
-    return ", ".join(f"{key}={value}" for key, value in variant_pairs(cell_values))
-
-
 def choose_experiment(storage: Storage, name: str | None) -> ExperimentRecord:
     """The named experiment, or the only one in the database when no name is given.
 
@@ -102,7 +97,6 @@ def record_of(run: StoredRun) -> RunRecord:
         robots=run.robots or 0,
         successful_robots=run.successful_robots or 0,
         mean_fitness=run.mean_fitness if run.mean_fitness is not None else math.nan,
-        variant=variant_of(run.cell_values),
         run_id=run.run_id,
         varied=variant_pairs(run.cell_values),
     )

@@ -61,9 +61,9 @@ class RunRecord:
         robots: swarm size (0 where the run has not finished).
         successful_robots: robots with positive final fitness.
         mean_fitness: mean final fitness, negatives as 0.
-        variant: the other settings this experiment varies, as "key=value, ..." ("" for none).
         run_id: the run's id in the store, where it has one.
-        varied: the same settings as ``variant``, as (key, value text) pairs in its order.
+        varied: the other settings this experiment varies, as (key, value text) pairs sorted by
+            key (empty for none); :attr:`variant` is their text.
     """
 
     memory_genome: bool
@@ -75,9 +75,13 @@ class RunRecord:
     robots: int = 0
     successful_robots: int = 0
     mean_fitness: float = 0.0
-    variant: str = ""
     run_id: int | None = None
     varied: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def variant(self) -> str:
+        """The varied settings as "key=value, ..." ("" for none), naming the cell's variant."""
+        return ", ".join(f"{key}={value}" for key, value in self.varied)
 
     @property
     def finished(self) -> bool:

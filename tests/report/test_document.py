@@ -105,7 +105,6 @@ def test_a_screening_report_has_the_per_setting_table() -> None:
             seed,
             robots=10,
             successful_robots=seed if contact == "contact" else 0,
-            variant=f"collision_count={contact}",
             varied=(("collision_count", contact),),
         )
         for contact in ("blocked_cycle", "contact")

@@ -11,7 +11,7 @@ from marbctl.report.tables import RunRecord
 
 def _data(variants: int) -> ExperimentData:
     runs = [
-        RunRecord(True, "collision_avoidance", "trivial", p, 1, robots=4, variant=f"k={v}")
+        RunRecord(True, "collision_avoidance", "trivial", p, 1, robots=4, varied=(("k", str(v)),))
         for v in range(variants)
         for p in (2, 5, 8)
     ]

@@ -153,9 +153,9 @@ def test_variants_are_separate_sets() -> None:
             s,
             robots=4,
             successful_robots=s % 2,
-            variant=v,
+            varied=v,
         )
-        for v in ("", "contact=slide")
+        for v in ((), (("contact", "slide"),))
         for s in range(3)
     ]
     tables = success_tables(runs)
@@ -180,7 +180,6 @@ def _screening_runs() -> list[RunRecord]:
                             robots=10,
                             # a = x succeeds in every run with 5 robots, a = y in none; b no matter.
                             successful_robots=5 if a == "x" and parents > 1 else 0,
-                            variant=f"a={a}, b={b}, c=z",
                             varied=(("a", a), ("b", b), ("c", "z")),
                         )
                     )
