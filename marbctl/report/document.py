@@ -233,10 +233,11 @@ def to_json(report: Report) -> dict[str, Any]:
                 "setting": row.key,
                 "value": row.value,
                 **_summary_dict(row.summary),
-                "moving_pct": _num(100 * report.effect_activity(row).moving_share, 1),
-                "blocked_pct": _num(100 * report.effect_activity(row).blocked_share, 1),
+                "moving_pct": _num(100 * active.moving_share, 1),
+                "blocked_pct": _num(100 * active.blocked_share, 1),
             }
             for row in report.tables.effects
+            for active in (report.effect_activity(row),)
         ],
         "overall": {
             **_summary_dict(report.tables.overall),
@@ -387,19 +388,21 @@ def _effect_cells(report: Report) -> list[list[str]]:
     for row in report.tables.effects:
         s = row.summary
         active = report.effect_activity(row)
-        rows.append(
-            [
-                row.key,
-                row.value,
-                f"{s.runs}/{s.runs_total}",
-                s.run_rate.percent(),
-                s.robot_rate.percent(),
-                _fitness(s.mean_fitness),
-                _share(active.moving_share),
-                _share(active.blocked_share),
-            ]
-        )
+        rows.append([row.key, row.value, *_summary_cells(s, active)])
     return rows
+
+
+def _summary_cells(s: Summary, active: Activity) -> list[str]:
+    """The columns a cell's row and a setting's row share: runs, both rates, mean fitness and
+    the exploit guard's moving and blocked shares."""
+    return [
+        f"{s.runs}/{s.runs_total}",
+        s.run_rate.percent(),
+        s.robot_rate.percent(),
+        _fitness(s.mean_fitness),
+        _share(active.moving_share),
+        _share(active.blocked_share),
+    ]
 
 
 CELL_HEADER = [
@@ -426,12 +429,7 @@ def _cell_cells(report: Report) -> list[list[str]]:
             [
                 cell.set_key.label,
                 str(cell.parents),
-                f"{s.runs}/{s.runs_total}",
-                s.run_rate.percent(),
-                s.robot_rate.percent(),
-                _fitness(s.mean_fitness),
-                _share(active.moving_share),
-                _share(active.blocked_share),
+                *_summary_cells(s, active),
                 _rate(active.collisions_per_1000),
                 *((str(counts.get(g, 0)) for g in Group) if counts else ("",) * len(Group)),
             ]
