@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import get_args
 
 import pytest
 from pydantic import ValidationError
 
 from marbctl.engine.settings import Settings
-from marbctl.model.mutation import FRESH_OPERANDS
+from marbctl.model.mutation import FRESH_OPERANDS, mutate
 
 
 def test_the_candidates_defaults() -> None:
@@ -16,6 +17,12 @@ def test_the_candidates_defaults() -> None:
     # Balanced fresh comparisons won the reproduction study's screening and check (docs/model.md).
     assert (s.fresh_operands, s.start_clearance, s.start_region) == ("balanced", 0.0, 1.0)
     assert (s.body_radius, s.robot_sensing) == (13.0, "body")
+
+
+def test_mutate_defaults_to_the_settings_reading() -> None:
+    # A caller of mutate() without settings gets the run's default reading.
+    default = inspect.signature(mutate).parameters["fresh_operands"].default
+    assert default == Settings().fresh_operands
 
 
 def test_fresh_operands_offers_what_mutate_accepts() -> None:
