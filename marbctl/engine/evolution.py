@@ -21,7 +21,7 @@ from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.model.automaton import Automaton
 from marbctl.model.mutation import mutate
-from marbctl.model.recombination import clone_best, cross
+from marbctl.model.recombination import best_parent, cross_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -77,21 +77,40 @@ class _Run:
         genomes = swarm.genomes
         fitness = _fitness_values(swarm.fitness, s.fitness_arithmetic == "int")
         children = []
+        sources = []  # the robot whose genome (or topology, under Cross) each child carries
         for group in groups.tolist():
             parents = [genomes[j] for j in group]
             values = [fitness[j] for j in group]
             if s.recombination == "trivial":
-                children.append(clone_best(parents, values, self.rng, tie=s.tie, indices=group))
+                chosen = best_parent(parents, values, self.rng, tie=s.tie, indices=group)
+                children.append(parents[chosen])
             else:
-                children.append(cross(parents, values, self.rng))
+                child, chosen = cross_parent(parents, values, self.rng)
+                children.append(child)
+            sources.append(group[chosen])
+        if s.reproduction_fitness == "inherit":
+            swarm.fitness[:] = swarm.fitness[sources]
         for i, child in enumerate(children):
             swarm.set_genome(i, child)
 
+    def store(self) -> None:
+        """The Memory Genome's store under ``memory_store = "interval"`` (the kernel stores after
+        every snapshot otherwise): the same rule, f > 0 and better than what is stored."""
+        swarm = self.swarm
+        better = (swarm.fitness > 0.0) & (~swarm.has_stored | (swarm.fitness > swarm.stored))
+        for i in np.flatnonzero(better).tolist():
+            swarm.stored[i] = swarm.fitness[i]
+            swarm.has_stored[i] = True
+            self.memory[i] = swarm.genomes[i]
+
     def restore(self) -> None:
         swarm = self.swarm
+        stored_value = self.settings.restore_fitness == "stored"
         for i, stored in enumerate(self.memory):
             if stored is not None and swarm.fitness[i] <= 0.0:
                 swarm.set_genome(i, stored)
+                if stored_value:
+                    swarm.fitness[i] = swarm.stored[i]
 
     def mutate(self) -> None:
         swarm = self.swarm
@@ -141,13 +160,19 @@ class _Run:
                     self.memory[i] = swarm.genomes[i]
                 swarm.stored_now[:] = False
             restore = memory and end % s.memory_interval == 0
+            if restore and s.memory_store == "interval":
+                self.store()
+            # With final_events = "skip" the final population is what the last snapshot and
+            # evaporation left, not what the last cycle's genome events copied into it.
+            events = end < s.cycles or s.final_events == "apply"
+            restore = restore and events
             if restore and s.memory_restore == "before_reproduction":
                 self.restore()
-            if reproduce and end % s.reproduction_interval == 0:
+            if events and reproduce and end % s.reproduction_interval == 0:
                 self.reproduce()
             if restore and s.memory_restore == "after_reproduction":
                 self.restore()
-            if end % s.mutation_interval == 0:
+            if events and end % s.mutation_interval == 0:
                 self.mutate()
             if end % s.record_interval == 0:
                 self.record(end)

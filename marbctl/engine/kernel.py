@@ -69,7 +69,8 @@ CFG_PRINTED = 10
 CFG_MEMORY = 11
 CFG_HAS_GATE = 12
 CFG_CENTRE_ONLY = 13  # robot_sensing = "centre"
-CFG_SIZE = 14
+CFG_MEMORY_DECAY = 14  # memory_decay = "evaporate"
+CFG_SIZE = 15
 
 COLLISION_BLOCKED = 0
 COLLISION_CONTACT = 1
@@ -313,6 +314,7 @@ def run_cycles(
     memory = cfg[CFG_MEMORY] != 0
     has_gate = cfg[CFG_HAS_GATE] != 0
     centre_only = cfg[CFG_CENTRE_ONLY] != 0
+    memory_decay = cfg[CFG_MEMORY_DECAY] != 0
     # Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
     reach2 = (MAX_RANGE_MM + radius + 1.0) * (MAX_RANGE_MM + radius + 1.0)
     n_segments = segments.shape[0]
@@ -515,6 +517,11 @@ def run_cycles(
                 if int_fitness:
                     f = float(np.trunc(f))
                 fitness[i] = f
+                if memory_decay and has_stored[i]:
+                    f = stored[i] / evaporation
+                    if int_fitness:
+                        f = float(np.trunc(f))
+                    stored[i] = f
 
 
 def _drop_stale_cache() -> None:

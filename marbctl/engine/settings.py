@@ -128,6 +128,43 @@ class Settings(BaseModel):
         ),
     )
 
+    # A robot's fitness value when its genome is replaced, and the Memory Genome's reading.
+    reproduction_fitness: Literal["keep", "inherit"] = Field(
+        "keep",
+        description=(
+            "Fitness of a robot after reproduction: its own value (keep), or the value of the "
+            "parent whose genome it cloned or whose topology Cross took (inherit)."
+        ),
+    )
+    restore_fitness: Literal["keep", "stored"] = Field(
+        "keep",
+        description=(
+            "Fitness of a robot after a Memory Genome restore: its own value (keep), or the "
+            "value stored with the genome (stored)."
+        ),
+    )
+    memory_store: Literal["snapshot", "interval"] = Field(
+        "snapshot",
+        description=(
+            "When the Memory Genome stores a better genome: after every fitness snapshot, or "
+            "only every memory_interval cycles, just before the restore."
+        ),
+    )
+    memory_decay: Literal["none", "evaporate"] = Field(
+        "none",
+        description=(
+            "The stored fitness keeps its value (none), or evaporates with the robot's fitness "
+            "every t_evap cycles (evaporate)."
+        ),
+    )
+    final_events: Literal["apply", "skip"] = Field(
+        "apply",
+        description=(
+            "The last cycle's reproduction, restore and mutation happen (apply), or the final "
+            "population is the one after the last snapshot and evaporation (skip)."
+        ),
+    )
+
     # Initial placement (MODEL.md §3; the starting density is a candidate of §10).
     start_clearance: float = Field(
         0.0,

@@ -38,7 +38,9 @@ def kernel_config(settings: Settings, field: Field) -> np.ndarray:
     cfg[k.CFG_GATE_TASK] = settings.task == "gate_passing"
     cfg[k.CFG_RAYS] = settings.sensor_mode == "rays"
     cfg[k.CFG_PRINTED] = settings.sensor_formula == "printed"
-    cfg[k.CFG_MEMORY] = settings.memory_genome
+    # With memory_store = "interval" the store happens between blocks (marbctl.engine.evolution).
+    cfg[k.CFG_MEMORY] = settings.memory_genome and settings.memory_store == "snapshot"
+    cfg[k.CFG_MEMORY_DECAY] = settings.memory_genome and settings.memory_decay == "evaporate"
     cfg[k.CFG_HAS_GATE] = field.gate is not None
     cfg[k.CFG_CENTRE_ONLY] = settings.robot_sensing == "centre"
     return cfg

@@ -26,7 +26,7 @@ from marbctl.model.condition import (
     parse_condition,
 )
 from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, FreshOperands, mutate
-from marbctl.model.recombination import TieRule, clone_best, cross
+from marbctl.model.recombination import TieRule, best_parent, clone_best, cross, cross_parent
 
 __all__ = [
     "COMMANDS",
@@ -51,8 +51,10 @@ __all__ = [
     "TieRule",
     "Transition",
     "automaton_json_schema",
+    "best_parent",
     "clone_best",
     "cross",
+    "cross_parent",
     "mutate",
     "parse_condition",
 ]

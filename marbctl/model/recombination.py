@@ -27,7 +27,7 @@ from marbctl.model.automaton import (
     targets,
 )
 
-__all__ = ["TieRule", "clone_best", "cross"]
+__all__ = ["TieRule", "best_parent", "clone_best", "cross", "cross_parent"]
 
 TieRule = Literal["self", "lowest_index"]
 """How clone_best breaks ties for the best fitness (MODEL.md §10 setting ``tie``)."""
@@ -52,6 +52,22 @@ def clone_best(
 ) -> Automaton:
     """Trivial reproduction: the genome of the fittest parent (the object itself, not a copy).
 
+    ``parents[best_parent(parents, fitness, rng, tie=tie, indices=indices)]``; the arguments and
+    errors are :func:`best_parent`'s.
+    """
+    return parents[best_parent(parents, fitness, rng, tie=tie, indices=indices)]
+
+
+def best_parent(
+    parents: Sequence[Automaton],
+    fitness: Sequence[float],
+    rng: np.random.Generator | None = None,
+    *,
+    tie: TieRule = "self",
+    indices: Sequence[int] | None = None,
+) -> int:
+    """The position in ``parents`` of the parent that trivial reproduction clones.
+
     Args:
         parents: the group's genomes; ``parents[0]`` is the robot's own.
         fitness: the parents' fitness values, same length.
@@ -71,26 +87,34 @@ def clone_best(
     best = max(fitness)
     if tie == "self":
         if fitness[0] == best:
-            return parents[0]
+            return 0
         tied = [i for i, f in enumerate(fitness) if f == best]
         if len(tied) == 1:
-            return parents[tied[0]]
+            return tied[0]
         if rng is None:
             raise ValueError("clone_best needs an rng to break a tie between other robots")
-        return parents[tied[rng.bit_generator.random_raw() % len(tied)]]
+        return tied[rng.bit_generator.random_raw() % len(tied)]
     if tie == "lowest_index":
         order = range(len(parents)) if indices is None else indices
         if len(order) != len(parents):
             raise ValueError(f"expected one index per parent ({len(parents)}), got {len(order)}")
         tied_order = [(order[i], i) for i, f in enumerate(fitness) if f == best]
-        return parents[min(tied_order)[1]]
+        return min(tied_order)[1]
     raise ValueError(f"unknown tie rule {tie!r} (expected 'self' or 'lowest_index')")
 
 
 def cross(
     parents: Sequence[Automaton], fitness: Sequence[float], rng: np.random.Generator
 ) -> Automaton:
-    """The Cross operator (Algorithm 3.3 with MODEL.md §6's decisions): one child.
+    """The Cross operator's child alone: ``cross_parent(parents, fitness, rng)[0]``."""
+    return cross_parent(parents, fitness, rng)[0]
+
+
+def cross_parent(
+    parents: Sequence[Automaton], fitness: Sequence[float], rng: np.random.Generator
+) -> tuple[Automaton, int]:
+    """The Cross operator (Algorithm 3.3 with MODEL.md §6's decisions): one child and the
+    position in ``parents`` of the parent whose topology it has.
 
     The child's topology is a fitness-proportionally chosen parent's. For each of its states
     whose id exists in every parent, the operation (cmd, par) is taken from a
@@ -113,7 +137,8 @@ def cross(
             skipped.
 
     Returns:
-        The child; the topology parent object itself when no label changed.
+        The child (the topology parent object itself when no label changed) and the topology
+        parent's position in ``parents``.
 
     Raises:
         ValueError: empty group or mismatched lengths.
@@ -121,7 +146,7 @@ def cross(
     _check_group(parents, fitness)
     p = len(parents)
     if p == 1:
-        return parents[0]
+        return parents[0], 0
     weights = [f if f > 0 else 0 for f in fitness]
     if not any(weights):
         weights = [1] * p
@@ -139,14 +164,14 @@ def cross(
     topology = parents[t]
     states = topology.states
     if not states or all(a is topology for a in parents):
-        return topology
+        return topology, t
     top_shape = shapes[t]
     common: Set[int] = top_shape.ids.keys()
     for sh in shapes:
         if sh is not top_shape:
             common = common & sh.ids.keys()
     if not common:
-        return topology
+        return topology, t
 
     n = len(states)
     starts = top_shape.starts
@@ -179,8 +204,8 @@ def cross(
         else:
             changed[i] = new_state(sid, op, par, ts)
     if changed is None:
-        return topology
-    return new_automaton(tuple(changed), topology.initial, top_shape)
+        return topology, t
+    return new_automaton(tuple(changed), topology.initial, top_shape), t
 
 
 def _by_id(a: Automaton) -> dict[int, State]:

@@ -106,6 +106,11 @@ ALTERNATIVES = [
     {"fresh_operands": "balanced"},
     {"start_clearance": 30.0},
     {"start_region": 0.5},
+    {"reproduction_fitness": "inherit"},
+    {"restore_fitness": "stored"},
+    {"memory_store": "interval"},
+    {"memory_decay": "evaporate"},
+    {"final_events": "skip"},
 ]
 
 
@@ -206,3 +211,106 @@ def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
     run.restore()
     assert run.swarm.genomes == [AVOIDER, EMPTY, EMPTY]
+
+
+def test_restore_with_stored_fitness_brings_the_stored_value_back() -> None:
+    run = _Run(Settings(robots=3, cycles=100, restore_fitness="stored"), 1, [AVOIDER] * 3)
+    run.memory = [AVOIDER, AVOIDER, None]
+    run.swarm.stored[:] = [7.0, 9.0, 0.0]
+    run.swarm.has_stored[:] = [True, True, False]
+    run.swarm.set_genome(0, EMPTY)
+    run.swarm.fitness[:] = [0.0, 2.0, -5.0]
+    run.restore()
+    assert run.swarm.genomes == [AVOIDER, AVOIDER, AVOIDER]
+    np.testing.assert_array_equal(run.swarm.fitness, [7.0, 2.0, -5.0])
+
+
+#: Avoiders and empty genomes mixed, so that the swarm's fitness values differ at the first
+#: reproduction (cycle 200).
+MIXED = [AVOIDER if i % 3 == 0 else EMPTY for i in range(12)]
+
+
+def _at_200(**change: object) -> RunResult:
+    settings = Settings(robots=12, cycles=200, record_interval=100, **change)
+    return run_simulation(settings, 3, initial_genomes=MIXED)
+
+
+def test_final_events_skip_reads_the_population_before_the_last_genome_events() -> None:
+    skipped = _at_200(final_events="skip", parents=12, tie="lowest_index")
+    applied = _at_200(parents=12, tie="lowest_index")
+    # The last block's genomes are those after cycle 100's mutation: a run of 199 cycles ends
+    # with them too, having had no genome event since.
+    before = run_simulation(
+        Settings(robots=12, cycles=199, record_interval=100, parents=12, tie="lowest_index"),
+        3,
+        initial_genomes=MIXED,
+    )
+    assert skipped.genomes == before.genomes
+    assert applied.genomes != skipped.genomes
+    np.testing.assert_array_equal(skipped.fitness, applied.fitness)
+    assert skipped.snapshots.tobytes() != applied.snapshots.tobytes()
+
+
+@pytest.mark.parametrize("recombination", ["trivial", "cross"])
+def test_inherited_fitness_is_the_value_of_the_parent_whose_genome_was_taken(
+    recombination: str,
+) -> None:
+    common = {"parents": 12, "tie": "lowest_index", "recombination": recombination}
+    before = _at_200(final_events="skip", **common).fitness
+    assert len(set(before.tolist())) > 1
+    kept = _at_200(**common)
+    inherited = _at_200(reproduction_fitness="inherit", **common)
+    np.testing.assert_array_equal(kept.fitness, before)
+    if recombination == "trivial":
+        # One group of all 12: everyone clones the best, lowest index first, and takes its value.
+        np.testing.assert_array_equal(inherited.fitness, np.full(12, before.max()))
+    else:
+        # Cross draws its topology parent fitness-proportionally: only positive values are
+        # chosen while any parent is positive.
+        assert set(inherited.fitness.tolist()) <= {f for f in before.tolist() if f > 0}
+    # The value follows the genome; the genome events themselves are the same.
+    assert inherited.genomes == kept.genomes
+
+
+def test_interval_store_keeps_the_best_value_seen_at_the_memory_interval() -> None:
+    settings = Settings(
+        parents=1,
+        robots=8,
+        cycles=5000,
+        record_interval=500,
+        memory_interval=500,
+        memory_store="interval",
+    )
+    r = run_simulation(settings, 4, initial_genomes=[AVOIDER] * 8)
+    rows = r.snapshots.reshape(-1, 8)
+    best = np.maximum.accumulate(rows["fitness"], axis=0)
+    expected = np.where(best > 0, best, np.nan)
+    assert np.isfinite(expected).any()
+    np.testing.assert_array_equal(rows["stored_fitness"], expected)
+    every_snapshot = run_simulation(
+        settings.model_copy(update={"memory_store": "snapshot"}), 4, initial_genomes=[AVOIDER] * 8
+    )
+    stored = every_snapshot.snapshots.reshape(-1, 8)["stored_fitness"]
+    assert np.all(np.nan_to_num(stored, nan=0) >= np.nan_to_num(expected, nan=0))
+    assert np.any(np.nan_to_num(stored, nan=0) > np.nan_to_num(expected, nan=0))
+
+
+def test_an_evaporating_stored_value_decays_with_the_fitness() -> None:
+    settings = Settings(
+        parents=1, robots=8, cycles=3000, record_interval=50, memory_decay="evaporate"
+    )
+    r = run_simulation(settings, 4, initial_genomes=[AVOIDER] * 8)
+    rows = r.snapshots.reshape(-1, 8)
+    stored = rows["stored_fitness"]
+    falls = np.diff(np.nan_to_num(stored, nan=-np.inf), axis=0) < 0
+    assert falls.any()
+    # A fall happens only on an evaporation cycle, to the truncated half of the value after that
+    # cycle's snapshot (which may first have stored a better one).
+    cycles = rows["cycle"][1:][falls]
+    assert np.all(cycles % settings.t_evap == 0)
+    assert np.all(stored[1:][falls] >= np.trunc(stored[:-1][falls] / 2.0))
+    assert np.any(stored[1:][falls] == np.trunc(stored[:-1][falls] / 2.0))
+    kept = run_simulation(
+        settings.model_copy(update={"memory_decay": "none"}), 4, initial_genomes=[AVOIDER] * 8
+    ).snapshots["stored_fitness"]
+    assert np.all(np.diff(np.nan_to_num(kept.reshape(-1, 8), nan=-np.inf), axis=0) >= 0)

@@ -19,8 +19,10 @@ from marbctl.model import (
     Sensor,
     State,
     Transition,
+    best_parent,
     clone_best,
     cross,
+    cross_parent,
     mutate,
 )
 from tests.model.strategies import automata, few_examples
@@ -246,3 +248,30 @@ def test_clone_best_lowest_index_rule() -> None:
         clone_best([a, b], [1, 1], tie="random")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="one fitness per parent"):
         clone_best([a, b], [1])
+
+
+@few_examples
+@given(parents=families(), data=st.data(), seed=st.integers(0, 2**32 - 1))
+def test_cross_parent_names_the_topology_parent_of_crosss_child(
+    parents: list[Automaton], data: st.DataObject, seed: int
+) -> None:
+    fitness = data.draw(st.lists(fitness_values, min_size=len(parents), max_size=len(parents)))
+    r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+    child, t = cross_parent(parents, fitness, r1)
+    assert child == cross(parents, fitness, r2)
+    assert shape_of(child) == shape_of(parents[t])
+    assert r1.random() == r2.random(), "both drew the same numbers"
+    if any(f > 0 for f in fitness):
+        assert fitness[t] > 0
+
+
+@given(data=st.data(), seed=st.integers(0, 2**32 - 1))
+def test_best_parent_is_the_position_clone_best_clones(data: st.DataObject, seed: int) -> None:
+    parents = [Automaton() for _ in range(5)]
+    fitness = data.draw(st.lists(st.integers(-2, 2), min_size=5, max_size=5))
+    for tie in ("self", "lowest_index"):
+        r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+        i = best_parent(parents, fitness, r1, tie=tie)
+        assert fitness[i] == max(fitness)
+        assert clone_best(parents, fitness, r2, tie=tie) is parents[i]
+        assert r1.random() == r2.random()

@@ -1,0 +1,97 @@
+"""Runs bit for bit as the committed results made them.
+
+``golden_runs.json`` holds digests of 16 runs, every task x Memory Genome x recombination
+combination at p = 5 and p = 2, 20,000 cycles, made by the engine that produced the committed
+reports (commit 21e7d47). Any change to the engine, a speed-up or a new setting at its default,
+must leave them as they are; a change that is meant to alter the defaults' results regenerates
+the file (``python -m tests.engine.test_golden_runs > tests/engine/golden_runs.json``) and the
+committed reports with it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.result import RunResult
+from marbctl.engine.settings import Settings
+
+GOLDEN = Path(__file__).with_name("golden_runs.json")
+
+
+def run_digest(r: RunResult) -> str:
+    """SHA-256 over everything a run returns: counters, records and genomes."""
+    h = hashlib.sha256()
+    for a in (
+        r.fitness,
+        r.memory_fitness,
+        r.collisions,
+        r.gate_passes,
+        r.moving_cycles,
+        r.blocked_cycles,
+    ):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(r.snapshots.tobytes())
+    h.update(json.dumps([g.to_json() for g in r.genomes], sort_keys=True).encode())
+    memory = [None if g is None else g.to_json() for g in r.memory_genomes]
+    h.update(json.dumps(memory, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def cases() -> list[tuple[dict[str, Any], int]]:
+    out = []
+    for mg in (False, True):
+        for task in ("collision_avoidance", "gate_passing"):
+            for rec in ("trivial", "cross"):
+                for parents, seed in ((5, 1), (2, 7)):
+                    settings = {
+                        "memory_genome": mg,
+                        "task": task,
+                        "recombination": rec,
+                        "parents": parents,
+                        "cycles": 20_000,
+                    }
+                    out.append((settings, seed))
+    return out
+
+
+GOLDEN_RUNS = json.loads(GOLDEN.read_text())
+
+
+def test_the_golden_file_covers_every_case() -> None:
+    assert [(g["settings"], g["seed"]) for g in GOLDEN_RUNS] == cases()
+    assert any(g["successful_robots"] > 0 for g in GOLDEN_RUNS)
+
+
+@pytest.mark.parametrize(
+    "golden",
+    GOLDEN_RUNS,
+    ids=lambda g: "-".join(str(v) for v in (*g["settings"].values(), g["seed"])),
+)
+def test_a_run_is_bit_for_bit_the_committed_engines(golden: dict[str, Any]) -> None:
+    r = run_simulation(Settings(**golden["settings"]), golden["seed"])
+    assert r.successful_robots == golden["successful_robots"]
+    assert run_digest(r) == golden["sha256"]
+
+
+if __name__ == "__main__":
+    rows = []
+    for settings, seed in cases():
+        r = run_simulation(Settings(**settings), seed)
+        rows.append(
+            {
+                "settings": settings,
+                "seed": seed,
+                "sha256": run_digest(r),
+                "successful_robots": r.successful_robots,
+            }
+        )
+    json.dump(rows, sys.stdout, indent=1)
+    sys.stdout.write("\n")
