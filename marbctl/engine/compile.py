@@ -8,7 +8,8 @@ its robot's row of a (robots, 256) table. Unchanged genomes are the same object 
 
 Layout (opcodes and commands are those of :mod:`marbctl.engine.kernel`):
 
-- ``states`` (capacity, 4) int32: command, par, first transition, transition count.
+- ``states`` (capacity, 5) int32: command, par, first transition, transition count, and the bit
+  set of the sensors its conditions read (bit k - 1 for h_k; written by kernel.sensor_masks).
 - ``transitions`` (capacity, 3) int32: target state *id*, first code word, code length.
 - ``code`` (capacity, 3) int32: conditions in postfix (children before their AND/OR), one word
   (opcode, x, y) per node; a comparison's operands are a number 1..255 or -k for sensor h_k.
@@ -75,10 +76,10 @@ class Pool:
     """
 
     def __init__(self) -> None:
-        self.states = np.zeros((0, 4), dtype=np.int32)
+        self.states = np.zeros((0, 5), dtype=np.int32)
         self.transitions = np.zeros((0, 3), dtype=np.int32)
         self.code = np.zeros((0, 3), dtype=np.int32)
-        # The rows, flat (4, 3 and 3 numbers per row), as the arrays will hold them.
+        # The rows, flat (5, 3 and 3 numbers per row), as the arrays will hold them.
         self._states = array("i")
         self._transitions = array("i")
         self._words = array("i")
@@ -172,8 +173,8 @@ class Pool:
                 rows.extend((t.to, *self.condition(t.cond)))
             else:
                 rows.extend((t.to, known[1], known[2]))
-        index = len(self._states) // 4
-        self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions)))
+        index = len(self._states) // 5
+        self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions), 0))
         self._by_state[id(s)] = index
         self._alive.append(s)
         return index
@@ -204,7 +205,10 @@ class Pool:
         self.states = _append(self.states, self._states, done[0])
         self.transitions = _append(self.transitions, self._transitions, done[1])
         self.code = _append(self.code, self._words, done[2])
-        self._flushed = (len(self._states) // 4, len(self._transitions) // 3, len(self._words) // 3)
+        end = len(self._states) // 5
+        if end > done[0]:
+            k.sensor_masks(self.states[:end], self.transitions, self.code, done[0])
+        self._flushed = (end, len(self._transitions) // 3, len(self._words) // 3)
 
 
 def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:

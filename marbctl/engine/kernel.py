@@ -11,13 +11,19 @@ state id to pool entry.
 
 from __future__ import annotations
 
+import hashlib
 import math
-from typing import Any
+from collections import namedtuple
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit
 
+import marbctl.world.sensors as sensor_model
 from marbctl.world.sensors import (
+    ALL_SENSORS,
     DEG,
     MAX_RANGE_MM,
     SENSORS,
@@ -25,6 +31,10 @@ from marbctl.world.sensors import (
     segment_distance2,
     sense_robot,
 )
+
+if TYPE_CHECKING:
+    from marbctl.engine.settings import Settings
+    from marbctl.world.field import Field
 
 # Commands, in the compiled ``states[..., 1]``.
 MOVE = 0
@@ -54,24 +64,6 @@ OP_DISSIM = 9
 OP_AND = 10
 OP_OR = 11
 
-# Indices into the integer configuration vector ``cfg``.
-CFG_T_SNAP = 0
-CFG_T_EVAP = 1
-CFG_EVERY_STEP = 2
-CFG_COLLISION = 3  # 0 blocked_cycle, 1 contact, 2 snapshot
-CFG_MOVED = 4
-CFG_SLIDE = 5
-CFG_INT = 6
-CFG_MOVE_STATE = 7
-CFG_GATE_TASK = 8
-CFG_RAYS = 9
-CFG_PRINTED = 10
-CFG_MEMORY = 11
-CFG_HAS_GATE = 12
-CFG_CENTRE_ONLY = 13  # robot_sensing = "centre"
-CFG_MEMORY_DECAY = 14  # memory_decay = "evaporate"
-CFG_SIZE = 15
-
 COLLISION_BLOCKED = 0
 COLLISION_CONTACT = 1
 COLLISION_SNAPSHOT = 2
@@ -80,6 +72,140 @@ MOVE_STEP_MM = 4
 TURN_STEP_DEG = 10
 COLLISION_PENALTY = 3
 GATE_REWARD = 10
+
+# How collision_count's readings reach the kernel.
+_COLLISION_RULES = {
+    "blocked_cycle": COLLISION_BLOCKED,
+    "contact": COLLISION_CONTACT,
+    "snapshot": COLLISION_SNAPSHOT,
+}
+
+#: Every setting the kernel reads: its name in :data:`Config`, its type there, and how it derives
+#: from the run's settings and field. A new reading is one row here and its use in run_cycles.
+SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
+    "t_snap": (int, lambda s, f: s.t_snap),
+    "t_evap": (int, lambda s, f: s.t_evap),
+    "evaporation": (float, lambda s, f: s.evaporation),
+    "radius": (float, lambda s, f: s.body_radius),
+    "every_step": (bool, lambda s, f: s.action_restart == "every_step"),
+    "collision": (int, lambda s, f: _COLLISION_RULES[s.collision_count]),
+    "need_moved": (bool, lambda s, f: s.move_credit == "moved"),
+    "slide": (bool, lambda s, f: s.contact == "slide"),
+    "int_fitness": (bool, lambda s, f: s.fitness_arithmetic == "int"),
+    "move_state": (bool, lambda s, f: s.move_op == "state"),
+    "gate_task": (bool, lambda s, f: s.task == "gate_passing"),
+    "use_rays": (bool, lambda s, f: s.sensor_mode == "rays"),
+    "printed": (bool, lambda s, f: s.sensor_formula == "printed"),
+    # With memory_store = "interval" the store happens between blocks (marbctl.engine.evolution).
+    "memory": (bool, lambda s, f: s.memory_genome and s.memory_store == "snapshot"),
+    "memory_decay": (bool, lambda s, f: s.memory_genome and s.memory_decay == "evaporate"),
+    "has_gate": (bool, lambda s, f: f.gate is not None),
+    "centre_only": (bool, lambda s, f: s.robot_sensing == "centre"),
+}
+
+# The kernel's settings as one immutable record, a field per slot (numba reads its fields by
+# name); a namedtuple built from the table, so the table is the only place that lists them.
+Config = namedtuple("Config", SETTING_SLOTS)  # type: ignore[misc]
+
+
+def kernel_config(settings: Settings, field: Field) -> Any:
+    """The kernel's :data:`Config` for a run with these settings in this field."""
+    return Config(*(kind(derive(settings, field)) for kind, derive in SETTING_SLOTS.values()))
+
+
+class World(NamedTuple):
+    """What a swarm's world holds fixed: its walls, its gate, the sensor direction tables.
+
+    Attributes:
+        segments: (n, 4) float64 walls x1, y1, x2, y2, mm.
+        gate: (3,) float64 gate x, y_low, y_high in mm (ignored without Config.has_gate).
+        edges, rays: the sensor direction tables of marbctl.world.sensors.sensor_tables.
+    """
+
+    segments: np.ndarray
+    gate: np.ndarray
+    edges: np.ndarray
+    rays: np.ndarray
+
+
+class Program(NamedTuple):
+    """The robots' automata: the pool of compiled states (marbctl.engine.compile) and each
+    robot's map into it.
+
+    Attributes:
+        states, transitions, code: (S, 5), (T, 3), (W, 3) int32, the pool.
+        rmap: (robots, 256) int32 pool index of each robot's state id, -1 where it has none.
+        initial: (robots,) int32 id of each q0, 0 for an empty automaton.
+    """
+
+    states: np.ndarray
+    transitions: np.ndarray
+    code: np.ndarray
+    rmap: np.ndarray
+    initial: np.ndarray
+
+
+class Robots(NamedTuple):
+    """Each robot's state between cycles; the kernel updates it in place.
+
+    Attributes:
+        poses: (robots, 3) float64 x mm, y mm, heading degrees.
+        state: (robots,) int32 current state id, 0 for none.
+        fresh: (robots,) bool, the next step counts as a change of state.
+        act_kind, act_left: (robots,) int64 running action (ACT_*) and its remaining budget.
+        fitness: (robots,) float64.
+        stored, has_stored: (robots,) float64 and bool, the Memory Genome's fitness.
+        stored_now: (robots,) bool, set where a store happened (the caller clears it).
+        coll_snap: (robots,) int64 collisions counted since the last snapshot.
+        gate_snap: (robots,) bool, the gate was passed since the last snapshot.
+        blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
+        snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
+    """
+
+    poses: np.ndarray
+    state: np.ndarray
+    fresh: np.ndarray
+    act_kind: np.ndarray
+    act_left: np.ndarray
+    fitness: np.ndarray
+    stored: np.ndarray
+    has_stored: np.ndarray
+    stored_now: np.ndarray
+    coll_snap: np.ndarray
+    gate_snap: np.ndarray
+    blocked_prev: np.ndarray
+    snap_offset: np.ndarray
+
+
+class Counters(NamedTuple):
+    """Cumulative per-robot counts, (robots,) int64 each; the kernel adds to them.
+
+    Attributes:
+        collisions: collisions under the collision_count rule.
+        gate_passes: passes through the gate.
+        moving: cycles with a step that moved.
+        blocked: cycles with a blocked step, whatever the collision_count rule (the exploit
+            guard's measure of pressing against obstacles).
+    """
+
+    collisions: np.ndarray
+    gate_passes: np.ndarray
+    moving: np.ndarray
+    blocked: np.ndarray
+
+
+class Recording(NamedTuple):
+    """What a replay records of each cycle (empty arrays, and ``record`` false, otherwise).
+
+    Attributes:
+        poses: (cycles + 1, robots, 3) poses after each cycle at row t - t_start + 1.
+        sensors: (cycles, robots, 7) readings of each cycle.
+        states: (cycles, robots) state id after each step, 0 for none.
+    """
+
+    poses: np.ndarray
+    sensors: np.ndarray
+    states: np.ndarray
 
 
 @njit(cache=True)
@@ -230,91 +356,92 @@ def first_overlap(
 
 
 @njit(cache=True)
+def sensor_masks(states: np.ndarray, transitions: np.ndarray, code: np.ndarray, first: int) -> None:
+    """Write column 4 of the pool states from ``first`` on: the bit set of the sensors their
+    conditions read (bit k - 1 for h_k), 0 for a state without transitions."""
+    for p in range(first, states.shape[0]):
+        mask = 0
+        t0 = states[p, 2]
+        for t in range(t0, t0 + states[p, 3]):
+            w0 = transitions[t, 1]
+            for w in range(w0, w0 + transitions[t, 2]):
+                if code[w, 0] <= OP_DISSIM and code[w, 0] >= OP_LT:
+                    if code[w, 1] < 0:
+                        mask |= 1 << (-code[w, 1] - 1)
+                    if code[w, 2] < 0:
+                        mask |= 1 << (-code[w, 2] - 1)
+        states[p, 4] = mask
+
+
+@njit(cache=True)
 def run_cycles(
     t_start: int,
     t_end: int,
-    cfg: np.ndarray,
-    evaporation: float,
-    radius: float,
-    segments: np.ndarray,
-    gate: np.ndarray,
-    edges: np.ndarray,
-    rays: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    rmap: np.ndarray,
-    initial: np.ndarray,
-    poses: np.ndarray,
-    state: np.ndarray,
-    fresh: np.ndarray,
-    act_kind: np.ndarray,
-    act_left: np.ndarray,
-    fitness: np.ndarray,
-    stored: np.ndarray,
-    has_stored: np.ndarray,
-    stored_now: np.ndarray,
-    coll_snap: np.ndarray,
-    gate_snap: np.ndarray,
-    blocked_prev: np.ndarray,
-    collisions: np.ndarray,
-    gate_passes: np.ndarray,
-    moving: np.ndarray,
-    blocked_cycles: np.ndarray,
-    snap_offset: np.ndarray,
+    cfg: Any,
+    world: World,
+    program: Program,
+    robots: Robots,
+    counters: Counters,
     record: bool,
-    rec_poses: np.ndarray,
-    rec_sensors: np.ndarray,
-    rec_states: np.ndarray,
+    recording: Recording,
 ) -> None:
     """Advance the swarm through cycles ``t_start .. t_end`` (inclusive, numbered from 1).
 
     Args:
         t_start, t_end: the block's first and last cycle.
-        cfg: (CFG_SIZE,) int64 configuration (the CFG_* indices).
-        evaporation: the divisor E.
-        radius: the robots' body radius, mm.
-        segments: (n, 4) float64 walls, mm.
-        gate: (3,) float64 gate x, y_low, y_high in mm (ignored without CFG_HAS_GATE).
-        edges, rays: the sensor direction tables of marbctl.world.sensors.sensor_tables.
-        states, transitions, code: the pool of compiled states (marbctl.engine.compile).
-        rmap: (robots, 256) int32 pool index of each robot's state id, -1 where it has none.
-        initial: (robots,) int32 id of each q0, 0 for an empty automaton.
-        poses: (robots, 3) float64 x mm, y mm, heading degrees; updated.
-        state: (robots,) int32 current state id, 0 for none; updated.
-        fresh: (robots,) bool, the next step counts as a change of state; updated.
-        act_kind, act_left: (robots,) int64 running action (ACT_*) and its remaining budget.
-        fitness: (robots,) float64.
-        stored, has_stored: (robots,) float64 and bool, the Memory Genome's fitness.
-        stored_now: (robots,) bool, set where a store happened (the caller clears it).
-        coll_snap: (robots,) int64 collisions counted since the last snapshot.
-        gate_snap: (robots,) bool, the gate was passed since the last snapshot.
-        blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
-        collisions, gate_passes, moving: (robots,) int64 cumulative counters.
-        blocked_cycles: (robots,) int64 cumulative count of cycles with a blocked step, whatever
-            the collision_count rule (the exploit guard's measure of pressing against obstacles).
-        snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
-        record: fill the three recording arrays.
-        rec_poses: (cycles + 1, robots, 3) poses after each cycle at row t - t_start + 1.
-        rec_sensors: (cycles, robots, 7) readings of each cycle.
-        rec_states: (cycles, robots) state id after each step, 0 for none.
+        cfg: the :data:`Config` of the run (:func:`kernel_config`).
+        world, program: the walls and the automata, unchanged.
+        robots, counters: updated in place.
+        record: fill ``recording``'s arrays (and read every sensor each cycle).
+        recording: the replay's arrays.
     """
+    segments = world.segments
+    gate = world.gate
+    edges = world.edges
+    rays = world.rays
+    states = program.states
+    transitions = program.transitions
+    code = program.code
+    rmap = program.rmap
+    initial = program.initial
+    poses = robots.poses
+    state = robots.state
+    fresh = robots.fresh
+    act_kind = robots.act_kind
+    act_left = robots.act_left
+    fitness = robots.fitness
+    stored = robots.stored
+    has_stored = robots.has_stored
+    stored_now = robots.stored_now
+    coll_snap = robots.coll_snap
+    gate_snap = robots.gate_snap
+    blocked_prev = robots.blocked_prev
+    snap_offset = robots.snap_offset
+    collisions = counters.collisions
+    gate_passes = counters.gate_passes
+    moving = counters.moving
+    blocked_cycles = counters.blocked
+    rec_poses = recording.poses
+    rec_sensors = recording.sensors
+    rec_states = recording.states
     n = poses.shape[0]
-    t_snap = cfg[CFG_T_SNAP]
-    t_evap = cfg[CFG_T_EVAP]
-    every_step = cfg[CFG_EVERY_STEP] != 0
-    counting = cfg[CFG_COLLISION]
-    need_moved = cfg[CFG_MOVED] != 0
-    slide = cfg[CFG_SLIDE] != 0
-    int_fitness = cfg[CFG_INT] != 0
-    move_state = cfg[CFG_MOVE_STATE] != 0
-    gate_task = cfg[CFG_GATE_TASK] != 0
-    use_rays = cfg[CFG_RAYS] != 0
-    printed = cfg[CFG_PRINTED] != 0
-    memory = cfg[CFG_MEMORY] != 0
-    has_gate = cfg[CFG_HAS_GATE] != 0
-    centre_only = cfg[CFG_CENTRE_ONLY] != 0
-    memory_decay = cfg[CFG_MEMORY_DECAY] != 0
+    t_snap = cfg.t_snap
+    t_evap = cfg.t_evap
+    evaporation = cfg.evaporation
+    radius = cfg.radius
+    every_step = cfg.every_step
+    counting = cfg.collision
+    need_moved = cfg.need_moved
+    slide = cfg.slide
+    int_fitness = cfg.int_fitness
+    move_state = cfg.move_state
+    gate_task = cfg.gate_task
+    use_rays = cfg.use_rays
+    printed = cfg.printed
+    memory = cfg.memory
+    has_gate = cfg.has_gate
+    centre_only = cfg.centre_only
+    memory_decay = cfg.memory_decay
     # Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
     reach2 = (MAX_RANGE_MM + radius + 1.0) * (MAX_RANGE_MM + radius + 1.0)
     n_segments = segments.shape[0]
@@ -336,12 +463,25 @@ def run_cycles(
     # nothing else: a robot that kept its pose while every robot that moved stayed out of reach
     # (before and after its step) reads what it read the cycle before.
     own_change = np.ones(n, dtype=np.bool_)  # pose changed last cycle (all, at the start)
+    # Sensing is lazy too: a robot reads only the sensors its current state's conditions read
+    # (none in a state without transitions, none without an automaton), and valid holds the
+    # readings of sensors[i] that are still those of its present surroundings.
+    valid = np.zeros(n, dtype=np.int64)
     movers = np.empty(n, dtype=np.int64)
     from_x = np.empty(n)
     from_y = np.empty(n)
     n_movers = 0
     for t in range(t_start, t_end + 1):
         for i in range(n):
+            if record:
+                need = ALL_SENSORS
+            elif initial[i] > 0:
+                need = states[rmap[i, state[i]], 4]
+            else:
+                need = 0
+            if need == 0:
+                valid[i] = 0
+                continue
             stale = own_change[i]
             if not stale:
                 px = poses[i, 0]
@@ -356,6 +496,9 @@ def run_cycles(
                         stale = True
                         break
             if stale:
+                valid[i] = 0
+            missing = need & ~valid[i]
+            if missing != 0:
                 sense_robot(
                     i,
                     poses,
@@ -368,10 +511,12 @@ def run_cycles(
                     printed,
                     radius,
                     centre_only,
+                    missing,
                     work,
                     ray_work,
                     sensors,
                 )
+                valid[i] |= missing
         n_movers = 0
         for i in range(n):
             # The automaton step (sensing is done for everyone, so stepping and moving robot by
@@ -524,29 +669,40 @@ def run_cycles(
                     stored[i] = f
 
 
-def _drop_stale_cache() -> None:
-    """Forget the kernel's cached machine code if the sensor model's source changed.
+#: The SHA-256 of marbctl/world/sensors.py, whose numba functions the kernel compiles into its own
+#: machine code. numba's cache checks only the file that defines a function, so a change of the
+#: sensor model must change this file too: :func:`check_sensor_model` refuses a stale digest,
+#: and updating it here makes numba compile the kernel afresh.
+SENSOR_MODEL_SHA256 = "a5e61703fbc6239a8a9b1d92ac512cd2cc77d986abfa19ed2e7f83721e6d7d37"
 
-    numba validates a cached function against the file that defines it only, but the kernel
-    inlines the sensor model of marbctl/world/sensors.py: after a change there, the cached
-    kernel would still run the old sensors. A digest of that file, kept beside the cache, tells.
+
+def sensor_model_digest() -> str:
+    """The SHA-256 of the sensor model's source file, as SENSOR_MODEL_SHA256 should hold it."""
+    return hashlib.sha256(Path(sensor_model.__file__).read_bytes()).hexdigest()
+
+
+class StaleKernelError(RuntimeError):
+    """The sensor model's source changed but the kernel's record of it did not."""
+
+
+_checked: list[bool] = []
+
+
+def check_sensor_model() -> None:
+    """Refuse to run a kernel whose cached machine code may hold an older sensor model.
+
+    Checked once per process, on the first swarm, not at import.
+
+    Raises:
+        StaleKernelError: marbctl/world/sensors.py does not match SENSOR_MODEL_SHA256.
     """
-    import contextlib
-    import hashlib
-    from pathlib import Path
-
-    import marbctl.world.sensors as sensors_module
-
-    digest = hashlib.sha256(Path(sensors_module.__file__).read_bytes()).hexdigest()
-    functions: list[Any] = [run_cycles, load_maps, first_overlap, delta, evaluate]
-    stamp = Path(functions[0]._cache.cache_path) / "kernel.sensors.sha256"
-    with contextlib.suppress(OSError):
-        if stamp.read_text() == digest:
-            return
-    for function in functions:
-        function._cache.flush()
-    with contextlib.suppress(OSError):  # a read-only installation: numba cannot cache there
-        stamp.write_text(digest)
-
-
-_drop_stale_cache()
+    if _checked:
+        return
+    digest = sensor_model_digest()
+    if digest != SENSOR_MODEL_SHA256:
+        raise StaleKernelError(
+            f"{sensor_model.__file__} changed (SHA-256 {digest}) but marbctl/engine/kernel.py's "
+            f"SENSOR_MODEL_SHA256 is {SENSOR_MODEL_SHA256!r}: set it to the new digest, so that "
+            "numba recompiles the kernel with the new sensor model"
+        )
+    _checked.append(True)

@@ -20,32 +20,6 @@ from marbctl.world.field import Field
 from marbctl.world.sensors import sensor_tables
 
 
-def kernel_config(settings: Settings, field: Field) -> np.ndarray:
-    """The kernel's integer configuration vector for these settings, (CFG_SIZE,) int64."""
-    cfg = np.zeros(k.CFG_SIZE, dtype=np.int64)
-    cfg[k.CFG_T_SNAP] = settings.t_snap
-    cfg[k.CFG_T_EVAP] = settings.t_evap
-    cfg[k.CFG_EVERY_STEP] = settings.action_restart == "every_step"
-    cfg[k.CFG_COLLISION] = {
-        "blocked_cycle": k.COLLISION_BLOCKED,
-        "contact": k.COLLISION_CONTACT,
-        "snapshot": k.COLLISION_SNAPSHOT,
-    }[settings.collision_count]
-    cfg[k.CFG_MOVED] = settings.move_credit == "moved"
-    cfg[k.CFG_SLIDE] = settings.contact == "slide"
-    cfg[k.CFG_INT] = settings.fitness_arithmetic == "int"
-    cfg[k.CFG_MOVE_STATE] = settings.move_op == "state"
-    cfg[k.CFG_GATE_TASK] = settings.task == "gate_passing"
-    cfg[k.CFG_RAYS] = settings.sensor_mode == "rays"
-    cfg[k.CFG_PRINTED] = settings.sensor_formula == "printed"
-    # With memory_store = "interval" the store happens between blocks (marbctl.engine.evolution).
-    cfg[k.CFG_MEMORY] = settings.memory_genome and settings.memory_store == "snapshot"
-    cfg[k.CFG_MEMORY_DECAY] = settings.memory_genome and settings.memory_decay == "evaporate"
-    cfg[k.CFG_HAS_GATE] = field.gate is not None
-    cfg[k.CFG_CENTRE_ONLY] = settings.robot_sensing == "centre"
-    return cfg
-
-
 class Swarm:
     """All robots of one world: poses, control state, fitness, counters and genomes.
 
@@ -74,13 +48,18 @@ class Swarm:
         n = poses.shape[0]
         self.n = n
         self.poses = np.array(poses, dtype=np.float64).reshape(n, 3)
-        self.cfg = kernel_config(settings, field)
-        self.segments = np.ascontiguousarray(field.segments, dtype=np.float64)
+        k.check_sensor_model()
+        self.cfg = k.kernel_config(settings, field)
         gate = field.gate
-        self.gate = np.array(
-            [gate.x, gate.y_low, gate.y_high] if gate is not None else [0.0, 0.0, 0.0]
+        edges, rays = sensor_tables(settings)
+        self.world = k.World(
+            segments=np.ascontiguousarray(field.segments, dtype=np.float64),
+            gate=np.array(
+                [gate.x, gate.y_low, gate.y_high] if gate is not None else [0.0, 0.0, 0.0]
+            ),
+            edges=edges,
+            rays=rays,
         )
-        self.edges, self.rays = sensor_tables(settings)
         self.pool = Pool()
         # Pool index of each robot's state ids (-1: no such state), q0's id (0: empty).
         self.rmap = np.full((n, 256), -1, dtype=np.int32)
@@ -103,10 +82,34 @@ class Swarm:
         self.blocked = np.zeros(n, dtype=np.int64)
         self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
         self.genomes: list[Automaton] = [EMPTY] * n
+        # The kernel's view of the arrays above: the same objects, grouped.
+        self.robots = k.Robots(
+            poses=self.poses,
+            state=self.state,
+            fresh=self.fresh,
+            act_kind=self.act_kind,
+            act_left=self.act_left,
+            fitness=self.fitness,
+            stored=self.stored,
+            has_stored=self.has_stored,
+            stored_now=self.stored_now,
+            coll_snap=self.coll_snap,
+            gate_snap=self.gate_snap,
+            blocked_prev=self.blocked_prev,
+            snap_offset=self.snap_offset,
+        )
+        self.counters = k.Counters(
+            collisions=self.collisions,
+            gate_passes=self.gate_passes,
+            moving=self.moving,
+            blocked=self.blocked,
+        )
         # Placeholders of the recording arrays' types, so one compiled kernel serves both uses.
-        self._no_poses = np.zeros((0, 0, 0))
-        self._no_sensors = np.zeros((0, 0, 0), dtype=np.uint8)
-        self._no_states = np.zeros((0, 0), dtype=np.int32)
+        self._no_recording = k.Recording(
+            poses=np.zeros((0, 0, 0)),
+            sensors=np.zeros((0, 0, 0), dtype=np.uint8),
+            states=np.zeros((0, 0), dtype=np.int32),
+        )
         if genomes is not None:
             if len(genomes) != n:
                 raise ValueError(f"expected {n} automata, one per pose, got {len(genomes)}")
@@ -172,44 +175,21 @@ class Swarm:
         rec_states: np.ndarray | None = None,
     ) -> None:
         """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles)."""
-        record = rec_poses is not None
         pool = self.pool
         self._load_maps()  # compiles the new genomes' states, so before the flush
         pool.flush()
+        recording = self._no_recording
+        if rec_poses is not None and rec_sensors is not None and rec_states is not None:
+            recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
+        program = k.Program(pool.states, pool.transitions, pool.code, self.rmap, self.initial)
         k.run_cycles(
             t_start,
             t_end,
             self.cfg,
-            float(self.settings.evaporation),
-            float(self.settings.body_radius),
-            self.segments,
-            self.gate,
-            self.edges,
-            self.rays,
-            pool.states,
-            pool.transitions,
-            pool.code,
-            self.rmap,
-            self.initial,
-            self.poses,
-            self.state,
-            self.fresh,
-            self.act_kind,
-            self.act_left,
-            self.fitness,
-            self.stored,
-            self.has_stored,
-            self.stored_now,
-            self.coll_snap,
-            self.gate_snap,
-            self.blocked_prev,
-            self.collisions,
-            self.gate_passes,
-            self.moving,
-            self.blocked,
-            self.snap_offset,
-            record,
-            rec_poses if rec_poses is not None else self._no_poses,
-            rec_sensors if rec_sensors is not None else self._no_sensors,
-            rec_states if rec_states is not None else self._no_states,
+            self.world,
+            program,
+            self.robots,
+            self.counters,
+            recording is not self._no_recording,
+            recording,
         )

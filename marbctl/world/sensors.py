@@ -9,11 +9,12 @@ in docs/model.md, "The engine".
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numba import njit
 
-from marbctl.engine.settings import Settings
 from marbctl.world.field import Field
 
 #: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``): the default of the
@@ -38,13 +39,51 @@ A_WALL = 1.0
 A_ROBOT = 2.0
 
 SENSORS = 7
+#: The bit set of all seven sensors (bit k - 1 for h_k), for sense_robot's mask.
+ALL_SENSORS = (1 << SENSORS) - 1
 #: The eight distinct cone edges, degrees from the heading: sensors 2..7 share their edges at
 #: -30, 30, ..., 270; sensor 1's are -10 and 10.
 EDGE_OFFSETS_DEG = np.array([-30.0, 30.0, 90.0, 150.0, 210.0, 270.0, -10.0, 10.0])
 # Each sensor's right (clockwise) and left edge, as indices into EDGE_OFFSETS_DEG.
 _RIGHT = np.array([6, 0, 1, 2, 3, 4, 5])
 _LEFT = np.array([7, 1, 2, 3, 4, 5, 0])
-_DEFAULTS = Settings.model_validate({})
+
+
+class SensorSettings(Protocol):
+    """The readings of the sensor model a caller chooses (the run's settings have them all)."""
+
+    @property
+    def sensor_mode(self) -> str: ...
+    @property
+    def sensor_rays(self) -> int: ...
+    @property
+    def sensor_formula(self) -> str: ...
+    @property
+    def body_radius(self) -> float: ...
+    @property
+    def robot_sensing(self) -> str: ...
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """A choice of the sensor model's readings; the defaults are the run settings' defaults.
+
+    Attributes:
+        sensor_mode: "cone" (exact cones) or "rays" (a fan of rays per cone).
+        sensor_rays: rays per cone in rays mode, edges included.
+        sensor_formula: "product" (x·a·b) or "printed" (x − a·b).
+        body_radius: the robots' disc radius, mm.
+        robot_sensing: "body" (any part of a disc in a cone) or "centre" (its centre).
+    """
+
+    sensor_mode: str = "cone"
+    sensor_rays: int = 9
+    sensor_formula: str = "product"
+    body_radius: float = ROBOT_RADIUS_MM
+    robot_sensing: str = "body"
+
+
+_DEFAULTS = SensorModel()
 _RANGE2 = MAX_RANGE_MM * MAX_RANGE_MM
 _FAR = MAX_RANGE_MM + 1.0
 
@@ -78,7 +117,7 @@ def _zero_distances() -> np.ndarray:
 _ZERO_AT = _zero_distances()
 
 
-def ray_angles(settings: Settings | None = None) -> np.ndarray:
+def ray_angles(settings: SensorSettings | None = None) -> np.ndarray:
     """The ray offsets of rays mode, relative to the heading.
 
     Args:
@@ -116,7 +155,7 @@ def cone_edges() -> np.ndarray:
     return offset_vectors(EDGE_OFFSETS_DEG)
 
 
-def ray_directions(heading_deg: float, settings: Settings | None = None) -> np.ndarray:
+def ray_directions(heading_deg: float, settings: SensorSettings | None = None) -> np.ndarray:
     """Unit direction of every ray of a robot with this heading, as both engines compute it.
 
     Args:
@@ -243,11 +282,12 @@ def sense_robot(
     printed: bool,
     radius: float,
     centre_only: bool,
+    mask: int,
     work: np.ndarray,
     ray_work: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """The seven readings of robot ``i`` in the world of all ``poses``.
+    """The readings of robot ``i`` in the world of all ``poses``, for the sensors in ``mask``.
 
     Walls come first, then robots; a robot is examined for a cone only where it could change the
     reading (closer than the cone's wall and, where that wall reads 0, closer than the distance
@@ -266,10 +306,18 @@ def sense_robot(
         radius: the robots' body radius, mm.
         centre_only: a cone sees another robot only if its centre lies in the cone
             (``robot_sensing = "centre"``; exact cones only), not wherever part of its disc does.
+        mask: the sensors to read, bit k - 1 for h_k (ALL_SENSORS: all seven). Each reading is
+            the same whichever others are read with it.
         work: (8, 8) float64 work space.
         ray_work: (2, 7 * n_rays) float64 work space (rays mode).
-        out: (robots, 7) integer readings; row i receives robot i's, 0..255.
+        out: (robots, 7) integer readings; row i receives robot i's, 0..255, in the columns of
+            ``mask``.
     """
+    # The cone edges the sensors in the mask are bounded by.
+    edge_mask = 0
+    for s in range(SENSORS):
+        if mask >> s & 1:
+            edge_mask |= (1 << _RIGHT[s]) | (1 << _LEFT[s])
     px = poses[i, 0]
     py = poses[i, 1]
     hx = ch[i]
@@ -317,7 +365,7 @@ def sense_robot(
         ay = y1 - py
         if use_rays:
             for s in range(SENSORS):
-                if lower >= work[_DIST, s]:
+                if not mask >> s & 1 or lower >= work[_DIST, s]:
                     continue
                 for r in range(nr):
                     t = ray_segment_distance(
@@ -329,6 +377,8 @@ def sense_robot(
         bx = x2 - px
         by = y2 - py
         for e in range(8):
+            if not edge_mask >> e & 1:
+                continue
             fa = work[_EX, e] * ay - work[_EY, e] * ax
             fb = work[_EX, e] * by - work[_EY, e] * bx
             work[_CA, e] = fa
@@ -337,7 +387,7 @@ def sense_robot(
             if fa != fb and min(fa, fb) <= 0.0 <= max(fa, fb):
                 work[_ROOT, e] = fa / (fa - fb)
         for s in range(SENSORS):
-            if lower >= work[_DIST, s]:
+            if not mask >> s & 1 or lower >= work[_DIST, s]:
                 continue
             r1 = _RIGHT[s]
             l1 = _LEFT[s]
@@ -371,6 +421,8 @@ def sense_robot(
                 work[_DIST, s] = d
     reach = 0.0
     for s in range(SENSORS):
+        if not mask >> s & 1:
+            continue
         dw = work[_DIST, s]
         lim = dw if dw < _ZERO_AT[f, 0, s] else min(dw, _ZERO_AT[f, 1, s])
         work[_LIMIT, s] = lim
@@ -389,7 +441,7 @@ def sense_robot(
         lower = math.sqrt(d2) - radius
         if use_rays:
             for s in range(SENSORS):
-                if lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
+                if not mask >> s & 1 or lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
                     continue
                 for r in range(nr):
                     t = ray_disc_distance(
@@ -400,9 +452,10 @@ def sense_robot(
                         work[_KIND, s] = A_ROBOT
             continue
         for e in range(8):
-            work[_CA, e] = work[_EX, e] * cy - work[_EY, e] * cx
+            if edge_mask >> e & 1:
+                work[_CA, e] = work[_EX, e] * cy - work[_EY, e] * cx
         for s in range(SENSORS):
-            if lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
+            if not mask >> s & 1 or lower >= work[_LIMIT, s] or lower >= work[_DIST, s]:
                 continue
             r1 = _RIGHT[s]
             l1 = _LEFT[s]
@@ -426,6 +479,8 @@ def sense_robot(
                 work[_DIST, s] = d
                 work[_KIND, s] = A_ROBOT
     for s in range(SENSORS):
+        if not mask >> s & 1:
+            continue
         d = work[_DIST, s]
         a = work[_KIND, s]
         if d >= _ZERO_AT[f, 0 if a == A_WALL else 1, s]:
@@ -474,13 +529,14 @@ def sense_all(
             printed,
             radius,
             centre_only,
+            ALL_SENSORS,
             work,
             ray_work,
             out,
         )
 
 
-def sensor_tables(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+def sensor_tables(settings: SensorSettings) -> tuple[np.ndarray, np.ndarray]:
     """The constant direction tables of the sensor model for these settings.
 
     Returns:
@@ -492,7 +548,7 @@ def sensor_tables(settings: Settings) -> tuple[np.ndarray, np.ndarray]:
 def sense(
     field: Field,
     poses: np.ndarray | list[tuple[float, float, float]],
-    settings: Settings | None = None,
+    settings: SensorSettings | None = None,
 ) -> list[tuple[int, ...]]:
     """The sensor readings h1..h7 of every robot of a swarm.
 

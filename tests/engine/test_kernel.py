@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -276,3 +278,48 @@ def test_kernel_readings_equal_sense_of_the_recorded_poses(mode: str) -> None:
     for cycle in range(0, 300, 7):
         expected = np.array(sense(GATE_FIELD, t.poses[cycle], chosen))
         np.testing.assert_array_equal(t.sensors[cycle], expected, err_msg=f"cycle {cycle}")
+
+
+def test_the_kernel_records_the_sensor_model_it_compiles_in() -> None:
+    # numba's cache checks kernel.py only: a change of the sensor model must change it too.
+    assert kernel.sensor_model_digest() == kernel.SENSOR_MODEL_SHA256
+
+
+def test_a_stale_sensor_model_digest_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(kernel, "SENSOR_MODEL_SHA256", "0" * 64)
+    monkeypatch.setattr(kernel, "_checked", [])
+    with pytest.raises(kernel.StaleKernelError, match="SENSOR_MODEL_SHA256"):
+        Swarm(EMPTY_FIELD, np.array([[500.0, 490.0, 0.0]]), DEFAULTS)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32), st.integers(1, 400))
+def test_a_compiled_states_sensor_mask_is_the_sensors_its_conditions_read(
+    seed: int, mutations: int
+) -> None:
+    a = random_automaton(seed, mutations)
+    pool = Pool()
+    entry = pool.automaton(a)
+    pool.flush()
+    by_id = dict(zip(entry.ids, entry.indices, strict=True))
+    for state in a.states:
+        texts = [str(t.cond) for t in state.transitions]
+        read = sum(1 << (int(k) - 1) for k in set(re.findall(r"h(\d)", " ".join(texts))))
+        mask = int(pool.states[by_id[state.id], 4])
+        if any("true" in c or "false" in c for c in texts):
+            # Constant operands of AND/OR fold away, and the sensors under them with them.
+            assert mask & ~read == 0
+        else:
+            assert mask == read
+
+
+def test_kernel_config_has_one_type_per_slot() -> None:
+    cfg = kernel.kernel_config(Settings(evaporation=3, body_radius=15), GATE_FIELD)
+    assert cfg._fields == tuple(kernel.SETTING_SLOTS)
+    for name, (kind, _) in kernel.SETTING_SLOTS.items():
+        assert type(getattr(cfg, name)) is kind, name
+    assert (
+        cfg.evaporation == 3.0
+        and cfg.has_gate
+        and not kernel.kernel_config(DEFAULTS, EMPTY_FIELD).has_gate
+    )

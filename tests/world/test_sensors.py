@@ -2,24 +2,33 @@
 
 from __future__ import annotations
 
+import ast
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import marbctl.world.sensors as sensors_module
 from marbctl.engine.settings import Settings
 from marbctl.world.field import Field, load_field
 from marbctl.world.placement import initial_poses
 from marbctl.world.sensors import (
+    ALL_SENSORS,
     CONE_B,
     CONE_CENTRES_DEG,
     CONE_HALF_WIDTHS_DEG,
     MAX_RANGE_MM,
+    SENSORS,
+    SensorModel,
+    heading_vectors,
     ray_angles,
     ray_directions,
     sense,
+    sense_robot,
+    sensor_tables,
     sensor_value,
 )
 
@@ -227,3 +236,65 @@ def test_a_robot_straddling_a_cone_edge_is_seen_by_its_body_not_its_centre() -> 
 def test_robot_sensing_centre_needs_exact_cones() -> None:
     with pytest.raises(ValueError, match="robot_sensing 'centre' needs sensor_mode 'cone'"):
         Settings(robot_sensing="centre", sensor_mode="rays")
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(0, 2**32),
+    st.integers(2, 12),
+    st.integers(1, ALL_SENSORS),
+    st.sampled_from(["cone", "rays"]),
+)
+def test_a_masked_reading_is_the_full_reading(seed: int, robots: int, mask: int, mode: str) -> None:
+    model = SensorModel(sensor_mode=mode)
+    poses = initial_poses(GATE, robots, np.random.default_rng(seed))
+    full = np.array(sense(GATE, poses, model))
+    edges, rays = sensor_tables(model)
+    ch = np.empty(robots)
+    sh = np.empty(robots)
+    heading_vectors(poses, ch, sh)
+    masked = np.full((robots, SENSORS), -1, dtype=np.int64)
+    for i in range(robots):
+        sense_robot(
+            i,
+            poses,
+            ch,
+            sh,
+            np.ascontiguousarray(GATE.segments, dtype=np.float64),
+            edges,
+            rays,
+            mode == "rays",
+            False,
+            model.body_radius,
+            False,
+            mask,
+            np.empty((8, 8)),
+            np.empty((2, SENSORS * rays.shape[1])),
+            masked,
+        )
+    columns = [s for s in range(SENSORS) if mask >> s & 1]
+    others = [s for s in range(SENSORS) if not mask >> s & 1]
+    np.testing.assert_array_equal(masked[:, columns], full[:, columns])
+    assert (masked[:, others] == -1).all()
+
+
+def test_the_sensor_models_defaults_are_the_run_settings_defaults() -> None:
+    defaults = Settings()
+    for name, value in vars(SensorModel()).items():
+        assert getattr(defaults, name) == value, name
+
+
+def test_the_world_imports_nothing_of_the_engine() -> None:
+    world = Path(sensors_module.__file__).parent
+    files = sorted(world.glob("*.py"))
+    assert files
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            for name in names:
+                assert not name.startswith("marbctl.engine"), f"{path.name} imports {name}"
