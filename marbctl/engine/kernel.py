@@ -673,7 +673,7 @@ def run_cycles(
 #: machine code. numba's cache checks only the file that defines a function, so a change of the
 #: sensor model must change this file too: :func:`check_sensor_model` refuses a stale digest,
 #: and updating it here makes numba compile the kernel afresh.
-SENSOR_MODEL_SHA256 = "a5e61703fbc6239a8a9b1d92ac512cd2cc77d986abfa19ed2e7f83721e6d7d37"
+SENSOR_MODEL_SHA256 = "d3fb4d7f00d4953d77478b4e29c3cbf1052f166acdf486020a8636ae03c102c6"
 
 
 def sensor_model_digest() -> str:

@@ -9,6 +9,7 @@ in docs/model.md, "The engine".
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -16,6 +17,28 @@ import numpy as np
 from numba import njit
 
 from marbctl.world.field import Field
+
+
+def _load_numba_without_scipy() -> None:
+    """Import numba's numpy support with scipy.linalg hidden, so that it does not load it.
+
+    numba loads its numpy support with the first compiled function (cached or not), and that
+    import looks for a BLAS by importing scipy.linalg, a third of a second of a worker's start.
+    The sensor model and the kernel use no linear algebra, so numba may as well find none;
+    scipy.linalg stays importable for everything after (the report's statistics). Where it is
+    already loaded, nothing is saved and nothing is hidden.
+    """
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules["scipy.linalg"]
+
+
+_load_numba_without_scipy()
+
 
 #: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``): the default of the
 #: ``body_radius`` setting, the disc inscribed in the Jasmine's 26 x 26 mm square.
