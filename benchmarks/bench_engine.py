@@ -1,145 +1,86 @@
-"""Speed and memory of the engine: a paper cell all-in, the pymunk ratio, start time, peak RSS.
+"""Speed and memory of the engine, side by side with another git revision's engine.
 
-Run: ``.venv/bin/python benchmarks/bench_engine.py [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_engine.py [--against REV] [--seeds N] [--quick]``
 
-Measured, in this order:
+Both engines run in their own long-lived worker process (this working tree's package, and the
+package of ``REV`` extracted with ``git archive`` into a directory of the system's temporary
+directory, kept there so that its numba cache survives), and every measurement alternates
+between the two, so that the load of a shared machine hits both alike. Measured:
 
-1. All-in robot-steps per second of one paper cell (Gate Passing, Memory Genome, Cross, p = 5,
-   26 robots, 80,000 cycles): ``run_simulation`` from settings and seed to result, evolution
-   included, as CPU seconds of this process (and wall seconds); plus the split between the
-   compiled kernel and the Python genome work between kernel calls.
-2. The pymunk reference engine on the same automata (the cell's final genomes, rays mode): a
-   replay of a few hundred cycles, against the kernel replaying the same swarm in rays mode and
-   the all-in figure of 1. Skipped if the reference engine is not installed.
-3. The cached start of a worker: a fresh interpreter that imports the engine and runs one short
-   simulation (numba loading its cached machine code), timed inside and outside the process.
+1. CPU seconds per 80,000-cycle run of a trivial and a Cross cell of each task (Memory Genome,
+   p = 5, 26 robots), with the kernel's robot-steps per CPU second and the genome work's share
+   of the run (everything outside the compiled kernel: mutation, reproduction, the Memory
+   Genome, compiling new states).
+2. The paper's study (MODEL.md §9) projected from one run of each of the eight sets at p = 1, 5
+   and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
+3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
+   simulation with numba's cache warm, as the CPU seconds of the whole process.
 4. Peak resident memory of a worker process that runs the paper cell.
-5. The projected wall time of the 2080-run study (MODEL.md §9) on this machine's cores: one run
-   of each of the eight sets at p = 1, 5 and 10, weighted like the study's p = 1..10 mix.
 
-CPU time, not wall time, is the figure to compare with the targets when the machine is shared:
-other processes inflate the wall time of everything.
+CPU time, not wall time, is the figure to compare when the machine is shared: other processes
+inflate the wall time of everything.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import io
+import json
 import os
+import resource
 import subprocess
 import sys
-import time
+import tarfile
+import tempfile
+from pathlib import Path
+from statistics import mean
 from typing import Any
 
-import numpy as np
-
-from marbctl.engine import swarm as swarm_module
-from marbctl.engine.evolution import run_simulation
-from marbctl.engine.replay import simulate
-from marbctl.engine.settings import Settings
-from marbctl.world.field import load_field
-from marbctl.world.placement import initial_poses
-
-PAPER_CELL: dict[str, Any] = {
-    "task": "gate_passing",
-    "memory_genome": True,
-    "recombination": "cross",
-    "parents": 5,
-    "robots": 26,
-    "cycles": 80_000,
+REPOSITORY = Path(__file__).resolve().parents[1]
+CYCLES = 80_000
+PAPER: dict[str, Any] = {"memory_genome": True, "parents": 5, "robots": 26}
+CELLS: dict[str, dict[str, Any]] = {
+    "collision avoidance, trivial": {"task": "collision_avoidance", "recombination": "trivial"},
+    "collision avoidance, Cross": {"task": "collision_avoidance", "recombination": "cross"},
+    "gate passing, trivial": {"task": "gate_passing", "recombination": "trivial"},
+    "gate passing, Cross": {"task": "gate_passing", "recombination": "cross"},
 }
-STUDY_RUNS = 2080
 
+# One run per request line {"settings": {...}, "seed": n}; one JSON answer line per run. Only
+# run_simulation, Settings and kernel.run_cycles are used, which every revision has.
+_WORKER = """
+import json, sys, time
+from marbctl.engine import kernel
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.settings import Settings
 
-def timed_run(settings: Settings, seed: int) -> tuple[float, float, float]:
-    """(CPU s, wall s, CPU s inside the kernel) of one run."""
-    kernel = [0.0]
-    original = swarm_module.Swarm.run
+inside = [0.0]
+original = kernel.run_cycles
 
-    def run(self: swarm_module.Swarm, *args: Any, **kwargs: Any) -> None:
-        start = time.process_time()
-        original(self, *args, **kwargs)
-        kernel[0] += time.process_time() - start
+def timed(*args):
+    start = time.process_time()
+    original(*args)
+    inside[0] += time.process_time() - start
 
-    swarm_module.Swarm.run = run  # type: ignore[method-assign]
-    try:
-        cpu = time.process_time()
-        wall = time.perf_counter()
-        run_simulation(settings, seed)
-        return time.process_time() - cpu, time.perf_counter() - wall, kernel[0]
-    finally:
-        swarm_module.Swarm.run = original  # type: ignore[method-assign]
-
-
-def all_in(cycles: int, seeds: int) -> float:
-    settings = Settings.model_validate({**PAPER_CELL, "cycles": cycles})
-    run_simulation(settings.model_copy(update={"cycles": 500}), 0)  # compile or load the kernel
+kernel.run_cycles = timed
+run_simulation(Settings(cycles=500), 0)
+print("ready", flush=True)
+for line in sys.stdin:
+    request = json.loads(line)
+    settings = Settings.model_validate(request["settings"])
+    inside[0] = 0.0
+    start = time.process_time()
+    run_simulation(settings, request["seed"])
+    cpu = time.process_time() - start
     steps = settings.robots * settings.cycles
-    rates = []
-    for seed in range(1, seeds + 1):
-        cpu, wall, kernel = timed_run(settings, seed)
-        rates.append(steps / cpu)
-        print(
-            f"  seed {seed}: {cpu:.2f} s CPU ({wall:.2f} s wall), kernel {kernel:.2f} s, "
-            f"genome work {cpu - kernel:.2f} s: {steps / cpu / 1e6:.2f} M robot-steps/s all-in, "
-            f"{steps / kernel / 1e6:.2f} M/s in the kernel"
-        )
-    best = max(rates)
-    print(f"all-in (best of {seeds}): {best / 1e6:.2f} M robot-steps/s per core")
-    return best
-
-
-def pymunk_ratio(cycles: int, replay_cycles: int, all_in_rate: float) -> None:
-    if importlib.util.find_spec("marbctl.engine.reference") is None:
-        print("pymunk reference: marbctl.engine.reference is not available, skipped")
-        return
-    settings = Settings.model_validate({**PAPER_CELL, "cycles": cycles, "sensor_mode": "rays"})
-    genomes = run_simulation(settings, 1).genomes
-    field = load_field(settings.field_name)
-    poses = initial_poses(field, settings.robots, np.random.default_rng(2))
-    steps = settings.robots * replay_cycles
-    simulate(field, poses, genomes, settings, 10, engine="kernel")
-    start = time.process_time()
-    simulate(field, poses, genomes, settings, replay_cycles, engine="kernel")
-    kernel = time.process_time() - start
-    start = time.process_time()
-    simulate(field, poses, genomes, settings, replay_cycles, engine="pymunk")
-    reference = time.process_time() - start
-    print(
-        f"pymunk reference: {steps / reference:,.0f} robot-steps/s; kernel replay in rays mode "
-        f"{steps / kernel / 1e6:.2f} M/s ({reference / kernel:.0f}x); all-in kernel engine "
-        f"{all_in_rate / (steps / reference):.0f}x the reference"
-    )
-
+    print(json.dumps({"cpu": cpu, "kernel": inside[0], "steps": steps}), flush=True)
+"""
 
 _START = (
-    "import time; t = time.perf_counter(); c = time.process_time()\n"
     "from marbctl.engine.evolution import run_simulation\n"
     "from marbctl.engine.settings import Settings\n"
     "run_simulation(Settings(robots=4, cycles=100), 0)\n"
-    "print(time.perf_counter() - t, time.process_time() - c)\n"
 )
-
-
-def cached_start() -> None:
-    subprocess.run([sys.executable, "-c", _START], check=True, capture_output=True)  # warm
-    inside = []
-    cpu = []
-    outside = []
-    for _ in range(3):
-        start = time.perf_counter()
-        out = subprocess.run(
-            [sys.executable, "-c", _START], check=True, capture_output=True, text=True
-        ).stdout
-        outside.append(time.perf_counter() - start)
-        wall, used = (float(v) for v in out.split())
-        inside.append(wall)
-        cpu.append(used)
-    print(
-        f"cached worker start: {min(inside):.2f} s from import to the first run's result, "
-        f"{min(cpu):.2f} s of it CPU ({min(outside):.2f} s with the interpreter's own start)"
-    )
-
 
 _RSS = (
     "import resource\n"
@@ -150,53 +91,176 @@ _RSS = (
 )
 
 
-def peak_rss(cycles: int) -> None:
-    script = _RSS.format(cell=repr({**PAPER_CELL, "cycles": cycles}))
-    out = subprocess.run(
-        [sys.executable, "-c", script], check=True, capture_output=True, text=True
-    ).stdout
-    print(f"peak RSS of a worker running the paper cell: {int(out.strip()) / 1024:.0f} MB")
+def revision_package(revision: str) -> Path:
+    """A directory holding the ``marbctl`` package of a git revision, extracted once."""
+    sha = subprocess.run(
+        ["git", "-C", str(REPOSITORY), "rev-parse", "--verify", f"{revision}^{{commit}}"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    target = Path(tempfile.gettempdir()) / f"marbctl-bench-{sha[:12]}"
+    if not (target / "marbctl" / "__init__.py").exists():
+        archive = subprocess.run(
+            ["git", "-C", str(REPOSITORY), "archive", "--format=tar", sha, "marbctl"],
+            check=True,
+            capture_output=True,
+        ).stdout
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(target, filter="data")
+    return target
 
 
-def study(cycles: int) -> None:
-    # Time one run per set at p = 1, 5, 10; p = 2..10 take about the time of p = 5 and p = 10
-    # (reproduction costs the same for every p > 1 but the group size), so weight
-    # p = 1 once, p = 5 five times (2..6) and p = 10 four times (7..10).
+class Engine:
+    """One revision's engine in a worker process of its own."""
+
+    def __init__(self, name: str, root: Path) -> None:
+        self.name = name
+        self.env = {**os.environ, "PYTHONPATH": str(root)}
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", _WORKER],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=self.env,
+        )
+        assert self.process.stdout is not None
+        if self.process.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"the {name} engine's worker did not start")
+
+    def run(self, settings: dict[str, Any], seed: int) -> dict[str, float]:
+        """CPU seconds of the run, of its kernel, and its robot-steps."""
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(json.dumps({"settings": settings, "seed": seed}) + "\n")
+        self.process.stdin.flush()
+        answer: dict[str, float] = json.loads(self.process.stdout.readline())
+        return answer
+
+    def child_cpu(self, script: str) -> tuple[float, str]:
+        """CPU seconds of a fresh interpreter running ``script`` with this engine, its output."""
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out = subprocess.run(
+            [sys.executable, "-c", script], check=True, capture_output=True, text=True, env=self.env
+        ).stdout
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+        return cpu, out
+
+    def close(self) -> None:
+        assert self.process.stdin is not None
+        self.process.stdin.close()
+        self.process.wait()
+
+
+def alternating(engines: list[Engine], round_: int) -> list[Engine]:
+    """The engines in this round's order: each goes first every other round."""
+    return engines if round_ % 2 == 0 else engines[::-1]
+
+
+def cells(engines: list[Engine], cycles: int, seeds: int) -> None:
+    print(f"\nCPU seconds per run ({cycles:,} cycles; mean of seeds 1..{seeds}):")
+    header = f"  {'cell':<30}" + "".join(f"{e.name:>12}" for e in engines)
+    print(header + f"{'ratio':>8}   kernel M robot-steps/s, genome share")
+    for name, cell in CELLS.items():
+        settings = {**PAPER, **cell, "cycles": cycles}
+        results: dict[str, list[dict[str, float]]] = {e.name: [] for e in engines}
+        for seed in range(1, seeds + 1):
+            for e in alternating(engines, seed):
+                results[e.name].append(e.run(settings, seed))
+        cpu = {k: mean(r["cpu"] for r in v) for k, v in results.items()}
+        line = f"  {name:<30}" + "".join(f"{cpu[e.name]:>12.2f}" for e in engines)
+        if len(engines) == 2:
+            line += f"{cpu[engines[1].name] / cpu[engines[0].name]:>7.2f}x"
+        for e in engines:
+            runs = results[e.name]
+            kernel = sum(r["kernel"] for r in runs)
+            steps = sum(r["steps"] for r in runs)
+            share = 1.0 - kernel / sum(r["cpu"] for r in runs)
+            line += f"   {e.name}: {steps / kernel / 1e6:.2f} M/s, {100 * share:.0f} %"
+        print(line)
+
+
+def study(engines: list[Engine], cycles: int) -> None:
+    # One run per set at p = 1, 5, 10; p = 2..10 take about the time of p = 5 and p = 10
+    # (reproduction costs the same for every p > 1 but the group size), so weight p = 1 once,
+    # p = 5 five times (2..6) and p = 10 four times (7..10).
     weights = {1: 1, 5: 5, 10: 4}
-    total = 0.0
+    total = {e.name: 0.0 for e in engines}
+    genome = {e.name: 0.0 for e in engines}
+    round_ = 0
     for memory in (False, True):
         for task in ("collision_avoidance", "gate_passing"):
             for recombination in ("trivial", "cross"):
                 for p, w in weights.items():
-                    settings = Settings(
-                        memory_genome=memory,
-                        task=task,
-                        recombination=recombination,
-                        parents=p,
-                        cycles=cycles,
-                    )
-                    cpu, _, _ = timed_run(settings, 7)
-                    total += w * cpu
-    per_run = total / (8 * sum(weights.values())) * (80_000 / cycles)
-    cores = os.cpu_count() or 1
-    hours = STUDY_RUNS * per_run / cores / 3600
-    print(
-        f"study projection: {per_run:.2f} CPU s per 80,000-cycle run on average, "
-        f"{STUDY_RUNS} runs on {cores} cores: {60 * hours:.0f} min"
-    )
+                    settings = {
+                        "memory_genome": memory,
+                        "task": task,
+                        "recombination": recombination,
+                        "parents": p,
+                        "cycles": cycles,
+                    }
+                    for e in alternating(engines, round_):
+                        r = e.run(settings, 7)
+                        total[e.name] += w * r["cpu"]
+                        genome[e.name] += w * (r["cpu"] - r["kernel"])
+                    round_ += 1
+    runs = 8 * sum(weights.values())
+    scale = CYCLES / cycles
+    print(f"\nthe paper's study, projected from {runs // sum(weights.values()) * 3} runs:")
+    for e in engines:
+        per_run = total[e.name] / runs * scale
+        share = genome[e.name] / total[e.name]
+        print(
+            f"  {e.name:>10}: {per_run:.2f} CPU-s per 80,000-cycle run on average, genome work "
+            f"{100 * share:.0f} %; 2080 runs on 2 idle cores: {2080 * per_run / 2 / 60:.0f} min"
+        )
+    if len(engines) == 2:
+        print(f"  ratio: {total[engines[1].name] / total[engines[0].name]:.2f}x")
+
+
+def cold_start(engines: list[Engine]) -> None:
+    cpu: dict[str, list[float]] = {e.name: [] for e in engines}
+    for round_ in range(4):
+        for e in alternating(engines, round_):
+            cpu[e.name].append(e.child_cpu(_START)[0])
+    print("\ncold worker start (fresh interpreter to a first result, numba cache warm), CPU-s:")
+    for e in engines:
+        print(
+            f"  {e.name:>10}: best {min(cpu[e.name]):.2f}, median of 4 {sorted(cpu[e.name])[1]:.2f}"
+        )
+
+
+def peak_rss(engines: list[Engine], cycles: int) -> None:
+    script = _RSS.format(cell=repr({**PAPER, **CELLS["gate passing, Cross"], "cycles": cycles}))
+    print("\npeak RSS of a worker running the gate passing Cross cell:")
+    for e in engines:
+        rss = int(e.child_cpu(script)[1].strip()) / 1024
+        print(f"  {e.name:>10}: {rss:.0f} MB")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--against", default="main", help="git revision to compare with (default: main)"
+    )
+    parser.add_argument("--seeds", type=int, default=2, help="seeds per cell (default: 2)")
     parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
+    parser.add_argument("--alone", action="store_true", help="this working tree only")
     args = parser.parse_args()
-    cycles = 20_000 if args.quick else 80_000
+    cycles = 20_000 if args.quick else CYCLES
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
-    rate = all_in(cycles, 1 if args.quick else 3)
-    pymunk_ratio(cycles, 100 if args.quick else 300, rate)
-    cached_start()
-    peak_rss(cycles)
-    study(cycles // 4)
+    engines = [Engine("this", REPOSITORY)]
+    if not args.alone:
+        engines.append(Engine(args.against[:10], revision_package(args.against)))
+    try:
+        cells(engines, cycles, args.seeds)
+        study(engines, cycles // 4)
+        cold_start(engines)
+        peak_rss(engines, cycles)
+    finally:
+        for e in engines:
+            e.close()
+    print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
