@@ -11,6 +11,7 @@ import math
 from bisect import bisect_right
 from collections.abc import Sequence, Set
 from itertools import accumulate
+from operator import is_
 from typing import Literal
 
 import numpy as np
@@ -232,26 +233,33 @@ def _crossed_transitions(
     """
     ts = s.transitions
     own = s._targets or targets(s)
+    # The usual case: every version has s's targets in order, so the j-th transition of the
+    # donor's version is the match (for a version with s's very transitions, s's own).
+    if all((v._targets or targets(v)) == own for v in versions if v.transitions is not ts):
+        changed: list[Transition] | None = None
+        for j in range(len(ts)):
+            donated = versions[bisect_right(shares, u[base + j])].transitions[j]
+            t = ts[j]
+            if donated is not t and donated.cond != t.cond:
+                if changed is None:
+                    changed = list(ts)
+                changed[j] = donated
+        return ts if changed is None else _shared_tuple(changed, versions)
     # Per version: None (the very same transitions), a tuple (same targets, match by position)
     # or its transitions keyed by target + 256 * k.
     matched: list[tuple[Transition, ...] | dict[int, Transition] | None] = []
     shared: Set[int] | None = None  # keys present in every keyed version
-    differ = False
     for v in versions:
         vt = v.transitions
         if vt is ts:
             matched.append(None)
         elif (v._targets or targets(v)) == own:
             matched.append(vt)
-            differ = True
         else:
             keyed = v._keyed or keyed_transitions(v)
             matched.append(keyed)
             shared = keyed.keys() if shared is None else shared & keyed.keys()
-            differ = True
-    if not differ:
-        return ts
-    changed: list[Transition] | None = None
+    changed = None
     for j, (key, t) in enumerate((s._keyed or keyed_transitions(s)).items()):
         if shared is not None and key not in shared:
             continue
@@ -263,10 +271,14 @@ def _crossed_transitions(
             if changed is None:
                 changed = list(ts)
             changed[j] = donated
-    if changed is None:
-        return ts
+    return ts if changed is None else _shared_tuple(changed, versions)
+
+
+def _shared_tuple(changed: list[Transition], versions: list[State]) -> tuple[Transition, ...]:
+    """``changed`` as a tuple: some version's own tuple if it holds the very same transitions."""
+    n = len(changed)
     for v in versions:
         vt = v.transitions
-        if len(vt) == len(changed) and all(a is b for a, b in zip(vt, changed, strict=True)):
+        if len(vt) == n and all(map(is_, vt, changed)):
             return vt
     return tuple(changed)

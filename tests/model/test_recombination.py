@@ -275,3 +275,19 @@ def test_best_parent_is_the_position_clone_best_clones(data: st.DataObject, seed
         assert fitness[i] == max(fitness)
         assert clone_best(parents, fitness, r2, tie=tie) is parents[i]
         assert r1.random() == r2.random()
+
+
+def test_a_crossed_transition_list_equal_to_a_parents_is_that_parents_tuple() -> None:
+    # Relatives keep sharing objects, so the engine compiles the child's states only once.
+    near = Compare("<", Sensor(1), 30)
+    far = Compare(">", Sensor(2), 90)
+    a = Automaton([State(1, "Move", 3, [Transition(near, 1)])], 1)
+    b = Automaton([State(1, "Move", 3, [Transition(far, 1)])], 1)
+    seen = set()
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        child = cross([a, b], [1, 1], rng)
+        ts = child.states[0].transitions
+        assert ts is a.states[0].transitions or ts is b.states[0].transitions
+        seen.add(id(ts))
+    assert len(seen) == 2
