@@ -4,9 +4,13 @@ One call advances all robots from cycle ``t_start`` to ``t_end`` (inclusive) wit
 sensing, the automaton step, actions and their budgets, motion with blocked-motion collisions,
 gate passes, fitness snapshots with the Memory Genome's store, and evaporation, exactly as
 docs/model.md ("The engine") describes. Genome events (mutation, reproduction, restore) happen
-between calls, in Python. The kernel takes arrays and returns its results in them; automata
-arrive as the pool of compiled states of :mod:`marbctl.engine.compile` plus each robot's map from
-state id to pool entry.
+between calls, in Python. The kernel takes arrays and returns its results in them, in named
+groups (NamedTuples of arrays, which numba passes as one argument each): the run's
+:data:`Config` (one field per row of :data:`SETTING_SLOTS`), the :class:`World`, the
+:class:`Program` (the pool of compiled states of :mod:`marbctl.engine.compile` plus each robot's
+map from state id to pool entry), the :class:`Robots`' state, their :class:`Counters` and a
+replay's :class:`Recording`. A new per-robot quantity is a field of one group; a new reading is
+a row of the table.
 """
 
 from __future__ import annotations
