@@ -65,6 +65,8 @@ def timed(*args):
 kernel.run_cycles = timed
 run_simulation(Settings(cycles=500), 0)
 print("ready", flush=True)
+import os, marbctl
+print(os.path.dirname(marbctl.__file__), flush=True)
 for line in sys.stdin:
     request = json.loads(line)
     settings = Settings.model_validate(request["settings"])
@@ -116,6 +118,8 @@ class Engine:
 
     def __init__(self, name: str, root: Path) -> None:
         self.name = name
+        # ``python -c`` puts its working directory first on the path: it must be the root too.
+        self.root = root
         self.env = {**os.environ, "PYTHONPATH": str(root)}
         self.process = subprocess.Popen(
             [sys.executable, "-c", _WORKER],
@@ -123,10 +127,14 @@ class Engine:
             stdout=subprocess.PIPE,
             text=True,
             env=self.env,
+            cwd=root,
         )
         assert self.process.stdout is not None
         if self.process.stdout.readline().strip() != "ready":
             raise RuntimeError(f"the {name} engine's worker did not start")
+        package = Path(self.process.stdout.readline().strip())
+        if package != (root / "marbctl").resolve():
+            raise RuntimeError(f"the {name} engine's worker imported {package}, not {root}")
 
     def run(self, settings: dict[str, Any], seed: int) -> dict[str, float]:
         """CPU seconds of the run, of its kernel, and its robot-steps."""
@@ -140,7 +148,12 @@ class Engine:
         """CPU seconds of a fresh interpreter running ``script`` with this engine, its output."""
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         out = subprocess.run(
-            [sys.executable, "-c", script], check=True, capture_output=True, text=True, env=self.env
+            [sys.executable, "-c", script],
+            check=True,
+            capture_output=True,
+            text=True,
+            env=self.env,
+            cwd=self.root,
         ).stdout
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
@@ -254,7 +267,7 @@ def main() -> None:
         engines.append(Engine(args.against[:10], revision_package(args.against)))
     try:
         cells(engines, cycles, args.seeds)
-        study(engines, cycles // 4)
+        study(engines, cycles)
         cold_start(engines)
         peak_rss(engines, cycles)
     finally:
