@@ -29,7 +29,6 @@ import marbctl.world.sensors as sensor_model
 from marbctl.world.sensors import (
     ALL_SENSORS,
     DEG,
-    MAX_RANGE_MM,
     SENSORS,
     heading_vectors,
     segment_distance2,
@@ -446,8 +445,6 @@ def run_cycles(
     has_gate = cfg.has_gate
     centre_only = cfg.centre_only
     memory_decay = cfg.memory_decay
-    # Farther than this (centre to centre, with a millimetre to spare) a robot is invisible.
-    reach2 = (MAX_RANGE_MM + radius + 1.0) * (MAX_RANGE_MM + radius + 1.0)
     n_segments = segments.shape[0]
     gx = gate[0]
 
@@ -465,45 +462,49 @@ def run_cycles(
     heading_vectors(poses, ch, sh)
     # Readings depend on a robot's own pose and the positions of the robots within reach of it,
     # nothing else: a robot that kept its pose while every robot that moved stayed out of reach
-    # (before and after its step) reads what it read the cycle before.
+    # (before and after its step) reads what it read the cycle before. The reach is that of the
+    # readings taken: sense_robot's bound beyond which no robot changes them, plus the body
+    # radius and a millimetre to spare against rounding.
     own_change = np.ones(n, dtype=np.bool_)  # pose changed last cycle (all, at the start)
     # Sensing is lazy too: a robot reads only the sensors its current state's conditions read
-    # (none in a state without transitions, none without an automaton), and valid holds the
-    # readings of sensors[i] that are still those of its present surroundings.
+    # (none in a state without transitions, none without an automaton); valid holds the
+    # readings of sensors[i] that are still those of its present surroundings, reach their bound.
     valid = np.zeros(n, dtype=np.int64)
+    reach = np.zeros(n)
+    reach2 = np.zeros(n)
     movers = np.empty(n, dtype=np.int64)
     from_x = np.empty(n)
     from_y = np.empty(n)
     n_movers = 0
     for t in range(t_start, t_end + 1):
         for i in range(n):
+            if valid[i] != 0:
+                stale = own_change[i]
+                if not stale:
+                    px = poses[i, 0]
+                    py = poses[i, 1]
+                    r2 = reach2[i]
+                    for m in range(n_movers):
+                        j = movers[m]
+                        ax = poses[j, 0] - px
+                        ay = poses[j, 1] - py
+                        bx = from_x[m] - px
+                        by = from_y[m] - py
+                        if ax * ax + ay * ay < r2 or bx * bx + by * by < r2:
+                            stale = True
+                            break
+                if stale:
+                    valid[i] = 0
+                    reach[i] = 0.0
             if record:
                 need = ALL_SENSORS
             elif initial[i] > 0:
                 need = states[rmap[i, state[i]], 4]
             else:
                 need = 0
-            if need == 0:
-                valid[i] = 0
-                continue
-            stale = own_change[i]
-            if not stale:
-                px = poses[i, 0]
-                py = poses[i, 1]
-                for m in range(n_movers):
-                    j = movers[m]
-                    ax = poses[j, 0] - px
-                    ay = poses[j, 1] - py
-                    bx = from_x[m] - px
-                    by = from_y[m] - py
-                    if ax * ax + ay * ay < reach2 or bx * bx + by * by < reach2:
-                        stale = True
-                        break
-            if stale:
-                valid[i] = 0
             missing = need & ~valid[i]
             if missing != 0:
-                sense_robot(
+                bound = sense_robot(
                     i,
                     poses,
                     ch,
@@ -521,6 +522,8 @@ def run_cycles(
                     sensors,
                 )
                 valid[i] |= missing
+                reach[i] = max(reach[i], bound)
+                reach2[i] = (reach[i] + radius + 1.0) * (reach[i] + radius + 1.0)
         n_movers = 0
         for i in range(n):
             # The automaton step (sensing is done for everyone, so stepping and moving robot by
@@ -677,7 +680,7 @@ def run_cycles(
 #: machine code. numba's cache checks only the file that defines a function, so a change of the
 #: sensor model must change this file too: :func:`check_sensor_model` refuses a stale digest,
 #: and updating it here makes numba compile the kernel afresh.
-SENSOR_MODEL_SHA256 = "d3fb4d7f00d4953d77478b4e29c3cbf1052f166acdf486020a8636ae03c102c6"
+SENSOR_MODEL_SHA256 = "11c874ea34cb3fbef436822807a51e0b459fc5daf48deaf5230514321a0902f7"
 
 
 def sensor_model_digest() -> str:

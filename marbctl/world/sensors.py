@@ -309,7 +309,7 @@ def sense_robot(
     work: np.ndarray,
     ray_work: np.ndarray,
     out: np.ndarray,
-) -> None:
+) -> float:
     """The readings of robot ``i`` in the world of all ``poses``, for the sensors in ``mask``.
 
     Walls come first, then robots; a robot is examined for a cone only where it could change the
@@ -335,6 +335,10 @@ def sense_robot(
         ray_work: (2, 7 * n_rays) float64 work space (rays mode).
         out: (robots, 7) integer readings; row i receives robot i's, 0..255, in the columns of
             ``mask``.
+
+    Returns:
+        The bound of these readings, mm: no robot whose disc lies wholly farther from robot
+        ``i``'s centre can change them (the largest distance up to which a robot is examined).
     """
     # The cone edges the sensors in the mask are bounded by.
     edge_mask = 0
@@ -510,6 +514,7 @@ def sense_robot(
             out[i, s] = 0
         else:
             out[i, s] = sensor_value(d, a, CONE_B[s], printed)
+    return reach
 
 
 @njit(cache=True)

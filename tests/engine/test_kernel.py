@@ -280,6 +280,37 @@ def test_kernel_readings_equal_sense_of_the_recorded_poses(mode: str) -> None:
         np.testing.assert_array_equal(t.sensors[cycle], expected, err_msg=f"cycle {cycle}")
 
 
+@pytest.mark.parametrize("mode", ["cone", "rays"])
+def test_lazy_sensing_changes_nothing(mode: str) -> None:
+    # Without a recording the kernel reads only the sensors of each robot's current state, and
+    # re-reads them only where the robot or a robot within their reach moved; a recording reads
+    # all seven of every robot in every cycle. Both must drive the swarm alike.
+    from marbctl.engine.evolution import run_simulation
+    from marbctl.world.placement import initial_poses
+
+    change = {"sensor_mode": mode, "recombination": "cross"}
+    evolved = run_simulation(Settings(robots=12, cycles=6000, **change), 5).genomes
+    # Half of them drive, turn when something is near and stop when something is close, so
+    # readings matter and robots come within each other's reach.
+    driver = automaton(
+        (1, "Move", 4, [("40 < h2", 3), ("h1 > 90", 4), ("true", 2)]),
+        (2, "Move", 4, [("h2 > 40", 3), ("true", 1)]),
+        (3, "TurnRight", 30, [("h2 < 10", 1)]),
+        (4, "Stop", 1, [("h1 < 60", 1)]),
+    )
+    genomes = [driver if i % 2 else g for i, g in enumerate(evolved)]
+    start = initial_poses(GATE_FIELD, 12, np.random.default_rng(4))
+    chosen = DEFAULTS.model_copy(update={"sensor_mode": mode})
+    recorded = simulate(GATE_FIELD, start, genomes, chosen, 400)
+    lazy = Swarm(GATE_FIELD, start, chosen.model_copy(update={"memory_genome": False}), genomes)
+    lazy.run(1, 400)
+    assert recorded.moving_cycles.sum() > 0
+    np.testing.assert_array_equal(lazy.poses, recorded.poses[-1])
+    np.testing.assert_array_equal(lazy.state, recorded.states[-1])
+    np.testing.assert_array_equal(lazy.fitness, recorded.fitness)
+    np.testing.assert_array_equal(lazy.collisions, recorded.collisions)
+
+
 def test_the_kernel_records_the_sensor_model_it_compiles_in() -> None:
     # numba's cache checks kernel.py only: a change of the sensor model must change it too.
     assert kernel.sensor_model_digest() == kernel.SENSOR_MODEL_SHA256
