@@ -34,6 +34,8 @@ class Swarm:
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
         collisions, gate_passes, moving, blocked: (robots,) int64 cumulative counters (blocked:
             cycles with a blocked step, whatever the collision_count rule).
+        cfg, world, robots, counters: the kernel's groups (marbctl.engine.kernel); robots and
+            counters hold the very arrays above, so they are updated in place, never rebound.
     """
 
     def __init__(
