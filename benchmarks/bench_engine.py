@@ -219,7 +219,10 @@ def study(engines: list[Engine], cycles: int) -> None:
                     round_ += 1
     runs = 8 * sum(weights.values())
     scale = CYCLES / cycles
-    print(f"\nthe paper's study, projected from {runs // sum(weights.values()) * 3} runs:")
+    print(
+        f"\nthe paper's study, projected from {runs // sum(weights.values()) * 3} runs of "
+        f"{cycles:,} cycles (shorter runs than 80,000 underestimate it: genomes grow):"
+    )
     for e in engines:
         per_run = total[e.name] / runs * scale
         share = genome[e.name] / total[e.name]
