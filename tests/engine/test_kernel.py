@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -276,3 +278,79 @@ def test_kernel_readings_equal_sense_of_the_recorded_poses(mode: str) -> None:
     for cycle in range(0, 300, 7):
         expected = np.array(sense(GATE_FIELD, t.poses[cycle], chosen))
         np.testing.assert_array_equal(t.sensors[cycle], expected, err_msg=f"cycle {cycle}")
+
+
+@pytest.mark.parametrize("mode", ["cone", "rays"])
+def test_lazy_sensing_changes_nothing(mode: str) -> None:
+    # Without a recording the kernel reads only the sensors of each robot's current state, and
+    # re-reads them only where the robot or a robot within their reach moved; a recording reads
+    # all seven of every robot in every cycle. Both must drive the swarm alike.
+    from marbctl.engine.evolution import run_simulation
+    from marbctl.world.placement import initial_poses
+
+    change = {"sensor_mode": mode, "recombination": "cross"}
+    evolved = run_simulation(Settings(robots=12, cycles=6000, **change), 5).genomes
+    # Half of them drive, turn when something is near and stop when something is close, so
+    # readings matter and robots come within each other's reach.
+    driver = automaton(
+        (1, "Move", 4, [("40 < h2", 3), ("h1 > 90", 4), ("true", 2)]),
+        (2, "Move", 4, [("h2 > 40", 3), ("true", 1)]),
+        (3, "TurnRight", 30, [("h2 < 10", 1)]),
+        (4, "Stop", 1, [("h1 < 60", 1)]),
+    )
+    genomes = [driver if i % 2 else g for i, g in enumerate(evolved)]
+    start = initial_poses(GATE_FIELD, 12, np.random.default_rng(4))
+    chosen = DEFAULTS.model_copy(update={"sensor_mode": mode})
+    recorded = simulate(GATE_FIELD, start, genomes, chosen, 400)
+    lazy = Swarm(GATE_FIELD, start, chosen.model_copy(update={"memory_genome": False}), genomes)
+    lazy.run(1, 400)
+    assert recorded.moving_cycles.sum() > 0
+    np.testing.assert_array_equal(lazy.poses, recorded.poses[-1])
+    np.testing.assert_array_equal(lazy.state, recorded.states[-1])
+    np.testing.assert_array_equal(lazy.fitness, recorded.fitness)
+    np.testing.assert_array_equal(lazy.collisions, recorded.collisions)
+
+
+def test_the_kernel_records_the_sensor_model_it_compiles_in() -> None:
+    # numba's cache checks kernel.py only: a change of the sensor model must change it too.
+    assert kernel.sensor_model_digest() == kernel.SENSOR_MODEL_SHA256
+
+
+def test_a_stale_sensor_model_digest_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(kernel, "SENSOR_MODEL_SHA256", "0" * 64)
+    monkeypatch.setattr(kernel, "_checked", [])
+    with pytest.raises(kernel.StaleKernelError, match="SENSOR_MODEL_SHA256"):
+        Swarm(EMPTY_FIELD, np.array([[500.0, 490.0, 0.0]]), DEFAULTS)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32), st.integers(1, 400))
+def test_a_compiled_states_sensor_mask_is_the_sensors_its_conditions_read(
+    seed: int, mutations: int
+) -> None:
+    a = random_automaton(seed, mutations)
+    pool = Pool()
+    entry = pool.automaton(a)
+    pool.flush()
+    by_id = dict(zip(entry.ids, entry.indices, strict=True))
+    for state in a.states:
+        texts = [str(t.cond) for t in state.transitions]
+        read = sum(1 << (int(k) - 1) for k in set(re.findall(r"h(\d)", " ".join(texts))))
+        mask = int(pool.states[by_id[state.id], 4])
+        if any("true" in c or "false" in c for c in texts):
+            # Constant operands of AND/OR fold away, and the sensors under them with them.
+            assert mask & ~read == 0
+        else:
+            assert mask == read
+
+
+def test_kernel_config_has_one_type_per_slot() -> None:
+    cfg = kernel.kernel_config(Settings(evaporation=3, body_radius=15), GATE_FIELD)
+    assert cfg._fields == tuple(kernel.SETTING_SLOTS)
+    for name, (kind, _) in kernel.SETTING_SLOTS.items():
+        assert type(getattr(cfg, name)) is kind, name
+    assert (
+        cfg.evaporation == 3.0
+        and cfg.has_gate
+        and not kernel.kernel_config(DEFAULTS, EMPTY_FIELD).has_gate
+    )
