@@ -24,10 +24,10 @@ from marbctl.report.groups import DEFAULT_RULE, GROUP_LABELS, Group
 from marbctl.report.source import Activity
 from marbctl.report.tables import (
     PUBLISHED_OVERALL,
-    Cell,
+    CellKey,
     EffectRow,
     Proportion,
-    RunRecord,
+    ReportRun,
     SetKey,
     SuccessTables,
     Summary,
@@ -85,8 +85,8 @@ class Report:
     grid: Mapping[str, list[Any]]
     tables: SuccessTables
     findings: dict[str, list[Finding]]
-    groups: dict[Cell, dict[Group, int]] = field(default_factory=dict)
-    activity: dict[Cell, Activity] = field(default_factory=dict)
+    groups: dict[CellKey, dict[Group, int]] = field(default_factory=dict)
+    activity: dict[CellKey, Activity] = field(default_factory=dict)
     figures: dict[str, list[Path]] = field(default_factory=dict)
 
     @property
@@ -117,13 +117,13 @@ def build_report(
     description: str,
     settings: Mapping[str, Any],
     grid: Mapping[str, list[Any]],
-    runs: Iterable[RunRecord],
-    groups: Mapping[Cell, Mapping[Group, int]] | None = None,
-    activity: Mapping[Cell, Activity] | None = None,
+    runs: Iterable[ReportRun],
+    groups: Mapping[CellKey, Mapping[Group, int]] | None = None,
+    activity: Mapping[CellKey, Activity] | None = None,
 ) -> Report:
     """Tables and findings of an experiment's runs (finished or not)."""
     all_runs = list(runs)
-    by_variant: dict[str, list[RunRecord]] = defaultdict(list)
+    by_variant: dict[str, list[ReportRun]] = defaultdict(list)
     for run in all_runs:
         by_variant[run.variant].append(run)
     return Report(

@@ -28,7 +28,7 @@ from enum import StrEnum
 import numpy as np
 from scipy import stats
 
-from marbctl.report.tables import RECOMBINATIONS, TASK_LABELS, TASKS, RunRecord
+from marbctl.report.tables import RECOMBINATIONS, TASK_LABELS, TASKS, ReportRun
 
 ALPHA = 0.05
 
@@ -138,7 +138,7 @@ class Finding:
 
 
 def compare(
-    a: Sequence[RunRecord], b: Sequence[RunRecord], label: str, expected: int
+    a: Sequence[ReportRun], b: Sequence[ReportRun], label: str, expected: int
 ) -> Comparison:
     """Compare two groups of runs (unfinished runs are ignored).
 
@@ -196,7 +196,7 @@ def holm(p_values: Sequence[float]) -> list[float]:
     return adjusted
 
 
-def findings(runs: Iterable[RunRecord]) -> list[Finding]:
+def findings(runs: Iterable[ReportRun]) -> list[Finding]:
     """The four findings of MODEL.md §9, judged on the runs of one experiment (one variant)."""
     all_runs = [r for r in runs if r.finished and r.robots > 0]
     return [
@@ -207,7 +207,7 @@ def findings(runs: Iterable[RunRecord]) -> list[Finding]:
     ]
 
 
-def memory_genome_finding(runs: Sequence[RunRecord]) -> Finding:
+def memory_genome_finding(runs: Sequence[ReportRun]) -> Finding:
     """Finding 1: with the Memory Genome better than without, in every (task, recombination)."""
     comparisons = []
     for task in TASKS:
@@ -228,7 +228,7 @@ def memory_genome_finding(runs: Sequence[RunRecord]) -> Finding:
     return _judge(1, "The Memory Genome is better in every set.", comparisons)
 
 
-def cross_finding(runs: Sequence[RunRecord]) -> Finding:
+def cross_finding(runs: Sequence[ReportRun]) -> Finding:
     """Finding 4: Cross beats trivial reproduction with the Memory Genome and loses without."""
     comparisons = []
     for memory_genome in (True, False):
@@ -253,7 +253,7 @@ def cross_finding(runs: Sequence[RunRecord]) -> Finding:
     )
 
 
-def single_parent_finding(runs: Sequence[RunRecord]) -> Finding:
+def single_parent_finding(runs: Sequence[ReportRun]) -> Finding:
     """Finding 2: no run with p = 1 succeeds; compared with p >= 2 in the same sets."""
     claim = "p = 1 never succeeds."
     single = [r for r in runs if r.parents == 1]
@@ -288,7 +288,7 @@ CONFIDENT_OPTIMUM = 0.95
 
 
 def best_parents_finding(
-    runs: Sequence[RunRecord], resamples: int = 2000, seed: int = 0
+    runs: Sequence[ReportRun], resamples: int = 2000, seed: int = 0
 ) -> Finding:
     """Finding 3: the share of successful robots peaks at a p between 4 and 7.
 

@@ -27,7 +27,7 @@ from marbctl.report.source import (
     stored_group_counts,
     window_activity,
 )
-from marbctl.report.tables import RECOMBINATIONS, Cell
+from marbctl.report.tables import RECOMBINATIONS, CellKey
 from marbctl.store.storage import Storage
 
 #: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
@@ -77,9 +77,9 @@ def generate_report(
     return report
 
 
-def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, int]]:
+def _groups(storage: Storage, data: ExperimentData) -> dict[CellKey, dict[Group, int]]:
     stored_counts = stored_group_counts(storage, data.experiment.experiment_id)
-    totals: dict[Cell, dict[Group, int]] = {}
+    totals: dict[CellKey, dict[Group, int]] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if not run.finished:
             continue
@@ -92,19 +92,19 @@ def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, in
     return totals
 
 
-def _activity(storage: Storage, data: ExperimentData) -> dict[Cell, Activity]:
+def _activity(storage: Storage, data: ExperimentData) -> dict[CellKey, Activity]:
     per_run = window_activity(storage, data.experiment.experiment_id, DEFAULT_RULE.window)
-    totals: dict[Cell, Activity] = {}
+    totals: dict[CellKey, Activity] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if stored.run_id in per_run:
             totals[run.cell] = totals.get(run.cell, Activity()) + per_run[stored.run_id]
     return totals
 
 
-def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
+def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[CellKey]:
     present = sorted({r.cell for r in data.runs if r.finished})
     if selections:
-        chosen: list[Cell] = []
+        chosen: list[CellKey] = []
         for text in selections:
             wanted = parse_cell_filter(text)
             matched = [c for c in present if cell_matches(c, wanted)]
@@ -112,7 +112,7 @@ def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
                 raise ReportSourceError(f"cell selection {text!r} matches no finished cell")
             chosen += [c for c in matched if c not in chosen]
         return chosen
-    by_set: dict[object, list[Cell]] = defaultdict(list)
+    by_set: dict[object, list[CellKey]] = defaultdict(list)
     for cell in present:
         by_set[cell.set_key].append(cell)
     if len(by_set) > DEFAULT_TIME_SETS:

@@ -19,9 +19,8 @@ import numpy as np
 
 from marbctl.model.automaton import Automaton
 from marbctl.report.groups import DEFAULT_RULE, Group, GroupRule, classify, window_counts
-from marbctl.report.tables import Cell, RunRecord
-from marbctl.store.storage import ExperimentRecord, Storage
-from marbctl.store.storage import RunRecord as StoredRun
+from marbctl.report.tables import CellKey, ReportRun
+from marbctl.store.storage import ExperimentRecord, RunRecord, Storage
 
 #: The paper's factors; every other setting a grid varies is part of a cell's variant.
 FACTORS = ("memory_genome", "task", "recombination", "parents")
@@ -42,10 +41,10 @@ class ExperimentData:
     """
 
     experiment: ExperimentRecord
-    stored: list[StoredRun]
-    runs: list[RunRecord]
+    stored: list[RunRecord]
+    runs: list[ReportRun]
 
-    def stored_of(self, cell: Cell) -> list[StoredRun]:
+    def stored_of(self, cell: CellKey) -> list[RunRecord]:
         """The stored runs of one cell."""
         return [s for s, r in zip(self.stored, self.runs, strict=True) if r.cell == cell]
 
@@ -82,12 +81,12 @@ def choose_experiment(storage: Storage, name: str | None) -> ExperimentRecord:
 def load_experiment_data(storage: Storage, experiment: ExperimentRecord) -> ExperimentData:
     """Read the runs of an experiment as the report's records."""
     stored = storage.runs(experiment.experiment_id)
-    return ExperimentData(experiment, stored, [record_of(run) for run in stored])
+    return ExperimentData(experiment, stored, [outcome_of(run) for run in stored])
 
 
-def record_of(run: StoredRun) -> RunRecord:
+def outcome_of(run: RunRecord) -> ReportRun:
     """A stored run as the report's plain record."""
-    return RunRecord(
+    return ReportRun(
         memory_genome=run.memory_genome,
         task=run.task,
         recombination=run.recombination,
@@ -119,7 +118,7 @@ def parse_cell_filter(text: str) -> dict[str, str]:
     return pairs
 
 
-def cell_matches(cell: Cell, wanted: Mapping[str, str]) -> bool:
+def cell_matches(cell: CellKey, wanted: Mapping[str, str]) -> bool:
     """Whether a cell has every factor value in ``wanted`` (values compared as text)."""
     values = {
         "memory_genome": json.dumps(cell.memory_genome),
@@ -141,7 +140,7 @@ def cell_matches(cell: Cell, wanted: Mapping[str, str]) -> bool:
 
 
 def fitness_series(
-    storage: Storage, runs: Iterable[StoredRun]
+    storage: Storage, runs: Iterable[RunRecord]
 ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per seed, the population's mean fitness (negatives as 0) at each recorded cycle.
 
@@ -162,7 +161,7 @@ def fitness_series(
     return series
 
 
-def run_groups(storage: Storage, run: StoredRun, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
+def run_groups(storage: Storage, run: RunRecord, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
     """The behaviour group of each robot of a finished run's final population.
 
     Stored groups are used where present (they were computed with the default rule); otherwise,
@@ -183,7 +182,7 @@ class StoredGenome:
 
     automaton: Automaton
     fitness: float
-    run: StoredRun
+    run: RunRecord
     robot: int
     kind: str
 

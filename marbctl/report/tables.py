@@ -1,6 +1,6 @@
 """Success tables: per-cell and per-set success rates with 95 % intervals, beside the paper's.
 
-The input is plain data, one :class:`RunRecord` per run of an experiment, so every function here
+The input is plain data, one :class:`ReportRun` per run of an experiment, so every function here
 is pure and can be tested without a store. A *cell* is one combination of the paper's factors
 (Memory Genome, task, recombination, parents) and of any other setting the experiment varies (its
 *variant*); a *set* is a cell without the parent count, pooled over p >= 2 as in the paper's §5.
@@ -48,7 +48,7 @@ TASK_LABELS = {"collision_avoidance": "Collision Avoidance", "gate_passing": "Ga
 
 
 @dataclass(frozen=True)
-class RunRecord:
+class ReportRun:
     """One run of an experiment as the report needs it.
 
     Attributes:
@@ -94,9 +94,11 @@ class RunRecord:
         return self.successful_robots > 0
 
     @property
-    def cell(self) -> Cell:
+    def cell(self) -> CellKey:
         """The cell this run belongs to."""
-        return Cell(self.variant, self.memory_genome, self.task, self.recombination, self.parents)
+        return CellKey(
+            self.variant, self.memory_genome, self.task, self.recombination, self.parents
+        )
 
     @property
     def set_key(self) -> SetKey:
@@ -139,7 +141,7 @@ class SetKey:
 
 
 @dataclass(frozen=True, order=True)
-class Cell:
+class CellKey:
     """One cell of an experiment: a set and a parent count."""
 
     variant: str
@@ -210,7 +212,7 @@ class Summary:
 class CellRow:
     """One row of the per-cell table."""
 
-    cell: Cell
+    cell: CellKey
     summary: Summary
 
 
@@ -248,7 +250,7 @@ class EffectRow:
         key: the setting.
         value: its value, as text.
         summary: the pooled figures of the runs with that value.
-        variants: the variants (``RunRecord.variant``) of those runs, to pool per-cell data.
+        variants: the variants (``ReportRun.variant``) of those runs, to pool per-cell data.
     """
 
     key: str
@@ -350,7 +352,7 @@ def cluster_bootstrap(
     return Proportion(total_k, total_n, total_k / total_n, float(low), float(high), "bootstrap")
 
 
-def summarize(runs: Iterable[RunRecord]) -> Summary:
+def summarize(runs: Iterable[ReportRun]) -> Summary:
     """Success figures for a group of runs; unfinished runs count only in ``runs_total``."""
     all_runs = list(runs)
     done = [r for r in all_runs if r.finished and r.robots > 0]
@@ -369,14 +371,14 @@ def summarize(runs: Iterable[RunRecord]) -> Summary:
     )
 
 
-def setting_effects(runs: Iterable[RunRecord]) -> list[EffectRow]:
+def setting_effects(runs: Iterable[ReportRun]) -> list[EffectRow]:
     """Each varied setting's values, each pooled over every other factor and p >= 2.
 
     Settings come in the order of the runs' ``varied`` pairs, values in the order they first
     appear among the runs (an experiment's runs follow its grid); a setting with one value only
     is left out.
     """
-    groups: dict[str, dict[str, list[RunRecord]]] = {}
+    groups: dict[str, dict[str, list[ReportRun]]] = {}
     for run in runs:
         if run.parents < 2:
             continue
@@ -390,15 +392,15 @@ def setting_effects(runs: Iterable[RunRecord]) -> list[EffectRow]:
     ]
 
 
-def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
+def success_tables(runs: Iterable[ReportRun]) -> SuccessTables:
     """The per-cell table, the per-set table (p >= 2) and the overall figures.
 
     Args:
         runs: every run of one experiment, finished or not.
     """
     all_runs = list(runs)
-    by_cell: dict[Cell, list[RunRecord]] = defaultdict(list)
-    by_set: dict[SetKey, list[RunRecord]] = defaultdict(list)
+    by_cell: dict[CellKey, list[ReportRun]] = defaultdict(list)
+    by_set: dict[SetKey, list[ReportRun]] = defaultdict(list)
     for run in all_runs:
         by_cell[run.cell].append(run)
         if run.parents >= 2:
@@ -421,7 +423,7 @@ def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
     )
 
 
-def is_paper_design(runs: Iterable[RunRecord]) -> bool:
+def is_paper_design(runs: Iterable[ReportRun]) -> bool:
     """Whether the runs cover the paper's eight sets at every p = 1..10, with no other variant."""
     present = {(r.variant, r.memory_genome, r.task, r.recombination, r.parents) for r in runs}
     wanted = {

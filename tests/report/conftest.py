@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from marbctl.report.tables import RECOMBINATIONS, TASKS, RunRecord
+from marbctl.report.tables import RECOMBINATIONS, TASKS, ReportRun
 
 #: Share of runs that succeed, by (memory_genome, task, recombination, parents).
 Rate = Callable[[bool, str, str, int], float]
@@ -25,7 +25,7 @@ def paper_like(memory_genome: bool, task: str, recombination: str, parents: int)
 
 def make_runs(
     rate: Rate, seeds: int = 26, parents: range = range(1, 11), robots: int = 26, seed: int = 1
-) -> list[RunRecord]:
+) -> list[ReportRun]:
     """All-or-nothing runs as in MODEL.md §10: a successful run ends with 10-26 good robots."""
     rng = np.random.default_rng(seed)
     runs = []
@@ -37,7 +37,7 @@ def make_runs(
                         good = rng.random() < rate(memory_genome, task, recombination, p)
                         k = int(rng.integers(10, robots + 1)) if good else 0
                         runs.append(
-                            RunRecord(
+                            ReportRun(
                                 memory_genome,
                                 task,
                                 recombination,
@@ -52,6 +52,6 @@ def make_runs(
 
 
 @pytest.fixture(scope="session")
-def paper_runs() -> list[RunRecord]:
+def paper_runs() -> list[ReportRun]:
     """2080 synthetic runs of the paper's design."""
     return make_runs(paper_like)

@@ -17,11 +17,11 @@ from marbctl.report.document import (
     to_markdown,
 )
 from marbctl.report.groups import Group
-from marbctl.report.tables import Cell, RunRecord
+from marbctl.report.tables import CellKey, ReportRun
 
 
-def _report(runs: list[RunRecord]) -> Report:
-    groups = {Cell("", True, "gate_passing", "cross", 5): {Group.EGOISTIC: 3, Group.TRIVIAL: 1}}
+def _report(runs: list[ReportRun]) -> Report:
+    groups = {CellKey("", True, "gate_passing", "cross", 5): {Group.EGOISTIC: 3, Group.TRIVIAL: 1}}
     return build_report(
         "paper2010",
         "The study.",
@@ -32,7 +32,9 @@ def _report(runs: list[RunRecord]) -> Report:
     )
 
 
-def test_markdown_has_the_tables_findings_figures_and_settings(paper_runs: list[RunRecord]) -> None:
+def test_markdown_has_the_tables_findings_figures_and_settings(
+    paper_runs: list[ReportRun],
+) -> None:
     report = _report(paper_runs)
     report.figures["Fig. 4"] = [Path("figures/bars.png")]
     text = to_markdown(report)
@@ -48,7 +50,7 @@ def test_markdown_has_the_tables_findings_figures_and_settings(paper_runs: list[
     assert "Wilson" in text and "bootstrap over runs" in text
 
 
-def test_json_and_csv_give_the_per_cell_numbers(paper_runs: list[RunRecord]) -> None:
+def test_json_and_csv_give_the_per_cell_numbers(paper_runs: list[ReportRun]) -> None:
     report = _report(paper_runs)
     data = json.loads(json.dumps(to_json(report)))
     assert data["progress"] == {"finished": 2080, "runs": 2080} and data["paper_design"]
@@ -74,7 +76,7 @@ def test_json_and_csv_give_the_per_cell_numbers(paper_runs: list[RunRecord]) -> 
 
 def test_an_unfinished_experiment_says_how_far_it_is() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -97,7 +99,7 @@ def test_an_unfinished_experiment_says_how_far_it_is() -> None:
 
 def test_a_screening_report_has_the_per_setting_table() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",

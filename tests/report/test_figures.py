@@ -12,11 +12,11 @@ from marbctl.report.figures import (
     parent_count_figure,
     save,
 )
-from marbctl.report.tables import RunRecord, success_tables
+from marbctl.report.tables import ReportRun, success_tables
 
 
 def test_parent_count_figure_has_one_line_per_memory_genome_and_task(
-    paper_runs: list[RunRecord], tmp_path: Path
+    paper_runs: list[ReportRun], tmp_path: Path
 ) -> None:
     tables = success_tables(paper_runs)
     figure = parent_count_figure(tables, "trivial")
@@ -32,7 +32,7 @@ def test_parent_count_figure_has_one_line_per_memory_genome_and_task(
     assert b"<svg" in paths[1].read_bytes()[:500]
 
 
-def test_grouped_bars_show_both_sides_with_intervals(paper_runs: list[RunRecord]) -> None:
+def test_grouped_bars_show_both_sides_with_intervals(paper_runs: list[ReportRun]) -> None:
     tables = success_tables(paper_runs)
     for factor in ("memory_genome", "recombination"):
         figure = grouped_bars_figure(tables, factor)
@@ -48,7 +48,7 @@ def test_grouped_bars_show_both_sides_with_intervals(paper_runs: list[RunRecord]
 
 def test_grouped_bars_of_a_partial_experiment_draw_missing_sets_as_zero() -> None:
     runs = [
-        RunRecord(True, "gate_passing", "cross", 5, s, robots=4, successful_robots=2)
+        ReportRun(True, "gate_passing", "cross", 5, s, robots=4, successful_robots=2)
         for s in range(3)
     ]
     figure = grouped_bars_figure(success_tables(runs), "memory_genome")

@@ -5,15 +5,15 @@ import math
 import pytest
 
 from marbctl.report.findings import Verdict, compare, findings, holm
-from marbctl.report.tables import RunRecord
+from marbctl.report.tables import ReportRun
 from tests.report.conftest import make_runs
 
 
-def _runs(n: int, good: int, k: int = 20, **factors: object) -> list[RunRecord]:
+def _runs(n: int, good: int, k: int = 20, **factors: object) -> list[ReportRun]:
     base = dict(memory_genome=True, task="collision_avoidance", recombination="trivial", parents=5)
     base.update(factors)
     return [
-        RunRecord(**base, seed=i, robots=26, successful_robots=k if i < good else 0)
+        ReportRun(**base, seed=i, robots=26, successful_robots=k if i < good else 0)
         for i in range(n)
     ]  # type: ignore[arg-type]
 
@@ -43,7 +43,7 @@ def test_holm_is_monotone_and_keeps_order() -> None:
     assert adjusted[0] == 0.2 and math.isnan(adjusted[1])
 
 
-def test_paper_shaped_data_support_all_four_findings(paper_runs: list[RunRecord]) -> None:
+def test_paper_shaped_data_support_all_four_findings(paper_runs: list[ReportRun]) -> None:
     result = {f.number: f for f in findings(paper_runs)}
     assert result[1].verdict is Verdict.SUPPORTED, result[1].summary
     assert result[2].verdict is Verdict.SUPPORTED

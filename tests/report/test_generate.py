@@ -6,12 +6,12 @@ import pytest
 
 from marbctl.report.generate import DEFAULT_TIME_SETS, _time_cells
 from marbctl.report.source import ExperimentData, ReportSourceError
-from marbctl.report.tables import RunRecord
+from marbctl.report.tables import ReportRun
 
 
 def _data(variants: int) -> ExperimentData:
     runs = [
-        RunRecord(True, "collision_avoidance", "trivial", p, 1, robots=4, varied=(("k", str(v)),))
+        ReportRun(True, "collision_avoidance", "trivial", p, 1, robots=4, varied=(("k", str(v)),))
         for v in range(variants)
         for p in (2, 5, 8)
     ]

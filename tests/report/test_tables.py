@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import importlib
+import inspect
 import math
+import pkgutil
 
 import numpy as np
 import pytest
@@ -9,7 +12,7 @@ from hypothesis import strategies as st
 
 from marbctl.report.tables import (
     PUBLISHED_SETS,
-    RunRecord,
+    ReportRun,
     SetKey,
     cluster_bootstrap,
     setting_effects,
@@ -67,7 +70,7 @@ def test_cluster_bootstrap_is_reproducible_and_falls_back_for_one_run() -> None:
 
 def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -77,7 +80,7 @@ def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
             successful_robots=20,
             mean_fitness=4.0,
         ),
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -87,7 +90,7 @@ def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
             successful_robots=0,
             mean_fitness=0.0,
         ),
-        RunRecord(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
+        ReportRun(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
     ]
     s = summarize(runs)
     assert (s.runs_total, s.runs, s.successful_runs) == (3, 2, 1)
@@ -104,7 +107,7 @@ def test_paper_set_numbers_follow_table_2() -> None:
     assert SetKey("", True, "other", "cross").paper_set is None
 
 
-def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None:
+def test_success_tables_of_the_paper_design(paper_runs: list[ReportRun]) -> None:
     tables = success_tables(paper_runs)
     assert tables.paper_design
     assert tables.progress == (2080, 2080)
@@ -123,7 +126,7 @@ def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None
 
 def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             False,
             "gate_passing",
             "cross",
@@ -145,7 +148,7 @@ def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() ->
 
 def test_variants_are_separate_sets() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -163,7 +166,7 @@ def test_variants_are_separate_sets() -> None:
     assert np.isclose(tables.sets[1].summary.run_rate.estimate, 1 / 3)
 
 
-def _screening_runs() -> list[RunRecord]:
+def _screening_runs() -> list[ReportRun]:
     """A 2 x 2 screening (a in x, y; b in 1, 2) at p = 5, plus p = 1 runs that must not count."""
     runs = []
     for a in ("y", "x"):
@@ -171,7 +174,7 @@ def _screening_runs() -> list[RunRecord]:
             for seed in range(4):
                 for parents in (1, 5):
                     runs.append(
-                        RunRecord(
+                        ReportRun(
                             True,
                             "collision_avoidance",
                             "trivial",
@@ -201,5 +204,22 @@ def test_setting_effects_pool_each_value_over_the_other_settings() -> None:
     assert success_tables(_screening_runs()).effects == effects
 
 
-def test_no_effects_without_settings_beyond_the_paper_factors(paper_runs: list[RunRecord]) -> None:
+def test_no_effects_without_settings_beyond_the_paper_factors(paper_runs: list[ReportRun]) -> None:
     assert setting_effects(paper_runs) == []
+
+
+def test_no_two_classes_of_the_package_share_a_name() -> None:
+    # One vocabulary: the report's record of a run is not the store's RunRecord, nor its cell key
+    # the experiment's Cell.
+    import marbctl
+
+    defined: dict[str, list[str]] = {}
+    for info in pkgutil.walk_packages(marbctl.__path__, "marbctl."):
+        if info.name.endswith("__main__"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, value in vars(module).items():
+            if inspect.isclass(value) and value.__module__ == info.name:
+                defined.setdefault(name, []).append(info.name)
+    assert {"ReportRun", "RunRecord", "Cell", "CellKey"} <= set(defined)
+    assert {n: m for n, m in defined.items() if len(m) > 1} == {}
