@@ -307,23 +307,18 @@ def best_parents_finding(
         return Finding(3, claim, Verdict.NO_DATA, "fewer than two parent counts >= 2 finished")
     means = {p: float(v.mean()) for p, v in by_p.items()}
     best = max(means, key=lambda p: (means[p], -p))
-    rng = np.random.default_rng(seed)
-    ps = list(by_p)
-    boot = np.stack(
-        [
-            by_p[p][rng.integers(0, len(by_p[p]), size=(resamples, len(by_p[p])))].mean(axis=1)
-            for p in ps
-        ]
-    )
-    best_boot = np.array(ps)[np.argmax(boot, axis=0)]
-    support = float(np.mean((best_boot >= BEST_PARENTS.start) & (best_boot < BEST_PARENTS.stop)))
+    support = _optimum_support(by_p, resamples, seed)
     inside = [r for r in runs if r.parents in BEST_PARENTS]
     outside = [r for r in runs if r.parents >= 2 and r.parents not in BEST_PARENTS]
     comparison = compare(inside, outside, "p in 4..7 vs p in 2, 3, 8..10", expected=+1)
     details = [
         "mean share of successful robots per p: "
         + ", ".join(f"p={p}: {100 * m:.1f} %" for p, m in means.items()),
-        f"bootstrap: the optimum lies in 4..7 in {100 * support:.1f} % of {resamples} resamples",
+        (
+            f"bootstrap: the optimum lies in 4..7 in {100 * support:.1f} % of {resamples} resamples"
+            if not math.isnan(support)
+            else "bootstrap: not computed, some p has a single finished run"
+        ),
     ]
     per_set: dict[tuple[str, str, bool], dict[int, list[float]]] = {}
     for r in runs:
@@ -353,6 +348,29 @@ def best_parents_finding(
         f"r = {comparison.rank_biserial:+.2f}"
     )
     return Finding(3, claim, verdict, summary, (comparison,), tuple(details))
+
+
+def _optimum_support(by_p: dict[int, np.ndarray], resamples: int, seed: int) -> float:
+    """How often the p with the highest mean share lies in 4..7 when the runs of each p are
+    resampled (scipy's ``bootstrap``, each p's runs on their own); NaN if some p has one run."""
+    if any(len(shares) < 2 for shares in by_p.values()):
+        return math.nan
+    ps = np.array(list(by_p), dtype=float)  # scipy takes quantiles of a float statistic
+
+    def best_p(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+        # The first p of the highest mean, as max() picks the point estimate's optimum.
+        return ps[np.argmax(np.stack([s.mean(axis=axis) for s in samples]), axis=0)]
+
+    result = stats.bootstrap(
+        tuple(by_p.values()),
+        best_p,
+        vectorized=True,
+        n_resamples=resamples,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    best = result.bootstrap_distribution
+    return float(np.mean((best >= BEST_PARENTS.start) & (best < BEST_PARENTS.stop)))
 
 
 def _judge(number: int, claim: str, comparisons: list[Comparison]) -> Finding:

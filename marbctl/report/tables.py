@@ -19,9 +19,9 @@ import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from statistics import NormalDist
 
 import numpy as np
+from scipy import stats
 
 #: Bootstrap resamples for the robot-level intervals; 2000 keeps the percentile ends stable to
 #: about 0.5 percentage points at the paper's 26 to 234 runs per cell.
@@ -293,7 +293,7 @@ class SuccessTables:
 
 
 def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
-    """The Wilson score interval for a binomial proportion.
+    """The Wilson score interval for a binomial proportion (scipy's ``binomtest``).
 
     Args:
         successes: count of successes, 0..trials.
@@ -307,15 +307,10 @@ def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
         raise ValueError(f"expected 0 <= successes <= trials, got {successes} of {trials}")
     if trials == 0:
         return Proportion(0, 0, math.nan, math.nan, math.nan, "wilson")
-    z = NormalDist().inv_cdf(0.5 + confidence / 2)
-    p = successes / trials
-    denominator = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    # At 0 or n successes the rounding of centre ± half can step just outside [0, 1] or off p.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return Proportion(successes, trials, p, low, high, "wilson")
+    interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return Proportion(
+        successes, trials, successes / trials, float(interval.low), float(interval.high), "wilson"
+    )
 
 
 def cluster_bootstrap(
@@ -325,7 +320,8 @@ def cluster_bootstrap(
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = 0,
 ) -> Proportion:
-    """A pooled proportion over clusters with a percentile bootstrap interval over clusters.
+    """A pooled proportion over clusters with a percentile bootstrap interval over clusters
+    (scipy's ``bootstrap``, resampling the clusters' successes and sizes in pairs).
 
     Used for successful robots: each run is a cluster of robots whose outcomes are correlated
     (runs are nearly all or nothing), so resampling robots would make the interval far too narrow.
@@ -344,12 +340,25 @@ def cluster_bootstrap(
     total_k, total_n = int(k.sum()), int(n.sum())
     if len(k) < 2:
         return wilson(total_k, total_n, confidence)
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(k), size=(resamples, len(k)))
-    ratios = k[picks].sum(axis=1) / n[picks].sum(axis=1)
-    tail = (1 - confidence) / 2
-    low, high = np.quantile(ratios, [tail, 1 - tail])
-    return Proportion(total_k, total_n, total_k / total_n, float(low), float(high), "bootstrap")
+    result = stats.bootstrap(
+        (k, n),
+        _pooled_share,
+        paired=True,
+        vectorized=True,
+        n_resamples=resamples,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    interval = result.confidence_interval
+    return Proportion(
+        total_k, total_n, total_k / total_n, float(interval.low), float(interval.high), "bootstrap"
+    )
+
+
+def _pooled_share(successes: np.ndarray, sizes: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The pooled proportion of resampled clusters (scipy's vectorised statistic)."""
+    return successes.sum(axis=axis) / sizes.sum(axis=axis)
 
 
 def summarize(runs: Iterable[ReportRun]) -> Summary:

@@ -2,9 +2,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from marbctl.report.findings import Verdict, compare, findings, holm
+from marbctl.report.findings import Verdict, _optimum_support, compare, findings, holm
 from marbctl.report.tables import ReportRun
 from tests.report.conftest import make_runs
 
@@ -90,3 +91,27 @@ def test_a_flat_top_reaching_past_seven_is_only_partly_the_best_p_finding() -> N
     result = findings(make_runs(rising, seeds=26))[2]
     assert result.number == 3
     assert result.verdict is Verdict.PARTLY
+
+
+def by_hand_optimum_support(by_p: dict[int, np.ndarray], resamples: int, seed: int) -> float:
+    """Finding 3's bootstrap with numpy alone: resample each p's runs, count optima in 4..7."""
+    rng = np.random.default_rng(seed)
+    ps = list(by_p)
+    means = np.stack(
+        [by_p[p][rng.integers(0, len(by_p[p]), size=(resamples, len(by_p[p])))].mean(1) for p in ps]
+    )
+    best = np.array(ps)[np.argmax(means, axis=0)]
+    return float(np.mean((best >= 4) & (best <= 7)))
+
+
+def test_the_best_p_bootstrap_is_the_same_resampling_by_scipy() -> None:
+    # A flat top over p = 5..10, where the resampled optimum falls in 4..7 only some of the time.
+    runs = make_runs(lambda mg, task, rec, p: min(0.2 * (p - 1), 0.8), seeds=10)
+    by_p = {
+        p: np.array([r.successful_robots / r.robots for r in runs if r.parents == p])
+        for p in range(2, 11)
+    }
+    support = _optimum_support(by_p, 500, 3)
+    assert 0.0 < support < 1.0
+    assert support == by_hand_optimum_support(by_p, 500, 3)
+    assert math.isnan(_optimum_support({2: np.array([0.5]), 5: np.array([0.1, 0.2])}, 50, 0))

@@ -51,6 +51,47 @@ def test_wilson_refuses_impossible_counts() -> None:
         wilson(5, 4)
 
 
+def textbook_wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval by its closed form (Newcombe 1998, method 3)."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (0.0 if k == 0 else centre - half, 1.0 if k == n else centre + half)
+
+
+@given(st.integers(1, 2500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+@settings(max_examples=200, deadline=None)
+def test_wilson_is_the_closed_form(kn: tuple[int, int]) -> None:
+    k, n = kn
+    low, high = textbook_wilson(k, n)
+    p = wilson(k, n)
+    assert p.low == pytest.approx(low, abs=1e-12) and p.high == pytest.approx(high, abs=1e-12)
+    if k == 0:
+        assert p.low == 0.0
+    if k == n:
+        assert p.high == 1.0
+
+
+def by_hand_bootstrap(k: np.ndarray, n: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """The percentile bootstrap over clusters, resampled with numpy alone."""
+    picks = np.random.default_rng(seed).integers(0, len(k), size=(2000, len(k)))
+    ratios = k[picks].sum(axis=1) / n[picks].sum(axis=1)
+    low, high = np.quantile(ratios, [0.025, 0.975])
+    return float(low), float(high)
+
+
+@pytest.mark.parametrize("clusters", [2, 3, 26, 234])
+def test_cluster_bootstrap_is_the_same_resampling_by_scipy(clusters: int) -> None:
+    # scipy draws the same indices from the same generator: the same interval up to rounding.
+    rng = np.random.default_rng(clusters)
+    n = rng.integers(20, 27, clusters)
+    k = np.minimum(rng.integers(0, 27, clusters), n)
+    low, high = by_hand_bootstrap(k, n)
+    p = cluster_bootstrap(k, n)
+    assert p.method == "bootstrap" and p.low < p.high
+    assert p.low == pytest.approx(low, abs=1e-12) and p.high == pytest.approx(high, abs=1e-12)
+
+
 def test_cluster_bootstrap_is_wider_than_treating_robots_as_independent() -> None:
     # All-or-nothing runs: 13 of 26 runs with every robot good. Robots are strongly clustered.
     successes = [26] * 13 + [0] * 13
