@@ -21,7 +21,6 @@ from rich.table import Table
 
 from marbctl.report.findings import Finding, Verdict, findings
 from marbctl.report.groups import DEFAULT_RULE, GROUP_LABELS, Group
-from marbctl.report.source import Activity
 from marbctl.report.tables import (
     PUBLISHED_OVERALL,
     CellKey,
@@ -33,6 +32,7 @@ from marbctl.report.tables import (
     Summary,
     success_tables,
 )
+from marbctl.store.queries import Activity
 
 #: Per-cell columns of the CSV and of the JSON "cells" list, in order.
 CELL_COLUMNS = (

@@ -15,7 +15,6 @@ from marbctl.report.figures import (
 )
 from marbctl.report.groups import DEFAULT_RULE, Group, count_groups
 from marbctl.report.source import (
-    Activity,
     ExperimentData,
     ReportSourceError,
     cell_matches,
@@ -24,10 +23,9 @@ from marbctl.report.source import (
     load_experiment_data,
     parse_cell_filter,
     run_groups,
-    stored_group_counts,
-    window_activity,
 )
 from marbctl.report.tables import RECOMBINATIONS, CellKey
+from marbctl.store.queries import Activity, behaviour_group_counts, window_activity
 from marbctl.store.storage import Storage
 
 #: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
@@ -78,13 +76,14 @@ def generate_report(
 
 
 def _groups(storage: Storage, data: ExperimentData) -> dict[CellKey, dict[Group, int]]:
-    stored_counts = stored_group_counts(storage, data.experiment.experiment_id)
+    stored_counts = behaviour_group_counts(storage, data.experiment.experiment_id)
     totals: dict[CellKey, dict[Group, int]] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if not run.finished:
             continue
-        counts = stored_counts.get(stored.run_id)
-        if counts is None:
+        if stored.run_id in stored_counts:
+            counts = {Group(g): n for g, n in stored_counts[stored.run_id].items()}
+        else:
             counts = count_groups(run_groups(storage, stored))
         total = totals.setdefault(run.cell, dict.fromkeys(Group, 0))
         for group, n in counts.items():

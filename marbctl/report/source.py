@@ -1,16 +1,15 @@
 """Reading an experiment out of the results store for the report.
 
-Runs, snapshots and automata come through the storage API (:class:`marbctl.store.storage.Storage`);
-the behaviour groups are read from the ``automata.behaviour_group`` column where the run stored
-them and classified from the run's snapshots and final automata otherwise (a run stored before the
-column existed), reading only the two snapshot records the window needs.
+Runs, snapshots and automata come through the storage API (:class:`marbctl.store.storage.Storage`),
+per-run aggregates through its read-only queries (:mod:`marbctl.store.queries`); this module turns
+them into the report's records and classifies the behaviour groups of runs stored before the
+``automata.behaviour_group`` column existed. It holds no SQL.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import sqlite3
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -208,127 +207,3 @@ def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = Fals
     return StoredGenome(
         Automaton.from_json(json.loads(a.automaton_json)), a.fitness, run, robot, kind
     )
-
-
-def stored_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[Group, int]]:
-    """Per finished run with stored groups, how many final robots fall into each group.
-
-    One SQL query over the documented ``automata`` and ``runs`` tables (docs/database.md),
-    through a read-only connection: for the paper's 2080 runs this replaces 2080 reads of
-    automata. Runs whose final automata lack a stored group (stored before schema revision 0002)
-    are left out, for :func:`run_groups` to classify.
-    """
-    rows = _read_only_query(
-        storage,
-        "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
-        "JOIN runs AS r ON r.run_id = a.run_id "
-        "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
-        "GROUP BY a.run_id, a.behaviour_group",
-        (experiment_id,),
-    )
-    counts: dict[int, dict[Group, int]] = {}
-    incomplete = set()
-    for run_id, group, n in rows:
-        if group is None:
-            incomplete.add(run_id)
-            continue
-        counts.setdefault(run_id, dict.fromkeys(Group, 0))[Group(group)] += n
-    return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}
-
-
-@dataclass(frozen=True)
-class Activity:
-    """What the robots of some runs did over the last cycles of each run, summed over robots.
-
-    The guard against exploits of the fitness function (MODEL.md §10): a "successful" population
-    that hardly moves (standing in a used-up Move state) or is blocked most of the time (pressing
-    against walls) does not avoid collisions.
-
-    Attributes:
-        robot_cycles: robots x cycles of the windows.
-        moving_cycles: cycles in which a robot actually moved.
-        collisions: collisions counted (under the run's ``collision_count`` rule).
-        blocked_cycles: cycles in which a robot's step was blocked, whatever the rule; None if
-            some of the runs were stored before schema revision 0004, which did not record it.
-    """
-
-    robot_cycles: int = 0
-    moving_cycles: int = 0
-    collisions: int = 0
-    blocked_cycles: int | None = 0
-
-    def __add__(self, other: Activity) -> Activity:
-        blocked = (
-            None
-            if self.blocked_cycles is None or other.blocked_cycles is None
-            else self.blocked_cycles + other.blocked_cycles
-        )
-        return Activity(
-            self.robot_cycles + other.robot_cycles,
-            self.moving_cycles + other.moving_cycles,
-            self.collisions + other.collisions,
-            blocked,
-        )
-
-    @property
-    def moving_share(self) -> float:
-        """Share of robot-cycles spent moving, 0..1 (NaN without data)."""
-        return self.moving_cycles / self.robot_cycles if self.robot_cycles else math.nan
-
-    @property
-    def blocked_share(self) -> float:
-        """Share of robot-cycles with a blocked step, 0..1 (NaN without data or not recorded)."""
-        if not self.robot_cycles or self.blocked_cycles is None:
-            return math.nan
-        return self.blocked_cycles / self.robot_cycles
-
-    @property
-    def collisions_per_1000(self) -> float:
-        """Collisions per robot and 1000 cycles (NaN without data)."""
-        return 1000.0 * self.collisions / self.robot_cycles if self.robot_cycles else math.nan
-
-
-def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[int, Activity]:
-    """Per finished run, its robots' activity over the run's last ``window`` cycles.
-
-    The snapshots' counters are cumulative, so the window is the last record minus the latest
-    record at least ``window`` cycles before it (the start of the run, all zeros, where there is
-    none), as :func:`marbctl.report.groups.window_counts` takes it. One SQL query over the
-    documented ``runs`` and ``snapshots`` tables, read-only.
-    """
-    rows = _read_only_query(
-        storage,
-        "WITH ends AS (SELECT s.run_id, MAX(s.cycle) AS cycle FROM snapshots AS s "
-        "  JOIN runs AS r ON r.run_id = s.run_id "
-        "  WHERE r.experiment_id = ? AND r.status = 'finished' GROUP BY s.run_id), "
-        "bounds AS (SELECT ends.run_id, ends.cycle AS stop, "
-        "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = ends.run_id "
-        "   AND x.cycle <= ends.cycle - ?) AS start FROM ends) "
-        "SELECT e.run_id, "
-        "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
-        "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
-        "  SUM(e.collisions - COALESCE(b.collisions, 0)), "
-        # NULL (not recorded before revision 0004) makes the difference and the sum NULL; COUNT
-        # tells a run recorded throughout from one that is not.
-        "  SUM(e.blocked_cycles - COALESCE(b.blocked_cycles, 0)), "
-        "  COUNT(e.blocked_cycles) = COUNT(*) AND COUNT(b.blocked_cycles) = COUNT(b.robot) "
-        "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
-        "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
-        "  AND b.cycle = bounds.start "
-        "GROUP BY e.run_id",
-        (experiment_id, window),
-    )
-    return {
-        run_id: Activity(int(rc), int(mv), int(col), int(bl) if recorded else None)
-        for run_id, rc, mv, col, bl, recorded in rows
-    }
-
-
-def _read_only_query(storage: Storage, sql: str, parameters: tuple[Any, ...]) -> list[Any]:
-    """Rows of one query over a read-only connection to the store's file (the report's fast
-    path for aggregates the storage API has no call for)."""
-    connection = sqlite3.connect(f"file:{storage.path.resolve()}?mode=ro", uri=True)
-    try:
-        return connection.execute(sql, parameters).fetchall()
-    finally:
-        connection.close()

@@ -6,15 +6,14 @@ import json
 import sqlite3
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from marbctl.cli import app
 from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.report.document import CELL_COLUMNS
-from marbctl.report.groups import GroupRule, window_counts
-from marbctl.report.source import Activity, run_groups, window_activity
+from marbctl.report.groups import GroupRule
+from marbctl.report.source import run_groups
 from marbctl.store.storage import Storage
 from tests.cli.tiny_study import TINY, tiny_database
 
@@ -162,38 +161,6 @@ def test_an_experiment_not_yet_run(tmp_path: Path) -> None:
     assert plain.exit_code == 0, plain.output
     assert "Findings: no data: no run has finished yet." in plain.output
     assert "1. The Memory Genome" not in plain.output
-
-
-@pytest.mark.parametrize("window", [1000, 1200, 10_000])
-def test_window_activity_agrees_with_the_snapshots(tiny_db: Path, window: int) -> None:
-    # The exploit guard's one SQL query against the per-robot windows the behaviour groups use:
-    # 1200 is no multiple of the record interval (500), 10,000 is longer than the runs.
-    with Storage(tiny_db, create=False) as storage:
-        activity = window_activity(storage, 1, window)
-        runs = [r for r in storage.runs(1) if r.status == "finished"]
-        assert sorted(activity) == sorted(r.run_id for r in runs)
-        for run in runs:
-            snapshots = storage.snapshots(run.run_id)
-            counts = window_counts(snapshots, run.robots or 0, window)
-            assert activity[run.run_id] == Activity(
-                robot_cycles=sum(c.cycles for c in counts),
-                moving_cycles=sum(c.moving_cycles for c in counts),
-                collisions=sum(c.collisions for c in counts),
-                blocked_cycles=blocked_in_window(snapshots, window),
-            )
-
-
-def blocked_in_window(snapshots: np.ndarray, window: int) -> int:
-    """Blocked cycles of all robots between the last record and the latest one at least
-    ``window`` cycles before it (the run's start where there is none), from the array."""
-    cycles = np.unique(snapshots["cycle"])
-    stop = cycles[-1]
-    earlier = cycles[cycles <= stop - window]
-    end = snapshots[snapshots["cycle"] == stop]["blocked_cycles"].sum()
-    start = (
-        snapshots[snapshots["cycle"] == earlier[-1]]["blocked_cycles"].sum() if len(earlier) else 0
-    )
-    return int(end - start)
 
 
 def test_report_shows_the_exploit_guard(tiny_db: Path) -> None:

@@ -11,7 +11,6 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 
-from marbctl.report.source import window_activity
 from marbctl.store import migration
 from marbctl.store.connection import make_engine
 from marbctl.store.migration import (
@@ -24,6 +23,7 @@ from marbctl.store.migration import (
     upgrade,
 )
 from marbctl.store.models import StoreBase
+from marbctl.store.queries import window_activity
 from marbctl.store.storage import Storage
 
 REVISIONS = Path(__file__).resolve().parent / "revisions"
