@@ -68,7 +68,8 @@ class Report:
     Attributes:
         name: the experiment's name.
         description: its description.
-        settings: the settings every run shares (the values of MODEL.md's decisions included).
+        settings: the settings with the same value in every run (the values of MODEL.md's
+            decisions included), none of the grid's.
         grid: the varied settings and their values.
         tables: the success tables.
         findings: per variant ("" for none), the paper's four findings on its runs.
@@ -121,7 +122,11 @@ def build_report(
     groups: Mapping[CellKey, Mapping[Group, int]] | None = None,
     activity: Mapping[CellKey, Activity] | None = None,
 ) -> Report:
-    """Tables and findings of an experiment's runs (finished or not)."""
+    """Tables and findings of an experiment's runs (finished or not).
+
+    ``settings`` are those with one value in every run; the grid's keys are left out of them
+    (listed as varied with their values, even a list of one).
+    """
     all_runs = list(runs)
     by_variant: dict[str, list[ReportRun]] = defaultdict(list)
     for run in all_runs:
@@ -129,7 +134,7 @@ def build_report(
     return Report(
         name=name,
         description=description,
-        settings=dict(settings),
+        settings={k: v for k, v in settings.items() if k not in grid},
         grid=dict(grid),
         tables=success_tables(all_runs),
         findings={v: findings(rs) for v, rs in sorted(by_variant.items())},

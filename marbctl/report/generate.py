@@ -64,7 +64,7 @@ def generate_report(
         report = build_report(
             record.name,
             record.description,
-            record.settings,
+            data.shared_settings,
             record.grid,
             data.runs,
             groups,

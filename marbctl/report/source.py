@@ -47,6 +47,18 @@ class ExperimentData:
         """The stored runs of one cell."""
         return [s for s, r in zip(self.stored, self.runs, strict=True) if r.cell == cell]
 
+    @property
+    def shared_settings(self) -> dict[str, Any]:
+        """The settings with one value in every run, by key."""
+        if not self.stored:
+            return dict(sorted(self.experiment.settings.items()))
+        first, *others = (run.settings for run in self.stored)
+        return {
+            key: value
+            for key, value in sorted(first.items())
+            if all(key in s and s[key] == value for s in others)
+        }
+
 
 def variant_pairs(cell_values: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
     """The settings of a cell beyond the paper's factors, as (key, value text) sorted by key."""

@@ -181,3 +181,39 @@ def test_out_may_name_the_document(tiny_db: Path, tmp_path: Path) -> None:
     assert "](figures/" in text
     assert (tmp_path / "results" / "figures").is_dir()
     assert not (tmp_path / "results" / "tiny.md" / "report.md").exists()
+
+
+TWO_CELLS = """\
+name = "two-cells"
+seeds = 2
+
+[settings]
+robots = 4
+cycles = 1000
+
+[grid]
+parents = [1, 5]
+"""
+
+
+def test_a_varied_setting_is_listed_only_as_varied(tmp_path: Path) -> None:
+    # The experiment's settings hold the default parents = 5, which the grid overrides: shared
+    # must mean the same value in every run.
+    db = tmp_path / "two.db"
+    with Storage(db) as storage:
+        storage.register_experiment(
+            ExperimentFile(Path("two-cells.toml"), TWO_CELLS, parse_experiment(TWO_CELLS))
+        )
+    result = runner.invoke(
+        app, ["report", "--db", str(db), "--format", "markdown", "--out", str(tmp_path / "rep")]
+    )
+    assert result.exit_code == 0, result.output
+    markdown = (tmp_path / "rep" / "report.md").read_text()
+    shared = markdown[markdown.index("Shared by every run:") : markdown.index("Varied:")]
+    varied = markdown[markdown.index("Varied:") :]
+    assert "| robots | 4 |" in shared and "| task | collision_avoidance |" in shared
+    assert "| parents |" not in shared
+    assert "| parents | 1, 5 |" in varied
+    data = json.loads(runner.invoke(app, ["report", "--db", str(db), "--format", "json"]).output)
+    assert "parents" not in data["settings"] and data["settings"]["robots"] == 4
+    assert data["grid"] == {"parents": [1, 5]}

@@ -124,3 +124,10 @@ def test_a_screening_report_has_the_per_setting_table() -> None:
     ]
     # Without recorded activity the guard's columns stay empty.
     assert data["effects"][0]["moving_pct"] is None
+
+
+def test_the_grid_is_never_listed_as_shared() -> None:
+    runs = [ReportRun(True, "collision_avoidance", "trivial", p, 0, robots=4) for p in (1, 5)]
+    report = build_report("two", "", {"robots": 4, "parents": 5}, {"parents": [1, 5]}, runs)
+    assert report.settings == {"robots": 4}
+    assert to_json(report)["settings"] == {"robots": 4}
