@@ -30,6 +30,7 @@ from marbctl.report.tables import (
     SetKey,
     SuccessTables,
     Summary,
+    published_positive_share,
     success_tables,
 )
 from marbctl.store.queries import Activity
@@ -58,6 +59,19 @@ CELL_COLUMNS = (
     "blocked_pct",
     "collisions_per_1000",
     *(f"group_{g.value}" for g in Group),
+    "successful_moving_pct",
+    "successful_blocked_pct",
+    "positive_in_successful_pct",
+    "positive_in_successful_low",
+    "positive_in_successful_high",
+    "paper_positive_in_successful_pct",
+    "failed_runs",
+    "failed_never_positive",
+    "failed_lost_positive",
+    "discovery_q1",
+    "discovery_median",
+    "discovery_q3",
+    "never_positive_pct",
 )
 
 
@@ -77,6 +91,7 @@ class Report:
             runs only).
         activity: per cell, what its robots did over the last cycles of each finished run (the
             exploit guard: moving share, blocked share and collision rate).
+        successful_activity: the same for the successful robots alone (final fitness > 0).
         figures: caption -> paths of the figure's files, relative to the report's directory.
     """
 
@@ -88,6 +103,7 @@ class Report:
     findings: dict[str, list[Finding]]
     groups: dict[CellKey, dict[Group, int]] = field(default_factory=dict)
     activity: dict[CellKey, Activity] = field(default_factory=dict)
+    successful_activity: dict[CellKey, Activity] = field(default_factory=dict)
     figures: dict[str, list[Path]] = field(default_factory=dict)
 
     @property
@@ -95,11 +111,22 @@ class Report:
         """The variants, in the order of the tables."""
         return list(dict.fromkeys(row.key.variant for row in self.tables.sets)) or [""]
 
-    def effect_activity(self, row: EffectRow) -> Activity:
-        """The exploit guard's counts pooled like an effect row: its variants, p >= 2."""
+    def effect_activity(self, row: EffectRow, successful: bool = False) -> Activity:
+        """The exploit guard's counts pooled like an effect row: its variants, p >= 2 (the
+        successful robots' alone if ``successful``)."""
+        activity = self.successful_activity if successful else self.activity
         total = Activity()
-        for cell, active in self.activity.items():
+        for cell, active in activity.items():
             if cell.variant in row.variants and cell.parents >= 2:
+                total = total + active
+        return total
+
+    def set_activity(self, key: SetKey | None, successful: bool = False) -> Activity:
+        """The exploit guard's counts of a set (None: every set) pooled over p >= 2."""
+        activity = self.successful_activity if successful else self.activity
+        total = Activity()
+        for cell, active in activity.items():
+            if (key is None or cell.set_key == key) and cell.parents >= 2:
                 total = total + active
         return total
 
@@ -121,6 +148,7 @@ def build_report(
     runs: Iterable[ReportRun],
     groups: Mapping[CellKey, Mapping[Group, int]] | None = None,
     activity: Mapping[CellKey, Activity] | None = None,
+    successful_activity: Mapping[CellKey, Activity] | None = None,
 ) -> Report:
     """Tables and findings of an experiment's runs (finished or not).
 
@@ -140,6 +168,7 @@ def build_report(
         findings={v: findings(rs) for v, rs in sorted(by_variant.items())},
         groups={c: dict(g) for c, g in (groups or {}).items()},
         activity=dict(activity or {}),
+        successful_activity=dict(successful_activity or {}),
     )
 
 
@@ -161,6 +190,9 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
         cell, s = row.cell, row.summary
         counts = report.groups.get(cell, {})
         active = report.activity.get(cell, Activity())
+        good = report.successful_activity.get(cell, Activity())
+        d = s.discovery
+        paper = published_positive_share(cell.set_key.published)
         rows.append(
             {
                 "variant": cell.variant,
@@ -183,6 +215,31 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
                 "blocked_pct": _num(100 * active.blocked_share, 1),
                 "collisions_per_1000": _num(active.collisions_per_1000, 2),
                 **{f"group_{g.value}": counts.get(g, 0) if counts else None for g in Group},
+                "successful_moving_pct": _num(100 * good.moving_share, 1),
+                "successful_blocked_pct": _num(100 * good.blocked_share, 1),
+                **dict(
+                    zip(
+                        (
+                            "positive_in_successful_pct",
+                            "positive_in_successful_low",
+                            "positive_in_successful_high",
+                        ),
+                        _pct(s.positive_in_successful),
+                        strict=True,
+                    )
+                ),
+                "paper_positive_in_successful_pct": None if paper is None else _num(paper, 1),
+                "failed_runs": d.failed,
+                "failed_never_positive": d.failed_never,
+                "failed_lost_positive": d.failed_lost,
+                **dict(
+                    zip(
+                        ("discovery_q1", "discovery_median", "discovery_q3"),
+                        d.quartiles,
+                        strict=True,
+                    )
+                ),
+                "never_positive_pct": _num(100 * d.never.estimate, 1),
             }
         )
     return rows
@@ -198,6 +255,21 @@ def _summary_dict(s: Summary) -> dict[str, Any]:
         "successful_robots": s.successful_robots,
         "robot_pct": _pct(s.robot_rate),
         "mean_fitness": _num(s.mean_fitness, 4),
+        "positive_in_successful_pct": _pct(s.positive_in_successful),
+        "failed_runs": s.discovery.failed,
+        "failed_never_positive": s.discovery.failed_never,
+        "failed_lost_positive": s.discovery.failed_lost,
+        "discovery_cycles": list(s.discovery.quartiles),
+        "never_positive_pct": _pct(s.discovery.never),
+    }
+
+
+def _guard_dict(all_robots: Activity, successful: Activity) -> dict[str, Any]:
+    return {
+        "moving_pct": _num(100 * all_robots.moving_share, 1),
+        "blocked_pct": _num(100 * all_robots.blocked_share, 1),
+        "successful_moving_pct": _num(100 * successful.moving_share, 1),
+        "successful_blocked_pct": _num(100 * successful.blocked_share, 1),
     }
 
 
@@ -207,6 +279,8 @@ def to_json(report: Report) -> dict[str, Any]:
     sets = []
     for row in report.tables.sets:
         diff = row.differences
+        paper = published_positive_share(row.published)
+        share = row.summary.positive_in_successful
         sets.append(
             {
                 "variant": row.key.variant,
@@ -219,6 +293,15 @@ def to_json(report: Report) -> dict[str, Any]:
                 "published_run_pct": row.published[1] if row.published else None,
                 "difference_robot_pct": _num(diff[0]) if diff else None,
                 "difference_run_pct": _num(diff[1]) if diff else None,
+                "paper_positive_in_successful_pct": None if paper is None else _num(paper, 1),
+                "difference_positive_in_successful_pct": (
+                    None
+                    if paper is None or share.trials == 0
+                    else _num(100 * share.estimate - paper, 1)
+                ),
+                **_guard_dict(
+                    report.set_activity(row.key), report.set_activity(row.key, successful=True)
+                ),
                 "groups": {g.value: n for g, n in report.set_groups(row.key).items()},
             }
         )
@@ -238,14 +321,13 @@ def to_json(report: Report) -> dict[str, Any]:
                 "setting": row.key,
                 "value": row.value,
                 **_summary_dict(row.summary),
-                "moving_pct": _num(100 * active.moving_share, 1),
-                "blocked_pct": _num(100 * active.blocked_share, 1),
+                **_guard_dict(report.effect_activity(row), report.effect_activity(row, True)),
             }
             for row in report.tables.effects
-            for active in (report.effect_activity(row),)
         ],
         "overall": {
             **_summary_dict(report.tables.overall),
+            **_guard_dict(report.set_activity(None), report.set_activity(None, successful=True)),
             "published_robot_pct": PUBLISHED_OVERALL[0] if report.tables.paper_design else None,
             "published_run_pct": PUBLISHED_OVERALL[1] if report.tables.paper_design else None,
             "difference_robot_pct": _num(overall_diff[0]) if overall_diff else None,
@@ -380,11 +462,17 @@ EFFECT_HEADER = [
     "mean fitness",
     "moving %",
     "blocked %",
+    "positive robots in a successful run %",
+    "failed runs: never positive / lost",
+    "successful robots moving %",
+    "successful robots blocked %",
 ]
 
 EFFECTS_NOTE = (
     "Each value of a varied setting pooled over every other setting of the grid and p >= 2: in a "
-    "factorial screening, the setting's main effect. Moving and blocked % as in the per-cell table."
+    "factorial screening, the setting's main effect. Moving and blocked % as in the per-cell "
+    "table, for all robots and for the successful ones alone; positive robots in a successful run "
+    "and failed runs as in the per-set table."
 )
 
 
@@ -392,8 +480,18 @@ def _effect_cells(report: Report) -> list[list[str]]:
     rows = []
     for row in report.tables.effects:
         s = row.summary
-        active = report.effect_activity(row)
-        rows.append([row.key, row.value, *_summary_cells(s, active)])
+        good = report.effect_activity(row, successful=True)
+        rows.append(
+            [
+                row.key,
+                row.value,
+                *_summary_cells(s, report.effect_activity(row)),
+                s.positive_in_successful.percent(),
+                f"{s.discovery.failed_never} / {s.discovery.failed_lost}",
+                _share(good.moving_share),
+                _share(good.blocked_share),
+            ]
+        )
     return rows
 
 
@@ -440,6 +538,198 @@ def _cell_cells(report: Report) -> list[list[str]]:
             ]
         )
     return rows
+
+
+# Inside the runs: the share positive in successful runs, failures, discovery, the guard ---------
+
+LABEL = "Memory Genome, task, recombination"
+
+INSIDE_HEADER = [
+    "set",
+    LABEL,
+    "successful runs",
+    "positive robots in a successful run %",
+    "paper %",
+    "Δ",
+    "failed runs",
+    "never had a positive robot",
+    "had one and lost it",
+]
+
+INSIDE_NOTE = (
+    "Positive robots in a successful run: the share of robots with final fitness > 0 among the "
+    "robots of the successful runs (95 % bootstrap over those runs); the paper's is its robots % "
+    "over its runs %, Δ ours minus the paper's in points. A failed run never had a positive robot "
+    "when none of its records shows one, and had one and lost it otherwise (records every "
+    "record_interval cycles)."
+)
+
+DISCOVERY_HEADER = [
+    "set",
+    LABEL,
+    "runs",
+    "first positive robot by cycle: 25 % of runs",
+    "50 %",
+    "75 %",
+    "never had one %",
+]
+
+DISCOVERY_NOTE = (
+    "Discovery: the first recorded cycle at which a run has a robot with fitness > 0. A column "
+    "gives the cycle by which that share of the runs had one; 'never' where the share is reached "
+    "only with runs that never had one, whose share is the last column (95 % Wilson interval)."
+)
+
+GUARD_HEADER = [
+    "set",
+    LABEL,
+    "robots moving %",
+    "robots blocked %",
+    "successful robots",
+    "their moving %",
+    "their blocked %",
+]
+
+GUARD_NOTE = (
+    "The exploit guard of the per-cell table for all robots and for the successful robots alone "
+    "(final fitness > 0): the share of their last 10,000 cycles in which they moved, and in "
+    "which their step was blocked."
+)
+
+CELL_INSIDE_HEADER = [
+    "set",
+    "p",
+    "successful runs",
+    "positive robots in a successful run %",
+    "paper %",
+    "failed runs",
+    "never positive",
+    "lost",
+    "discovery: 25 %",
+    "50 %",
+    "75 %",
+    "never %",
+    "successful robots moving %",
+    "successful robots blocked %",
+]
+
+
+def _cycle(value: int | None) -> str:
+    return "never" if value is None else f"{value:,}"
+
+
+def _points(value: float | None) -> str:
+    return "" if value is None else f"{value:.1f}"
+
+
+def _inside_cells(s: Summary, paper: float | None) -> list[str]:
+    share = s.positive_in_successful
+    difference = _diff(100 * share.estimate - paper) if paper is not None and share.trials else ""
+    d = s.discovery
+    return [
+        f"{s.successful_runs}/{s.runs}",
+        share.percent(),
+        _points(paper),
+        difference,
+        str(d.failed),
+        str(d.failed_never),
+        str(d.failed_lost),
+    ]
+
+
+def _discovery_cells(s: Summary) -> list[str]:
+    d = s.discovery
+    if d.runs == 0:
+        return ["0", *("-" for _ in d.quartiles), "-"]
+    return [str(d.runs), *(_cycle(q) for q in d.quartiles), d.never.percent()]
+
+
+def _set_rows(report: Report) -> list[tuple[str, str, Summary, SetKey | None]]:
+    rows: list[tuple[str, str, Summary, SetKey | None]] = [
+        (str(row.key.paper_set or ""), row.key.label, row.summary, row.key)
+        for row in report.tables.sets
+    ]
+    rows.append(("", "all sets", report.tables.overall, None))
+    return rows
+
+
+def _inside_set_cells(report: Report) -> list[list[str]]:
+    return [
+        [number, label, *_inside_cells(s, published_positive_share(_published(report, key)))]
+        for number, label, s, key in _set_rows(report)
+    ]
+
+
+def _published(report: Report, key: SetKey | None) -> tuple[float, float] | None:
+    if key is None:
+        return PUBLISHED_OVERALL if report.tables.paper_design else None
+    return key.published
+
+
+def _discovery_set_cells(report: Report) -> list[list[str]]:
+    return [[n, label, *_discovery_cells(s)] for n, label, s, _ in _set_rows(report)]
+
+
+def _guard_set_cells(report: Report) -> list[list[str]]:
+    rows = []
+    for number, label, s, key in _set_rows(report):
+        active = report.set_activity(key)
+        good = report.set_activity(key, successful=True)
+        rows.append(
+            [
+                number,
+                label,
+                _share(active.moving_share),
+                _share(active.blocked_share),
+                str(s.successful_robots),
+                _share(good.moving_share),
+                _share(good.blocked_share),
+            ]
+        )
+    return rows
+
+
+def _inside_cell_cells(report: Report) -> list[list[str]]:
+    rows = []
+    for row in report.tables.cells:
+        s, cell = row.summary, row.cell
+        good = report.successful_activity.get(cell, Activity())
+        d = s.discovery
+        rows.append(
+            [
+                cell.set_key.label,
+                str(cell.parents),
+                f"{s.successful_runs}/{s.runs}",
+                s.positive_in_successful.percent(),
+                _points(published_positive_share(cell.set_key.published)),
+                str(d.failed),
+                str(d.failed_never),
+                str(d.failed_lost),
+                *_discovery_cells(s)[1:],
+                _share(good.moving_share),
+                _share(good.blocked_share),
+            ]
+        )
+    return rows
+
+
+def _set_sections(report: Report) -> list[tuple[str, list[str], list[list[str]], str]]:
+    """The per-set tables beyond success: (title, header, rows, note) each."""
+    return [
+        (
+            "Successful and failed runs per set (p >= 2)",
+            INSIDE_HEADER,
+            _inside_set_cells(report),
+            INSIDE_NOTE,
+        ),
+        (
+            "Discovery per set (p >= 2)",
+            DISCOVERY_HEADER,
+            _discovery_set_cells(report),
+            DISCOVERY_NOTE,
+        ),
+        ("Exploit guard per set (p >= 2)", GUARD_HEADER, _guard_set_cells(report), GUARD_NOTE),
+    ]
 
 
 def _share(value: float) -> str:
@@ -504,6 +794,10 @@ def to_markdown(report: Report) -> str:
             "in percentage points.",
             "",
         ]
+    for title, header, rows, section_note in _set_sections(report):
+        lines += [f"## {title}", ""]
+        lines += _markdown_table(header, rows)
+        lines += ["", section_note, ""]
     if report.tables.effects:
         lines += ["## Per setting (p >= 2)", ""]
         lines += _markdown_table(EFFECT_HEADER, _effect_cells(report))
@@ -532,6 +826,9 @@ def to_markdown(report: Report) -> str:
         ACTIVITY_NOTE,
         "",
     ]
+    lines += ["## Per cell: inside the runs", ""]
+    lines += _markdown_table(CELL_INSIDE_HEADER, _inside_cell_cells(report))
+    lines += ["", INSIDE_NOTE, DISCOVERY_NOTE, ""]
     if report.figures:
         lines += ["## Figures", ""]
         for caption, paths in report.figures.items():
@@ -563,6 +860,9 @@ def print_report(report: Report, console: Console) -> None:
     note = comparability_note(report)
     if note:
         console.print(note, style="yellow")
+    for title, header, rows, section_note in _set_sections(report):
+        console.print(_rich_table(title, header, rows))
+        console.print(section_note, style="dim")
     if report.tables.effects:
         effects = Table(title="Per setting (p >= 2)", title_justify="left")
         for name in EFFECT_HEADER:
@@ -589,5 +889,19 @@ def print_report(report: Report, console: Console) -> None:
         cells.add_row(*row)
     console.print(cells)
     console.print(ACTIVITY_NOTE, style="dim")
+    console.print(
+        _rich_table("Per cell: inside the runs", CELL_INSIDE_HEADER, _inside_cell_cells(report))
+    )
+    console.print(f"{INSIDE_NOTE} {DISCOVERY_NOTE}", style="dim")
     for caption, paths in report.figures.items():
         console.print(f"{caption}: {', '.join(str(p) for p in paths)}")
+
+
+def _rich_table(title: str, header: list[str], rows: list[list[str]]) -> Table:
+    """A terminal table, the set's label (and the set column of per-cell tables) left-aligned."""
+    table = Table(title=title, title_justify="left")
+    for name in header:
+        table.add_column(name, justify="left" if name in (LABEL, "set") else "right")
+    for row in rows:
+        table.add_row(*row)
+    return table

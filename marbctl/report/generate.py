@@ -60,7 +60,8 @@ def generate_report(
         record = choose_experiment(storage, experiment)
         data = load_experiment_data(storage, record)
         groups = _groups(storage, data)
-        activity = _activity(storage, data)
+        activity = _activity(storage, data, successful_only=False)
+        successful_activity = _activity(storage, data, successful_only=True)
         report = build_report(
             record.name,
             record.description,
@@ -69,6 +70,7 @@ def generate_report(
             data.runs,
             groups,
             activity,
+            successful_activity,
         )
         if figures_dir is not None:
             _figures(storage, data, report, figures_dir, figures_prefix, cells)
@@ -91,8 +93,15 @@ def _groups(storage: Storage, data: ExperimentData) -> dict[CellKey, dict[Group,
     return totals
 
 
-def _activity(storage: Storage, data: ExperimentData) -> dict[CellKey, Activity]:
-    per_run = window_activity(storage, data.experiment.experiment_id, DEFAULT_RULE.window)
+def _activity(
+    storage: Storage, data: ExperimentData, *, successful_only: bool
+) -> dict[CellKey, Activity]:
+    per_run = window_activity(
+        storage,
+        data.experiment.experiment_id,
+        DEFAULT_RULE.window,
+        successful_only=successful_only,
+    )
     totals: dict[CellKey, Activity] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if stored.run_id in per_run:

@@ -19,6 +19,7 @@ import numpy as np
 from marbctl.model.automaton import Automaton
 from marbctl.report.groups import DEFAULT_RULE, Group, GroupRule, classify, window_counts
 from marbctl.report.tables import CellKey, ReportRun
+from marbctl.store.queries import PositiveRecords, positive_records
 from marbctl.store.storage import ExperimentRecord, RunRecord, Storage
 
 #: The paper's factors; every other setting a grid varies is part of a cell's variant.
@@ -90,13 +91,16 @@ def choose_experiment(storage: Storage, name: str | None) -> ExperimentRecord:
 
 
 def load_experiment_data(storage: Storage, experiment: ExperimentRecord) -> ExperimentData:
-    """Read the runs of an experiment as the report's records."""
+    """Read the runs of an experiment, with when their records first and last show a positive
+    robot, as the report's records."""
     stored = storage.runs(experiment.experiment_id)
-    return ExperimentData(experiment, stored, [outcome_of(run) for run in stored])
+    records = positive_records(storage, experiment.experiment_id)
+    runs = [outcome_of(run, records.get(run.run_id)) for run in stored]
+    return ExperimentData(experiment, stored, runs)
 
 
-def outcome_of(run: RunRecord) -> ReportRun:
-    """A stored run as the report's plain record."""
+def outcome_of(run: RunRecord, records: PositiveRecords | None = None) -> ReportRun:
+    """A stored run as the report's plain record, with its positive records where known."""
     return ReportRun(
         memory_genome=run.memory_genome,
         task=run.task,
@@ -109,6 +113,9 @@ def outcome_of(run: RunRecord) -> ReportRun:
         mean_fitness=run.mean_fitness if run.mean_fitness is not None else math.nan,
         run_id=run.run_id,
         varied=variant_pairs(run.cell_values),
+        first_positive=records.first if records else None,
+        last_positive=records.last if records else None,
+        last_record=records.last_record if records else None,
     )
 
 

@@ -15,6 +15,7 @@ Intervals (docs/report.md):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
@@ -42,6 +43,13 @@ PUBLISHED_SETS: dict[int, tuple[float, float]] = {
 #: The paper's overall figures (§6): robots %, runs %.
 PUBLISHED_OVERALL: tuple[float, float] = (78.3, 93.9)
 
+
+def published_positive_share(published: tuple[float, float] | None) -> float | None:
+    """The paper's share of robots positive in a successful run, in percent: its robots % over
+    its runs % (a run of 26 robots counts as successful with one), None without figures."""
+    return None if published is None else 100 * published[0] / published[1]
+
+
 TASKS = ("collision_avoidance", "gate_passing")
 RECOMBINATIONS = ("trivial", "cross")
 TASK_LABELS = {"collision_avoidance": "Collision Avoidance", "gate_passing": "Gate Passing"}
@@ -64,6 +72,11 @@ class ReportRun:
         run_id: the run's id in the store, where it has one.
         varied: the other settings this experiment varies, as (key, value text) pairs sorted by
             key (empty for none); :attr:`variant` is their text.
+        first_positive: the first recorded cycle at which a robot had fitness > 0 (its
+            *discovery*); None if no record has one, or none is known.
+        last_positive: the last such recorded cycle; None likewise.
+        last_record: the run's last recorded cycle; None where its records are not known (an
+            unfinished run).
     """
 
     memory_genome: bool
@@ -77,6 +90,9 @@ class ReportRun:
     mean_fitness: float = 0.0
     run_id: int | None = None
     varied: tuple[tuple[str, str], ...] = ()
+    first_positive: int | None = None
+    last_positive: int | None = None
+    last_record: int | None = None
 
     @property
     def variant(self) -> str:
@@ -92,6 +108,11 @@ class ReportRun:
     def successful(self) -> bool:
         """A run is successful if at least one robot is (§4)."""
         return self.successful_robots > 0
+
+    @property
+    def recorded(self) -> bool:
+        """Whether the run has finished with records, so its discovery is known."""
+        return self.finished and self.robots > 0 and self.last_record is not None
 
     @property
     def cell(self) -> CellKey:
@@ -126,6 +147,12 @@ class SetKey:
             + 2 * TASKS.index(self.task)
             + 4 * RECOMBINATIONS.index(self.recombination)
         )
+
+    @property
+    def published(self) -> tuple[float, float] | None:
+        """The paper's (robots %, runs %) for the set, None for a set outside its Table 2."""
+        number = self.paper_set
+        return PUBLISHED_SETS[number] if number is not None else None
 
     @property
     def label(self) -> str:
@@ -196,6 +223,9 @@ class Summary:
         mean_fitness: mean over finished runs of the population's mean fitness (negatives as 0).
         run_rate: share of successful runs (Wilson).
         robot_rate: share of successful robots (bootstrap over runs).
+        positive_in_successful: share of successful robots among the robots of the successful
+            runs (bootstrap over those runs); NaN without a successful run.
+        discovery: when the runs first had a positive robot, and how the failed ones failed.
     """
 
     runs_total: int
@@ -206,6 +236,37 @@ class Summary:
     mean_fitness: float
     run_rate: Proportion
     robot_rate: Proportion
+    positive_in_successful: Proportion
+    discovery: Discovery
+
+
+#: The shares of runs at which :class:`Discovery` gives the discovery time.
+DISCOVERY_QUANTILES = (0.25, 0.5, 0.75)
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """When a group of finished runs first had a robot with fitness > 0 in its records, and, for
+    the runs that failed, whether they never had one or had one and lost it.
+
+    Attributes:
+        runs: finished runs whose records are known.
+        quartiles: per share of :data:`DISCOVERY_QUANTILES`, the first recorded cycle by which
+            that share of the runs had had a positive robot (the smallest cycle c with at least
+            that share of runs discovered at c or before); None where the share is reached only
+            by counting runs that never had one.
+        never: the share of runs whose records never show a positive robot (Wilson).
+        failed: runs that ended without a successful robot.
+        failed_never: failed runs that never had a positive robot in any record.
+        failed_lost: failed runs that had one in some record and lost it by the end.
+    """
+
+    runs: int
+    quartiles: tuple[int | None, ...]
+    never: Proportion
+    failed: int
+    failed_never: int
+    failed_lost: int
 
 
 @dataclass(frozen=True)
@@ -307,10 +368,16 @@ def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
         raise ValueError(f"expected 0 <= successes <= trials, got {successes} of {trials}")
     if trials == 0:
         return Proportion(0, 0, math.nan, math.nan, math.nan, "wilson")
+    low, high = _wilson_bounds(successes, trials, confidence)
+    return Proportion(successes, trials, successes / trials, low, high, "wilson")
+
+
+@functools.cache
+def _wilson_bounds(successes: int, trials: int, confidence: float) -> tuple[float, float]:
+    # binomtest computes its exact p-value too, a millisecond a call; a report asks for the same
+    # few counts again and again (every cell of a screening has the same number of runs).
     interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
-    return Proportion(
-        successes, trials, successes / trials, float(interval.low), float(interval.high), "wilson"
-    )
+    return float(interval.low), float(interval.high)
 
 
 def cluster_bootstrap(
@@ -368,6 +435,7 @@ def summarize(runs: Iterable[ReportRun]) -> Summary:
     successes = [r.successful_robots for r in done]
     sizes = [r.robots for r in done]
     successful_runs = sum(r.successful for r in done)
+    won = [r for r in done if r.successful]
     return Summary(
         runs_total=len(all_runs),
         runs=len(done),
@@ -377,6 +445,35 @@ def summarize(runs: Iterable[ReportRun]) -> Summary:
         mean_fitness=float(np.mean([r.mean_fitness for r in done])) if done else math.nan,
         run_rate=wilson(successful_runs, len(done)),
         robot_rate=(cluster_bootstrap(successes, sizes) if done else wilson(0, 0)),
+        positive_in_successful=(
+            cluster_bootstrap([r.successful_robots for r in won], [r.robots for r in won])
+            if won
+            else wilson(0, 0)
+        ),
+        discovery=discovery_of(done),
+    )
+
+
+def discovery_of(runs: Iterable[ReportRun]) -> Discovery:
+    """The discovery times and failure kinds of the finished runs with known records."""
+    recorded = [r for r in runs if r.recorded]
+    times = np.array([math.inf if r.first_positive is None else r.first_positive for r in recorded])
+    quartiles: tuple[int | None, ...] = (None,) * len(DISCOVERY_QUANTILES)
+    if len(times):
+        # inverted_cdf picks a recorded cycle (or inf, a run that never discovered) rather than
+        # interpolating between two.
+        picked = np.quantile(times, DISCOVERY_QUANTILES, method="inverted_cdf")
+        quartiles = tuple(None if math.isinf(t) else int(t) for t in picked)
+    failed = [r for r in recorded if not r.successful]
+    never = sum(r.first_positive is None for r in recorded)
+    failed_never = sum(r.first_positive is None for r in failed)
+    return Discovery(
+        runs=len(recorded),
+        quartiles=quartiles,
+        never=wilson(never, len(recorded)),
+        failed=len(failed),
+        failed_never=failed_never,
+        failed_lost=len(failed) - failed_never,
     )
 
 
@@ -417,9 +514,7 @@ def success_tables(runs: Iterable[ReportRun]) -> SuccessTables:
     cells = [CellRow(cell, summarize(by_cell[cell])) for cell in sorted(by_cell)]
     sets = []
     for key in sorted(by_set, key=_set_order):
-        number = key.paper_set
-        published = PUBLISHED_SETS[number] if number is not None else None
-        sets.append(SetRow(key, summarize(by_set[key]), published))
+        sets.append(SetRow(key, summarize(by_set[key]), key.published))
     overall = summarize(r for r in all_runs if r.parents >= 2)
     finished = sum(r.finished for r in all_runs)
     return SuccessTables(

@@ -94,13 +94,67 @@ def behaviour_group_counts(storage: Storage, experiment_id: int) -> dict[int, di
     return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}
 
 
-def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[int, Activity]:
+@dataclass(frozen=True)
+class PositiveRecords:
+    """When a run's records show a robot with positive fitness.
+
+    Attributes:
+        first: the first recorded cycle with a robot of fitness > 0; None if no record has one.
+        last: the last such cycle; None likewise.
+        last_record: the run's last recorded cycle.
+    """
+
+    first: int | None
+    last: int | None
+    last_record: int
+
+
+def positive_records(storage: Storage, experiment_id: int) -> dict[int, PositiveRecords]:
+    """Per finished run with records, the first and last recorded cycle with a positive robot.
+
+    Each bound is one walk along the run's records in cycle order that stops at the first
+    positive row (SQLite's min/max optimisation on the primary key); the last is looked for only
+    where a first exists, so a run that never had one is read once.
+    """
+    rows = _query(
+        storage,
+        "WITH firsts AS MATERIALIZED (SELECT r.run_id, "
+        "  (SELECT MIN(x.cycle) FROM snapshots AS x "
+        "   WHERE x.run_id = r.run_id AND x.fitness > 0) AS first, "
+        "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = r.run_id) AS stop "
+        "  FROM runs AS r WHERE r.experiment_id = ? AND r.status = 'finished') "
+        "SELECT run_id, first, CASE WHEN first IS NOT NULL THEN "
+        "  (SELECT MAX(x.cycle) FROM snapshots AS x "
+        "   WHERE x.run_id = firsts.run_id AND x.fitness > 0) END, stop "
+        "FROM firsts WHERE stop IS NOT NULL",
+        (experiment_id,),
+    )
+    return {run_id: PositiveRecords(first, last, stop) for run_id, first, last, stop in rows}
+
+
+def window_activity(
+    storage: Storage, experiment_id: int, window: int, *, successful_only: bool = False
+) -> dict[int, Activity]:
     """Per finished run, its robots' activity over the run's last ``window`` cycles.
 
     The snapshots' counters are cumulative, so the window is the last record minus the latest
     record at least ``window`` cycles before it (the start of the run, all zeros, where there is
     none), as :func:`marbctl.report.groups.window_counts` takes it.
+
+    Args:
+        storage: the store.
+        experiment_id: the experiment.
+        window: the window's length in cycles.
+        successful_only: count only the successful robots, those whose final genome has
+            fitness > 0 (``automata.fitness``, as the run's ``successful_robots`` counts them);
+            runs without one are left out.
     """
+    successful = (
+        "JOIN automata AS a ON a.run_id = e.run_id AND a.robot = e.robot "
+        "  AND a.kind = 'final' AND a.fitness > 0 "
+        if successful_only
+        else ""
+    )
     rows = _query(
         storage,
         "WITH stops AS MATERIALIZED (SELECT r.run_id, "
@@ -120,6 +174,7 @@ def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[i
         "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
         "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
         "  AND b.cycle = bounds.start "
+        f"{successful}"
         "GROUP BY e.run_id",
         (experiment_id, window),
     )

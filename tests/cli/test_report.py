@@ -217,3 +217,15 @@ def test_a_varied_setting_is_listed_only_as_varied(tmp_path: Path) -> None:
     data = json.loads(runner.invoke(app, ["report", "--db", str(db), "--format", "json"]).output)
     assert "parents" not in data["settings"] and data["settings"]["robots"] == 4
     assert data["grid"] == {"parents": [1, 5]}
+
+
+def test_report_reads_discovery_from_the_records(tiny_db: Path) -> None:
+    # 2,000 cycles are too short for a positive robot: every run failed and never had one.
+    result = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    for cell in data["cells"]:
+        assert cell["failed_runs"] == cell["failed_never_positive"] == cell["runs"] == 2
+        assert cell["failed_lost_positive"] == 0 and cell["never_positive_pct"] == 100.0
+        assert cell["discovery_median"] is None and cell["successful_blocked_pct"] is None
+    assert data["overall"]["discovery_cycles"] == [None, None, None]

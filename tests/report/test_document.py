@@ -18,6 +18,7 @@ from marbctl.report.document import (
 )
 from marbctl.report.groups import Group
 from marbctl.report.tables import CellKey, ReportRun
+from marbctl.store.queries import Activity
 
 
 def _report(runs: list[ReportRun]) -> Report:
@@ -131,3 +132,73 @@ def test_the_grid_is_never_listed_as_shared() -> None:
     report = build_report("two", "", {"robots": 4, "parents": 5}, {"parents": [1, 5]}, runs)
     assert report.settings == {"robots": 4}
     assert to_json(report)["settings"] == {"robots": 4}
+
+
+def test_inside_the_runs_in_every_format() -> None:
+    def run(seed: int, k: int, first: int | None) -> ReportRun:
+        last = None if first is None else (80_000 if k else first + 1000)
+        return ReportRun(
+            False,
+            "collision_avoidance",
+            "trivial",
+            5,
+            seed,
+            robots=26,
+            successful_robots=k,
+            first_positive=first,
+            last_positive=last,
+            last_record=80_000,
+        )
+
+    runs = [run(0, 26, 3000), run(1, 13, 9000), run(2, 0, None), run(3, 0, 40_000)]
+    cell = CellKey("", False, "collision_avoidance", "trivial", 5)
+    report = build_report(
+        "inside",
+        "",
+        {},
+        {},
+        runs,
+        activity={cell: Activity(4 * 26 * 10_000, 500_000, 0, 100_000)},
+        successful_activity={cell: Activity(39 * 10_000, 195_000, 0, 3_900)},
+    )
+    (row,) = list(csv.DictReader(io.StringIO(to_csv(report))))
+    assert row["positive_in_successful_pct"] == "75.0"
+    assert row["paper_positive_in_successful_pct"] == "79.5"
+    assert (row["failed_runs"], row["failed_never_positive"], row["failed_lost_positive"]) == (
+        "2",
+        "1",
+        "1",
+    )
+    assert (row["discovery_q1"], row["discovery_median"], row["discovery_q3"]) == (
+        "3000",
+        "9000",
+        "40000",
+    )
+    assert row["never_positive_pct"] == "25.0"
+    assert (row["successful_moving_pct"], row["successful_blocked_pct"]) == ("50.0", "1.0")
+    data = json.loads(json.dumps(to_json(report)))
+    (one,) = data["sets"]
+    assert one["positive_in_successful_pct"][0] == 75.0
+    assert one["paper_positive_in_successful_pct"] == 79.5
+    assert one["difference_positive_in_successful_pct"] == -4.5
+    assert one["discovery_cycles"] == [3000, 9000, 40000]
+    assert (one["failed_never_positive"], one["failed_lost_positive"]) == (1, 1)
+    assert (one["successful_moving_pct"], one["successful_blocked_pct"]) == (50.0, 1.0)
+    assert data["overall"]["successful_blocked_pct"] == 1.0
+    text = to_markdown(report)
+    for title in (
+        "## Successful and failed runs per set (p >= 2)",
+        "## Discovery per set (p >= 2)",
+        "## Exploit guard per set (p >= 2)",
+        "## Per cell: inside the runs",
+    ):
+        assert title in text
+    inside = text[text.index("## Successful and failed") :]
+    assert "| 1 | no MG, Collision Avoidance, trivial | 2/4 | 75.0 [" in inside
+    assert "| 79.5 | -4.5 | 2 | 1 | 1 |" in inside
+    discovery = text[text.index("## Discovery per set") :]
+    assert "| 4 | 3,000 | 9,000 | 40,000 | 25.0 [" in discovery
+    console = Console(file=io.StringIO(), width=250)
+    print_report(report, console)
+    out = console.file.getvalue()  # type: ignore[attr-defined]
+    assert "Discovery per set" in out and "Per cell: inside the runs" in out and "40,000" in out

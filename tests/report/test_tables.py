@@ -15,6 +15,8 @@ from marbctl.report.tables import (
     ReportRun,
     SetKey,
     cluster_bootstrap,
+    discovery_of,
+    published_positive_share,
     setting_effects,
     success_tables,
     summarize,
@@ -264,3 +266,52 @@ def test_no_two_classes_of_the_package_share_a_name() -> None:
                 defined.setdefault(name, []).append(info.name)
     assert {"ReportRun", "RunRecord", "Cell", "CellKey"} <= set(defined)
     assert {n: m for n, m in defined.items() if len(m) > 1} == {}
+
+
+def _recorded(k: int, first: int | None, parents: int = 5, robots: int = 26) -> ReportRun:
+    last = None if first is None else (80_000 if k else first)
+    return ReportRun(
+        True,
+        "collision_avoidance",
+        "trivial",
+        parents,
+        0,
+        robots=robots,
+        successful_robots=k,
+        first_positive=first,
+        last_positive=last,
+        last_record=80_000,
+    )
+
+
+def test_positive_share_in_successful_runs_is_their_mean_share() -> None:
+    runs = [_recorded(26, 1000), _recorded(13, 5000), _recorded(0, None), _recorded(0, 2000)]
+    share = summarize(runs).positive_in_successful
+    assert share.estimate == pytest.approx((1 + 0.5) / 2) and share.trials == 52
+    assert share.method == "bootstrap" and share.low < share.estimate < share.high
+    assert summarize([_recorded(0, None)]).positive_in_successful.trials == 0
+
+
+def test_the_papers_share_in_a_successful_run_is_its_robots_over_its_runs() -> None:
+    assert published_positive_share(PUBLISHED_SETS[1]) == pytest.approx(79.48, abs=0.01)
+    shares = [published_positive_share(PUBLISHED_SETS[n]) for n in range(1, 9)]
+    assert [round(s, 1) for s in shares] == [79.5, 88.0, 84.4, 83.4, 81.2, 89.1, 78.0, 84.0]
+    assert published_positive_share(None) is None
+
+
+def test_discovery_quartiles_count_the_runs_that_never_discover_as_latest() -> None:
+    times = [1000, 2000, 3000, None]
+    d = discovery_of([_recorded(1 if t == 1000 else 0, t) for t in times])
+    assert d.runs == 4 and d.quartiles == (1000, 2000, 3000)
+    assert d.never.estimate == 0.25 and d.never.method == "wilson"
+    # Failed runs: one never had a positive robot, two had one and lost it.
+    assert (d.failed, d.failed_never, d.failed_lost) == (3, 1, 2)
+    mostly_never = discovery_of([_recorded(0, 7000)] + [_recorded(0, None)] * 3)
+    assert mostly_never.quartiles == (7000, None, None)
+
+
+def test_runs_without_known_records_have_no_discovery() -> None:
+    unknown = ReportRun(True, "collision_avoidance", "trivial", 5, 0, robots=26)
+    pending = ReportRun(True, "collision_avoidance", "trivial", 5, 1, status="pending")
+    d = discovery_of([unknown, pending])
+    assert d.runs == 0 and d.quartiles == (None, None, None) and d.failed == 0
