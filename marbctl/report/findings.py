@@ -1,7 +1,8 @@
 """The paper's four findings (MODEL.md §9), each put to a statistical test on an experiment's runs.
 
 1. The Memory Genome is better in every set.
-2. p = 1 never succeeds.
+2. p = 1 stays near zero and far below p >= 2 (the paper: "p = 1 never succeeds", its charts
+   "still slightly positive" because negative fitness counts as 0).
 3. The best number of parents lies between 4 and 7.
 4. Cross is better than trivial reproduction with the Memory Genome and worse without.
 
@@ -28,7 +29,15 @@ from enum import StrEnum
 import numpy as np
 from scipy import stats
 
-from marbctl.report.tables import RECOMBINATIONS, TASK_LABELS, TASKS, ReportRun
+from marbctl.report.tables import (
+    RECOMBINATIONS,
+    TASK_LABELS,
+    TASKS,
+    Proportion,
+    ReportRun,
+    cluster_bootstrap,
+    wilson,
+)
 
 ALPHA = 0.05
 
@@ -253,34 +262,92 @@ def cross_finding(runs: Sequence[ReportRun]) -> Finding:
     )
 
 
+#: Finding 2's "near zero": the 95 % upper bound on p = 1's share of successful robots is below
+#: this (at most about one robot of a 26-robot swarm on average).
+NEAR_ZERO = 0.05
+
+#: Finding 2's "far below": p >= 2's share of successful robots has a 95 % lower bound at least
+#: this many times p = 1's upper bound (and the difference is significant).
+FAR_BELOW = 4.0
+
+
 def single_parent_finding(runs: Sequence[ReportRun]) -> Finding:
-    """Finding 2: no run with p = 1 succeeds; compared with p >= 2 in the same sets."""
-    claim = "p = 1 never succeeds."
+    """Finding 2 as the paper states it: with p = 1 the share of successful robots stays near
+    zero ("still slightly positive", §5.3) and far below the share with p >= 2.
+
+    Near zero: the 95 % upper bound on p = 1's share (bootstrap over runs) is below
+    :data:`NEAR_ZERO`; with no successful robot at all the bootstrap has no spread, and the bound
+    is the Wilson upper bound on the share of runs with any, which the robot share cannot exceed.
+    Far below: p = 1 is significantly below p >= 2 (Mann-Whitney on the per-run shares) and p >=
+    2's lower bound is at least :data:`FAR_BELOW` times p = 1's upper bound. Supported when both
+    hold, partly when one does; contradicted when neither does and p = 1's share is certainly
+    not near zero (its lower bound at :data:`NEAR_ZERO` or above) or significantly above p >= 2's;
+    inconclusive otherwise.
+    """
+    claim = "p = 1 stays near zero and far below p >= 2."
     single = [r for r in runs if r.parents == 1]
     others = [r for r in runs if r.parents >= 2]
     if not single:
         return Finding(2, claim, Verdict.NO_DATA, "no finished run with p = 1")
     comparison = compare(single, others, "p = 1 vs p >= 2", expected=-1)
+    share = _robot_share(single)
+    upper = _upper_bound(single, share)
+    near = upper < NEAR_ZERO
+    rest = _robot_share(others) if others else None
+    far = (
+        rest is not None
+        and comparison.verdict is Verdict.SUPPORTED
+        and rest.low >= FAR_BELOW * upper
+    )
     wins = sum(r.successful for r in single)
-    robots = sum(r.successful_robots for r in single)
-    total = sum(r.robots for r in single)
-    # With no success at all, the 95 % upper bound on the run success rate (rule of three's exact
-    # form) says how rare success must be to be consistent with the data.
-    upper = 1 - ALPHA ** (1 / len(single))
-    counts = f"{wins} of {len(single)} runs and {robots} of {total} robots with p = 1 succeed"
-    if wins == 0:
-        verdict, summary = (
-            Verdict.SUPPORTED,
-            (f"{counts}; the run success rate is below {100 * upper:.1f} % (95 % upper bound)"),
+    summary = (
+        f"with p = 1, {share.successes} of {share.trials} robots succeed "
+        f"({100 * share.estimate:.1f} %, 95 % upper bound {100 * upper:.1f} %, "
+        f"{'below' if near else 'not below'} {100 * NEAR_ZERO:.0f} %), in {wins} of "
+        f"{len(single)} runs"
+    )
+    if rest is not None:
+        summary += (
+            f"; with p >= 2, {100 * rest.estimate:.1f} % (lower bound {100 * rest.low:.1f} %, "
+            f"{'at least' if rest.low >= FAR_BELOW * upper else 'less than'} {FAR_BELOW:g} times "
+            f"p = 1's upper bound; Mann-Whitney p = {_p(comparison.u_p)})"
         )
-    elif comparison.verdict is Verdict.SUPPORTED:
-        verdict, summary = Verdict.PARTLY, (f"{counts}: rarer than with p >= 2, but not never")
+    if near and far:
+        verdict = Verdict.SUPPORTED
+    elif near or far:
+        verdict = Verdict.PARTLY
+    elif share.low >= NEAR_ZERO or comparison.verdict is Verdict.CONTRADICTED:
+        verdict = Verdict.CONTRADICTED
     else:
-        verdict, summary = (
-            Verdict.CONTRADICTED,
-            (f"{counts}, not significantly fewer than with p >= 2"),
+        verdict = Verdict.INCONCLUSIVE
+    details = []
+    by_set: dict[tuple[bool, str, str], list[ReportRun]] = {}
+    for r in runs:
+        by_set.setdefault((r.memory_genome, r.task, r.recombination), []).append(r)
+    for (memory_genome, task, recombination), group in sorted(by_set.items()):
+        ones = [r for r in group if r.parents == 1]
+        rest_of_set = [r for r in group if r.parents >= 2]
+        if not ones:
+            continue
+        line = (
+            f"{'MG' if memory_genome else 'no MG'}, {TASK_LABELS.get(task, task)}, "
+            f"{recombination}: p = 1 robots {_robot_share(ones).percent()} %"
         )
-    return Finding(2, claim, verdict, summary, (comparison,) if others else ())
+        if rest_of_set:
+            line += f", p >= 2 {_robot_share(rest_of_set).percent()} %"
+        details.append(line)
+    return Finding(2, claim, verdict, summary, (comparison,) if others else (), tuple(details))
+
+
+def _robot_share(runs: Sequence[ReportRun]) -> Proportion:
+    """The pooled share of successful robots of some runs, with its bootstrap over runs."""
+    return cluster_bootstrap([r.successful_robots for r in runs], [r.robots for r in runs])
+
+
+def _upper_bound(runs: Sequence[ReportRun], share: Proportion) -> float:
+    if share.successes:
+        return share.high
+    return wilson(0, len(runs)).high
 
 
 #: Finding 3 is supported only where the bootstrap puts the optimum in 4..7 this often.

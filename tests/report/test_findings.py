@@ -70,9 +70,61 @@ def test_reversed_data_contradict_the_findings() -> None:
 
 
 def test_single_parent_success_is_partly_supported_when_rare() -> None:
+    # 2 of 40 runs with 20 of 26 robots: 3.8 % of robots, but too few runs to bound it below 5 %.
     runs = _runs(40, 2, parents=1) + _runs(40, 36, parents=5)
     finding = {f.number: f for f in findings(runs)}[2]
-    assert finding.verdict is Verdict.PARTLY and "2 of 40 runs" in finding.summary
+    assert finding.verdict is Verdict.PARTLY and "in 2 of 40 runs" in finding.summary
+
+
+def _slightly_positive(n: int, every: int, parents: int = 1) -> list[ReportRun]:
+    """Runs of which every ``every``-th has one or two positive robots of 26 (p = 1's lucky
+    robots: negative fitness counts as 0, so a chart of them is "still slightly positive")."""
+    return [
+        ReportRun(
+            True,
+            "collision_avoidance",
+            "trivial",
+            parents,
+            i,
+            robots=26,
+            successful_robots=(1 + i % 2) if i % every == 0 else 0,
+        )
+        for i in range(n)
+    ]
+
+
+def test_a_slightly_positive_single_parent_supports_the_finding_as_stated() -> None:
+    # 208 runs with p = 1 as in the paper's design, a third of them with a lucky robot: 1.9 % of
+    # robots and 33 % of runs succeed, which "p = 1 never succeeds" read literally would deny.
+    runs = _slightly_positive(208, 3) + _runs(234, 200, parents=5)
+    finding = {f.number: f for f in findings(runs)}[2]
+    assert finding.claim == "p = 1 stays near zero and far below p >= 2."
+    assert finding.verdict is Verdict.SUPPORTED, finding.summary
+    assert "in 70 of 208 runs" in finding.summary and "below 5 %" in finding.summary
+    assert any(
+        line.startswith("MG, Collision Avoidance, trivial: p = 1") for line in finding.details
+    )
+
+
+def test_a_single_parent_far_from_zero_contradicts_the_finding() -> None:
+    # p = 1 at about a fifth of the robots is significantly below p >= 2 but not near zero.
+    runs = _runs(100, 25, parents=1) + _runs(100, 95, k=26, parents=5)
+    finding = {f.number: f for f in findings(runs)}[2]
+    assert finding.comparisons[0].verdict is Verdict.SUPPORTED
+    assert finding.verdict is Verdict.CONTRADICTED, finding.summary
+
+
+def test_near_zero_everywhere_is_only_partly_the_finding() -> None:
+    runs = _slightly_positive(208, 3) + _slightly_positive(208, 2, parents=5)
+    assert {f.number: f for f in findings(runs)}[2].verdict is Verdict.PARTLY
+
+
+def test_too_few_runs_without_success_say_nothing() -> None:
+    # No successful robot in 10 runs bounds the share only below 28 % (Wilson over runs).
+    runs = _runs(10, 0, parents=1) + _runs(30, 3, parents=5)
+    finding = {f.number: f for f in findings(runs)}[2]
+    assert finding.verdict is Verdict.INCONCLUSIVE, finding.summary
+    assert "upper bound 27.8 %" in finding.summary
 
 
 def test_findings_without_data() -> None:
