@@ -64,9 +64,11 @@ def report(
     """Report an experiment's success rates, findings and figures beside the paper's.
 
     Success per set (p >= 2) and per cell with 95 % intervals, the paper's published figures
-    beside them, its four findings each with a statistical test, behaviour groups per cell, and
-    the figures of the paper's Fig. 4-11. Works on an unfinished experiment and says how much of
-    it is done.
+    beside them; inside the runs, the share of robots positive in a successful run, whether the
+    failed runs never had a positive robot or lost it, and when runs first had one; its four
+    findings each with a statistical test; the exploit guard (moving and blocked shares, for all
+    robots and for the successful ones) and behaviour groups per cell; and the figures of the
+    paper's Fig. 4-11. Works on an unfinished experiment and says how much of it is done.
     """
     # Imported here: scipy and matplotlib take seconds to load, which other commands (and
     # --help) should not wait for.
