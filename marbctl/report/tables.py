@@ -11,6 +11,10 @@ Intervals (docs/report.md):
 - successful robots: the robots of one run share a genome pool and are not independent, so the
   interval is a percentile bootstrap over runs (resample whole runs, take the pooled share of
   successful robots); with fewer than two runs it falls back to a Wilson interval over robots.
+
+Inside the runs, every summary also gives the share of robots positive in the successful runs
+(beside the paper's robots % over its runs %) and the :class:`Discovery` of its runs: when their
+records first show a positive robot, and whether the failed runs never had one or lost it.
 """
 
 from __future__ import annotations
