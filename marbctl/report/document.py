@@ -592,8 +592,8 @@ GUARD_HEADER = [
 
 GUARD_NOTE = (
     "The exploit guard of the per-cell table for all robots and for the successful robots alone "
-    "(final fitness > 0): the share of their last 10,000 cycles in which they moved, and in "
-    "which their step was blocked."
+    f"(final fitness > 0): the share of their last {DEFAULT_RULE.window:,} cycles in which they "
+    "moved, and in which their step was blocked."
 )
 
 CELL_INSIDE_HEADER = [
