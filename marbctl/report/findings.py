@@ -1,7 +1,8 @@
 """The paper's four findings (MODEL.md §9), each put to a statistical test on an experiment's runs.
 
 1. The Memory Genome is better in every set.
-2. p = 1 never succeeds.
+2. p = 1 stays near zero and far below p >= 2 (the paper: "p = 1 never succeeds", its charts
+   "still slightly positive" because negative fitness counts as 0).
 3. The best number of parents lies between 4 and 7.
 4. Cross is better than trivial reproduction with the Memory Genome and worse without.
 
@@ -28,7 +29,15 @@ from enum import StrEnum
 import numpy as np
 from scipy import stats
 
-from marbctl.report.tables import RECOMBINATIONS, TASK_LABELS, TASKS, RunRecord
+from marbctl.report.tables import (
+    RECOMBINATIONS,
+    TASK_LABELS,
+    TASKS,
+    Proportion,
+    ReportRun,
+    cluster_bootstrap,
+    wilson,
+)
 
 ALPHA = 0.05
 
@@ -138,7 +147,7 @@ class Finding:
 
 
 def compare(
-    a: Sequence[RunRecord], b: Sequence[RunRecord], label: str, expected: int
+    a: Sequence[ReportRun], b: Sequence[ReportRun], label: str, expected: int
 ) -> Comparison:
     """Compare two groups of runs (unfinished runs are ignored).
 
@@ -196,7 +205,7 @@ def holm(p_values: Sequence[float]) -> list[float]:
     return adjusted
 
 
-def findings(runs: Iterable[RunRecord]) -> list[Finding]:
+def findings(runs: Iterable[ReportRun]) -> list[Finding]:
     """The four findings of MODEL.md §9, judged on the runs of one experiment (one variant)."""
     all_runs = [r for r in runs if r.finished and r.robots > 0]
     return [
@@ -207,7 +216,7 @@ def findings(runs: Iterable[RunRecord]) -> list[Finding]:
     ]
 
 
-def memory_genome_finding(runs: Sequence[RunRecord]) -> Finding:
+def memory_genome_finding(runs: Sequence[ReportRun]) -> Finding:
     """Finding 1: with the Memory Genome better than without, in every (task, recombination)."""
     comparisons = []
     for task in TASKS:
@@ -228,7 +237,7 @@ def memory_genome_finding(runs: Sequence[RunRecord]) -> Finding:
     return _judge(1, "The Memory Genome is better in every set.", comparisons)
 
 
-def cross_finding(runs: Sequence[RunRecord]) -> Finding:
+def cross_finding(runs: Sequence[ReportRun]) -> Finding:
     """Finding 4: Cross beats trivial reproduction with the Memory Genome and loses without."""
     comparisons = []
     for memory_genome in (True, False):
@@ -253,34 +262,92 @@ def cross_finding(runs: Sequence[RunRecord]) -> Finding:
     )
 
 
-def single_parent_finding(runs: Sequence[RunRecord]) -> Finding:
-    """Finding 2: no run with p = 1 succeeds; compared with p >= 2 in the same sets."""
-    claim = "p = 1 never succeeds."
+#: Finding 2's "near zero": the 95 % upper bound on p = 1's share of successful robots is below
+#: this (at most about one robot of a 26-robot swarm on average).
+NEAR_ZERO = 0.05
+
+#: Finding 2's "far below": p >= 2's share of successful robots has a 95 % lower bound at least
+#: this many times p = 1's upper bound (and the difference is significant).
+FAR_BELOW = 4.0
+
+
+def single_parent_finding(runs: Sequence[ReportRun]) -> Finding:
+    """Finding 2 as the paper states it: with p = 1 the share of successful robots stays near
+    zero ("still slightly positive", §5.3) and far below the share with p >= 2.
+
+    Near zero: the 95 % upper bound on p = 1's share (bootstrap over runs) is below
+    :data:`NEAR_ZERO`; with no successful robot at all the bootstrap has no spread, and the bound
+    is the Wilson upper bound on the share of runs with any, which the robot share cannot exceed.
+    Far below: p = 1 is significantly below p >= 2 (Mann-Whitney on the per-run shares) and p >=
+    2's lower bound is at least :data:`FAR_BELOW` times p = 1's upper bound. Supported when both
+    hold, partly when one does; contradicted when neither does and p = 1's share is certainly
+    not near zero (its lower bound at :data:`NEAR_ZERO` or above) or significantly above p >= 2's;
+    inconclusive otherwise.
+    """
+    claim = "p = 1 stays near zero and far below p >= 2."
     single = [r for r in runs if r.parents == 1]
     others = [r for r in runs if r.parents >= 2]
     if not single:
         return Finding(2, claim, Verdict.NO_DATA, "no finished run with p = 1")
     comparison = compare(single, others, "p = 1 vs p >= 2", expected=-1)
+    share = _robot_share(single)
+    upper = _upper_bound(single, share)
+    near = upper < NEAR_ZERO
+    rest = _robot_share(others) if others else None
+    far = (
+        rest is not None
+        and comparison.verdict is Verdict.SUPPORTED
+        and rest.low >= FAR_BELOW * upper
+    )
     wins = sum(r.successful for r in single)
-    robots = sum(r.successful_robots for r in single)
-    total = sum(r.robots for r in single)
-    # With no success at all, the 95 % upper bound on the run success rate (rule of three's exact
-    # form) says how rare success must be to be consistent with the data.
-    upper = 1 - ALPHA ** (1 / len(single))
-    counts = f"{wins} of {len(single)} runs and {robots} of {total} robots with p = 1 succeed"
-    if wins == 0:
-        verdict, summary = (
-            Verdict.SUPPORTED,
-            (f"{counts}; the run success rate is below {100 * upper:.1f} % (95 % upper bound)"),
+    summary = (
+        f"with p = 1, {share.successes} of {share.trials} robots succeed "
+        f"({100 * share.estimate:.1f} %, 95 % upper bound {100 * upper:.1f} %, "
+        f"{'below' if near else 'not below'} {100 * NEAR_ZERO:.0f} %), in {wins} of "
+        f"{len(single)} runs"
+    )
+    if rest is not None:
+        summary += (
+            f"; with p >= 2, {100 * rest.estimate:.1f} % (lower bound {100 * rest.low:.1f} %, "
+            f"{'at least' if rest.low >= FAR_BELOW * upper else 'less than'} {FAR_BELOW:g} times "
+            f"p = 1's upper bound; Mann-Whitney p = {_p(comparison.u_p)})"
         )
-    elif comparison.verdict is Verdict.SUPPORTED:
-        verdict, summary = Verdict.PARTLY, (f"{counts}: rarer than with p >= 2, but not never")
+    if near and far:
+        verdict = Verdict.SUPPORTED
+    elif near or far:
+        verdict = Verdict.PARTLY
+    elif share.low >= NEAR_ZERO or comparison.verdict is Verdict.CONTRADICTED:
+        verdict = Verdict.CONTRADICTED
     else:
-        verdict, summary = (
-            Verdict.CONTRADICTED,
-            (f"{counts}, not significantly fewer than with p >= 2"),
+        verdict = Verdict.INCONCLUSIVE
+    details = []
+    by_set: dict[tuple[bool, str, str], list[ReportRun]] = {}
+    for r in runs:
+        by_set.setdefault((r.memory_genome, r.task, r.recombination), []).append(r)
+    for (memory_genome, task, recombination), group in sorted(by_set.items()):
+        ones = [r for r in group if r.parents == 1]
+        rest_of_set = [r for r in group if r.parents >= 2]
+        if not ones:
+            continue
+        line = (
+            f"{'MG' if memory_genome else 'no MG'}, {TASK_LABELS.get(task, task)}, "
+            f"{recombination}: p = 1 robots {_robot_share(ones).percent()} %"
         )
-    return Finding(2, claim, verdict, summary, (comparison,) if others else ())
+        if rest_of_set:
+            line += f", p >= 2 {_robot_share(rest_of_set).percent()} %"
+        details.append(line)
+    return Finding(2, claim, verdict, summary, (comparison,) if others else (), tuple(details))
+
+
+def _robot_share(runs: Sequence[ReportRun]) -> Proportion:
+    """The pooled share of successful robots of some runs, with its bootstrap over runs."""
+    return cluster_bootstrap([r.successful_robots for r in runs], [r.robots for r in runs])
+
+
+def _upper_bound(runs: Sequence[ReportRun], share: Proportion) -> float:
+    if share.successes:
+        return share.high
+    return wilson(0, len(runs)).high
 
 
 #: Finding 3 is supported only where the bootstrap puts the optimum in 4..7 this often.
@@ -288,7 +355,7 @@ CONFIDENT_OPTIMUM = 0.95
 
 
 def best_parents_finding(
-    runs: Sequence[RunRecord], resamples: int = 2000, seed: int = 0
+    runs: Sequence[ReportRun], resamples: int = 2000, seed: int = 0
 ) -> Finding:
     """Finding 3: the share of successful robots peaks at a p between 4 and 7.
 
@@ -307,23 +374,18 @@ def best_parents_finding(
         return Finding(3, claim, Verdict.NO_DATA, "fewer than two parent counts >= 2 finished")
     means = {p: float(v.mean()) for p, v in by_p.items()}
     best = max(means, key=lambda p: (means[p], -p))
-    rng = np.random.default_rng(seed)
-    ps = list(by_p)
-    boot = np.stack(
-        [
-            by_p[p][rng.integers(0, len(by_p[p]), size=(resamples, len(by_p[p])))].mean(axis=1)
-            for p in ps
-        ]
-    )
-    best_boot = np.array(ps)[np.argmax(boot, axis=0)]
-    support = float(np.mean((best_boot >= BEST_PARENTS.start) & (best_boot < BEST_PARENTS.stop)))
+    support = _optimum_support(by_p, resamples, seed)
     inside = [r for r in runs if r.parents in BEST_PARENTS]
     outside = [r for r in runs if r.parents >= 2 and r.parents not in BEST_PARENTS]
     comparison = compare(inside, outside, "p in 4..7 vs p in 2, 3, 8..10", expected=+1)
     details = [
         "mean share of successful robots per p: "
         + ", ".join(f"p={p}: {100 * m:.1f} %" for p, m in means.items()),
-        f"bootstrap: the optimum lies in 4..7 in {100 * support:.1f} % of {resamples} resamples",
+        (
+            f"bootstrap: the optimum lies in 4..7 in {100 * support:.1f} % of {resamples} resamples"
+            if not math.isnan(support)
+            else "bootstrap: not computed, some p has a single finished run"
+        ),
     ]
     per_set: dict[tuple[str, str, bool], dict[int, list[float]]] = {}
     for r in runs:
@@ -353,6 +415,29 @@ def best_parents_finding(
         f"r = {comparison.rank_biserial:+.2f}"
     )
     return Finding(3, claim, verdict, summary, (comparison,), tuple(details))
+
+
+def _optimum_support(by_p: dict[int, np.ndarray], resamples: int, seed: int) -> float:
+    """How often the p with the highest mean share lies in 4..7 when the runs of each p are
+    resampled (scipy's ``bootstrap``, each p's runs on their own); NaN if some p has one run."""
+    if any(len(shares) < 2 for shares in by_p.values()):
+        return math.nan
+    ps = np.array(list(by_p), dtype=float)  # scipy takes quantiles of a float statistic
+
+    def best_p(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+        # The first p of the highest mean, as max() picks the point estimate's optimum.
+        return ps[np.argmax(np.stack([s.mean(axis=axis) for s in samples]), axis=0)]
+
+    result = stats.bootstrap(
+        tuple(by_p.values()),
+        best_p,
+        vectorized=True,
+        n_resamples=resamples,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    best = result.bootstrap_distribution
+    return float(np.mean((best >= BEST_PARENTS.start) & (best < BEST_PARENTS.stop)))
 
 
 def _judge(number: int, claim: str, comparisons: list[Comparison]) -> Finding:

@@ -15,7 +15,6 @@ from marbctl.report.figures import (
 )
 from marbctl.report.groups import DEFAULT_RULE, Group, count_groups
 from marbctl.report.source import (
-    Activity,
     ExperimentData,
     ReportSourceError,
     cell_matches,
@@ -24,10 +23,9 @@ from marbctl.report.source import (
     load_experiment_data,
     parse_cell_filter,
     run_groups,
-    stored_group_counts,
-    window_activity,
 )
-from marbctl.report.tables import RECOMBINATIONS, Cell
+from marbctl.report.tables import RECOMBINATIONS, CellKey
+from marbctl.store.queries import Activity, behaviour_group_counts, window_activity
 from marbctl.store.storage import Storage
 
 #: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
@@ -62,29 +60,32 @@ def generate_report(
         record = choose_experiment(storage, experiment)
         data = load_experiment_data(storage, record)
         groups = _groups(storage, data)
-        activity = _activity(storage, data)
+        activity = _activity(storage, data, successful_only=False)
+        successful_activity = _activity(storage, data, successful_only=True)
         report = build_report(
             record.name,
             record.description,
-            record.settings,
+            data.shared_settings,
             record.grid,
             data.runs,
             groups,
             activity,
+            successful_activity,
         )
         if figures_dir is not None:
             _figures(storage, data, report, figures_dir, figures_prefix, cells)
     return report
 
 
-def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, int]]:
-    stored_counts = stored_group_counts(storage, data.experiment.experiment_id)
-    totals: dict[Cell, dict[Group, int]] = {}
+def _groups(storage: Storage, data: ExperimentData) -> dict[CellKey, dict[Group, int]]:
+    stored_counts = behaviour_group_counts(storage, data.experiment.experiment_id)
+    totals: dict[CellKey, dict[Group, int]] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if not run.finished:
             continue
-        counts = stored_counts.get(stored.run_id)
-        if counts is None:
+        if stored.run_id in stored_counts:
+            counts = {Group(g): n for g, n in stored_counts[stored.run_id].items()}
+        else:
             counts = count_groups(run_groups(storage, stored))
         total = totals.setdefault(run.cell, dict.fromkeys(Group, 0))
         for group, n in counts.items():
@@ -92,19 +93,26 @@ def _groups(storage: Storage, data: ExperimentData) -> dict[Cell, dict[Group, in
     return totals
 
 
-def _activity(storage: Storage, data: ExperimentData) -> dict[Cell, Activity]:
-    per_run = window_activity(storage, data.experiment.experiment_id, DEFAULT_RULE.window)
-    totals: dict[Cell, Activity] = {}
+def _activity(
+    storage: Storage, data: ExperimentData, *, successful_only: bool
+) -> dict[CellKey, Activity]:
+    per_run = window_activity(
+        storage,
+        data.experiment.experiment_id,
+        DEFAULT_RULE.window,
+        successful_only=successful_only,
+    )
+    totals: dict[CellKey, Activity] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if stored.run_id in per_run:
             totals[run.cell] = totals.get(run.cell, Activity()) + per_run[stored.run_id]
     return totals
 
 
-def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
+def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[CellKey]:
     present = sorted({r.cell for r in data.runs if r.finished})
     if selections:
-        chosen: list[Cell] = []
+        chosen: list[CellKey] = []
         for text in selections:
             wanted = parse_cell_filter(text)
             matched = [c for c in present if cell_matches(c, wanted)]
@@ -112,7 +120,7 @@ def _time_cells(data: ExperimentData, selections: Sequence[str]) -> list[Cell]:
                 raise ReportSourceError(f"cell selection {text!r} matches no finished cell")
             chosen += [c for c in matched if c not in chosen]
         return chosen
-    by_set: dict[object, list[Cell]] = defaultdict(list)
+    by_set: dict[object, list[CellKey]] = defaultdict(list)
     for cell in present:
         by_set[cell.set_key].append(cell)
     if len(by_set) > DEFAULT_TIME_SETS:

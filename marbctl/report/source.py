@@ -1,16 +1,15 @@
 """Reading an experiment out of the results store for the report.
 
-Runs, snapshots and automata come through the storage API (:class:`marbctl.store.storage.Storage`);
-the behaviour groups are read from the ``automata.behaviour_group`` column where the run stored
-them and classified from the run's snapshots and final automata otherwise (a run stored before the
-column existed), reading only the two snapshot records the window needs.
+Runs, snapshots and automata come through the storage API (:class:`marbctl.store.storage.Storage`),
+per-run aggregates through its read-only queries (:mod:`marbctl.store.queries`); this module turns
+them into the report's records and classifies the behaviour groups of runs stored before the
+``automata.behaviour_group`` column existed. It holds no SQL.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import sqlite3
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -19,9 +18,9 @@ import numpy as np
 
 from marbctl.model.automaton import Automaton
 from marbctl.report.groups import DEFAULT_RULE, Group, GroupRule, classify, window_counts
-from marbctl.report.tables import Cell, RunRecord
-from marbctl.store.storage import ExperimentRecord, Storage
-from marbctl.store.storage import RunRecord as StoredRun
+from marbctl.report.tables import CellKey, ReportRun
+from marbctl.store.queries import PositiveRecords, positive_records
+from marbctl.store.storage import ExperimentRecord, RunRecord, Storage
 
 #: The paper's factors; every other setting a grid varies is part of a cell's variant.
 FACTORS = ("memory_genome", "task", "recombination", "parents")
@@ -42,12 +41,24 @@ class ExperimentData:
     """
 
     experiment: ExperimentRecord
-    stored: list[StoredRun]
-    runs: list[RunRecord]
+    stored: list[RunRecord]
+    runs: list[ReportRun]
 
-    def stored_of(self, cell: Cell) -> list[StoredRun]:
+    def stored_of(self, cell: CellKey) -> list[RunRecord]:
         """The stored runs of one cell."""
         return [s for s, r in zip(self.stored, self.runs, strict=True) if r.cell == cell]
+
+    @property
+    def shared_settings(self) -> dict[str, Any]:
+        """The settings with one value in every run, by key."""
+        if not self.stored:
+            return dict(sorted(self.experiment.settings.items()))
+        first, *others = (run.settings for run in self.stored)
+        return {
+            key: value
+            for key, value in sorted(first.items())
+            if all(key in s and s[key] == value for s in others)
+        }
 
 
 def variant_pairs(cell_values: Mapping[str, Any]) -> tuple[tuple[str, str], ...]:
@@ -80,14 +91,17 @@ def choose_experiment(storage: Storage, name: str | None) -> ExperimentRecord:
 
 
 def load_experiment_data(storage: Storage, experiment: ExperimentRecord) -> ExperimentData:
-    """Read the runs of an experiment as the report's records."""
+    """Read the runs of an experiment, with when their records first and last show a positive
+    robot, as the report's records."""
     stored = storage.runs(experiment.experiment_id)
-    return ExperimentData(experiment, stored, [record_of(run) for run in stored])
+    records = positive_records(storage, experiment.experiment_id)
+    runs = [outcome_of(run, records.get(run.run_id)) for run in stored]
+    return ExperimentData(experiment, stored, runs)
 
 
-def record_of(run: StoredRun) -> RunRecord:
-    """A stored run as the report's plain record."""
-    return RunRecord(
+def outcome_of(run: RunRecord, records: PositiveRecords | None = None) -> ReportRun:
+    """A stored run as the report's plain record, with its positive records where known."""
+    return ReportRun(
         memory_genome=run.memory_genome,
         task=run.task,
         recombination=run.recombination,
@@ -99,6 +113,9 @@ def record_of(run: StoredRun) -> RunRecord:
         mean_fitness=run.mean_fitness if run.mean_fitness is not None else math.nan,
         run_id=run.run_id,
         varied=variant_pairs(run.cell_values),
+        first_positive=records.first if records else None,
+        last_positive=records.last if records else None,
+        last_record=records.last_record if records else None,
     )
 
 
@@ -119,7 +136,7 @@ def parse_cell_filter(text: str) -> dict[str, str]:
     return pairs
 
 
-def cell_matches(cell: Cell, wanted: Mapping[str, str]) -> bool:
+def cell_matches(cell: CellKey, wanted: Mapping[str, str]) -> bool:
     """Whether a cell has every factor value in ``wanted`` (values compared as text)."""
     values = {
         "memory_genome": json.dumps(cell.memory_genome),
@@ -141,7 +158,7 @@ def cell_matches(cell: Cell, wanted: Mapping[str, str]) -> bool:
 
 
 def fitness_series(
-    storage: Storage, runs: Iterable[StoredRun]
+    storage: Storage, runs: Iterable[RunRecord]
 ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per seed, the population's mean fitness (negatives as 0) at each recorded cycle.
 
@@ -162,7 +179,7 @@ def fitness_series(
     return series
 
 
-def run_groups(storage: Storage, run: StoredRun, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
+def run_groups(storage: Storage, run: RunRecord, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
     """The behaviour group of each robot of a finished run's final population.
 
     Stored groups are used where present (they were computed with the default rule); otherwise,
@@ -183,7 +200,7 @@ class StoredGenome:
 
     automaton: Automaton
     fitness: float
-    run: StoredRun
+    run: RunRecord
     robot: int
     kind: str
 
@@ -209,127 +226,3 @@ def stored_genome(storage: Storage, run_id: int, robot: int, memory: bool = Fals
     return StoredGenome(
         Automaton.from_json(json.loads(a.automaton_json)), a.fitness, run, robot, kind
     )
-
-
-def stored_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[Group, int]]:
-    """Per finished run with stored groups, how many final robots fall into each group.
-
-    One SQL query over the documented ``automata`` and ``runs`` tables (docs/database.md),
-    through a read-only connection: for the paper's 2080 runs this replaces 2080 reads of
-    automata. Runs whose final automata lack a stored group (stored before schema revision 0002)
-    are left out, for :func:`run_groups` to classify.
-    """
-    rows = _read_only_query(
-        storage,
-        "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
-        "JOIN runs AS r ON r.run_id = a.run_id "
-        "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
-        "GROUP BY a.run_id, a.behaviour_group",
-        (experiment_id,),
-    )
-    counts: dict[int, dict[Group, int]] = {}
-    incomplete = set()
-    for run_id, group, n in rows:
-        if group is None:
-            incomplete.add(run_id)
-            continue
-        counts.setdefault(run_id, dict.fromkeys(Group, 0))[Group(group)] += n
-    return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}
-
-
-@dataclass(frozen=True)
-class Activity:
-    """What the robots of some runs did over the last cycles of each run, summed over robots.
-
-    The guard against exploits of the fitness function (MODEL.md §10): a "successful" population
-    that hardly moves (standing in a used-up Move state) or is blocked most of the time (pressing
-    against walls) does not avoid collisions.
-
-    Attributes:
-        robot_cycles: robots x cycles of the windows.
-        moving_cycles: cycles in which a robot actually moved.
-        collisions: collisions counted (under the run's ``collision_count`` rule).
-        blocked_cycles: cycles in which a robot's step was blocked, whatever the rule; None if
-            some of the runs were stored before schema revision 0004, which did not record it.
-    """
-
-    robot_cycles: int = 0
-    moving_cycles: int = 0
-    collisions: int = 0
-    blocked_cycles: int | None = 0
-
-    def __add__(self, other: Activity) -> Activity:
-        blocked = (
-            None
-            if self.blocked_cycles is None or other.blocked_cycles is None
-            else self.blocked_cycles + other.blocked_cycles
-        )
-        return Activity(
-            self.robot_cycles + other.robot_cycles,
-            self.moving_cycles + other.moving_cycles,
-            self.collisions + other.collisions,
-            blocked,
-        )
-
-    @property
-    def moving_share(self) -> float:
-        """Share of robot-cycles spent moving, 0..1 (NaN without data)."""
-        return self.moving_cycles / self.robot_cycles if self.robot_cycles else math.nan
-
-    @property
-    def blocked_share(self) -> float:
-        """Share of robot-cycles with a blocked step, 0..1 (NaN without data or not recorded)."""
-        if not self.robot_cycles or self.blocked_cycles is None:
-            return math.nan
-        return self.blocked_cycles / self.robot_cycles
-
-    @property
-    def collisions_per_1000(self) -> float:
-        """Collisions per robot and 1000 cycles (NaN without data)."""
-        return 1000.0 * self.collisions / self.robot_cycles if self.robot_cycles else math.nan
-
-
-def window_activity(storage: Storage, experiment_id: int, window: int) -> dict[int, Activity]:
-    """Per finished run, its robots' activity over the run's last ``window`` cycles.
-
-    The snapshots' counters are cumulative, so the window is the last record minus the latest
-    record at least ``window`` cycles before it (the start of the run, all zeros, where there is
-    none), as :func:`marbctl.report.groups.window_counts` takes it. One SQL query over the
-    documented ``runs`` and ``snapshots`` tables, read-only.
-    """
-    rows = _read_only_query(
-        storage,
-        "WITH ends AS (SELECT s.run_id, MAX(s.cycle) AS cycle FROM snapshots AS s "
-        "  JOIN runs AS r ON r.run_id = s.run_id "
-        "  WHERE r.experiment_id = ? AND r.status = 'finished' GROUP BY s.run_id), "
-        "bounds AS (SELECT ends.run_id, ends.cycle AS stop, "
-        "  (SELECT MAX(x.cycle) FROM snapshots AS x WHERE x.run_id = ends.run_id "
-        "   AND x.cycle <= ends.cycle - ?) AS start FROM ends) "
-        "SELECT e.run_id, "
-        "  SUM(e.cycle - COALESCE(bounds.start, 0)), "
-        "  SUM(e.moving_cycles - COALESCE(b.moving_cycles, 0)), "
-        "  SUM(e.collisions - COALESCE(b.collisions, 0)), "
-        # NULL (not recorded before revision 0004) makes the difference and the sum NULL; COUNT
-        # tells a run recorded throughout from one that is not.
-        "  SUM(e.blocked_cycles - COALESCE(b.blocked_cycles, 0)), "
-        "  COUNT(e.blocked_cycles) = COUNT(*) AND COUNT(b.blocked_cycles) = COUNT(b.robot) "
-        "FROM bounds JOIN snapshots AS e ON e.run_id = bounds.run_id AND e.cycle = bounds.stop "
-        "LEFT JOIN snapshots AS b ON b.run_id = e.run_id AND b.robot = e.robot "
-        "  AND b.cycle = bounds.start "
-        "GROUP BY e.run_id",
-        (experiment_id, window),
-    )
-    return {
-        run_id: Activity(int(rc), int(mv), int(col), int(bl) if recorded else None)
-        for run_id, rc, mv, col, bl, recorded in rows
-    }
-
-
-def _read_only_query(storage: Storage, sql: str, parameters: tuple[Any, ...]) -> list[Any]:
-    """Rows of one query over a read-only connection to the store's file (the report's fast
-    path for aggregates the storage API has no call for)."""
-    connection = sqlite3.connect(f"file:{storage.path.resolve()}?mode=ro", uri=True)
-    try:
-        return connection.execute(sql, parameters).fetchall()
-    finally:
-        connection.close()

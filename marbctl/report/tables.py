@@ -1,6 +1,6 @@
 """Success tables: per-cell and per-set success rates with 95 % intervals, beside the paper's.
 
-The input is plain data, one :class:`RunRecord` per run of an experiment, so every function here
+The input is plain data, one :class:`ReportRun` per run of an experiment, so every function here
 is pure and can be tested without a store. A *cell* is one combination of the paper's factors
 (Memory Genome, task, recombination, parents) and of any other setting the experiment varies (its
 *variant*); a *set* is a cell without the parent count, pooled over p >= 2 as in the paper's §5.
@@ -11,17 +11,22 @@ Intervals (docs/report.md):
 - successful robots: the robots of one run share a genome pool and are not independent, so the
   interval is a percentile bootstrap over runs (resample whole runs, take the pooled share of
   successful robots); with fewer than two runs it falls back to a Wilson interval over robots.
+
+Inside the runs, every summary also gives the share of robots positive in the successful runs
+(beside the paper's robots % over its runs %) and the :class:`Discovery` of its runs: when their
+records first show a positive robot, and whether the failed runs never had one or lost it.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from statistics import NormalDist
 
 import numpy as np
+from scipy import stats
 
 #: Bootstrap resamples for the robot-level intervals; 2000 keeps the percentile ends stable to
 #: about 0.5 percentage points at the paper's 26 to 234 runs per cell.
@@ -42,13 +47,20 @@ PUBLISHED_SETS: dict[int, tuple[float, float]] = {
 #: The paper's overall figures (§6): robots %, runs %.
 PUBLISHED_OVERALL: tuple[float, float] = (78.3, 93.9)
 
+
+def published_positive_share(published: tuple[float, float] | None) -> float | None:
+    """The paper's share of robots positive in a successful run, in percent: its robots % over
+    its runs % (a run of 26 robots counts as successful with one), None without figures."""
+    return None if published is None else 100 * published[0] / published[1]
+
+
 TASKS = ("collision_avoidance", "gate_passing")
 RECOMBINATIONS = ("trivial", "cross")
 TASK_LABELS = {"collision_avoidance": "Collision Avoidance", "gate_passing": "Gate Passing"}
 
 
 @dataclass(frozen=True)
-class RunRecord:
+class ReportRun:
     """One run of an experiment as the report needs it.
 
     Attributes:
@@ -64,6 +76,11 @@ class RunRecord:
         run_id: the run's id in the store, where it has one.
         varied: the other settings this experiment varies, as (key, value text) pairs sorted by
             key (empty for none); :attr:`variant` is their text.
+        first_positive: the first recorded cycle at which a robot had fitness > 0 (its
+            *discovery*); None if no record has one, or none is known.
+        last_positive: the last such recorded cycle; None likewise.
+        last_record: the run's last recorded cycle; None where its records are not known (an
+            unfinished run).
     """
 
     memory_genome: bool
@@ -77,6 +94,9 @@ class RunRecord:
     mean_fitness: float = 0.0
     run_id: int | None = None
     varied: tuple[tuple[str, str], ...] = ()
+    first_positive: int | None = None
+    last_positive: int | None = None
+    last_record: int | None = None
 
     @property
     def variant(self) -> str:
@@ -94,9 +114,16 @@ class RunRecord:
         return self.successful_robots > 0
 
     @property
-    def cell(self) -> Cell:
+    def recorded(self) -> bool:
+        """Whether the run has finished with records, so its discovery is known."""
+        return self.finished and self.robots > 0 and self.last_record is not None
+
+    @property
+    def cell(self) -> CellKey:
         """The cell this run belongs to."""
-        return Cell(self.variant, self.memory_genome, self.task, self.recombination, self.parents)
+        return CellKey(
+            self.variant, self.memory_genome, self.task, self.recombination, self.parents
+        )
 
     @property
     def set_key(self) -> SetKey:
@@ -126,6 +153,12 @@ class SetKey:
         )
 
     @property
+    def published(self) -> tuple[float, float] | None:
+        """The paper's (robots %, runs %) for the set, None for a set outside its Table 2."""
+        number = self.paper_set
+        return PUBLISHED_SETS[number] if number is not None else None
+
+    @property
     def label(self) -> str:
         """A short label, e.g. "MG, Gate Passing, cross"."""
         parts = [
@@ -139,7 +172,7 @@ class SetKey:
 
 
 @dataclass(frozen=True, order=True)
-class Cell:
+class CellKey:
     """One cell of an experiment: a set and a parent count."""
 
     variant: str
@@ -194,6 +227,9 @@ class Summary:
         mean_fitness: mean over finished runs of the population's mean fitness (negatives as 0).
         run_rate: share of successful runs (Wilson).
         robot_rate: share of successful robots (bootstrap over runs).
+        positive_in_successful: share of successful robots among the robots of the successful
+            runs (bootstrap over those runs); NaN without a successful run.
+        discovery: when the runs first had a positive robot, and how the failed ones failed.
     """
 
     runs_total: int
@@ -204,13 +240,44 @@ class Summary:
     mean_fitness: float
     run_rate: Proportion
     robot_rate: Proportion
+    positive_in_successful: Proportion
+    discovery: Discovery
+
+
+#: The shares of runs at which :class:`Discovery` gives the discovery time.
+DISCOVERY_QUANTILES = (0.25, 0.5, 0.75)
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """When a group of finished runs first had a robot with fitness > 0 in its records, and, for
+    the runs that failed, whether they never had one or had one and lost it.
+
+    Attributes:
+        runs: finished runs whose records are known.
+        quartiles: per share of :data:`DISCOVERY_QUANTILES`, the first recorded cycle by which
+            that share of the runs had had a positive robot (the smallest cycle c with at least
+            that share of runs discovered at c or before); None where the share is reached only
+            by counting runs that never had one.
+        never: the share of runs whose records never show a positive robot (Wilson).
+        failed: runs that ended without a successful robot.
+        failed_never: failed runs that never had a positive robot in any record.
+        failed_lost: failed runs that had one in some record and lost it by the end.
+    """
+
+    runs: int
+    quartiles: tuple[int | None, ...]
+    never: Proportion
+    failed: int
+    failed_never: int
+    failed_lost: int
 
 
 @dataclass(frozen=True)
 class CellRow:
     """One row of the per-cell table."""
 
-    cell: Cell
+    cell: CellKey
     summary: Summary
 
 
@@ -248,7 +315,7 @@ class EffectRow:
         key: the setting.
         value: its value, as text.
         summary: the pooled figures of the runs with that value.
-        variants: the variants (``RunRecord.variant``) of those runs, to pool per-cell data.
+        variants: the variants (``ReportRun.variant``) of those runs, to pool per-cell data.
     """
 
     key: str
@@ -291,7 +358,7 @@ class SuccessTables:
 
 
 def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
-    """The Wilson score interval for a binomial proportion.
+    """The Wilson score interval for a binomial proportion (scipy's ``binomtest``).
 
     Args:
         successes: count of successes, 0..trials.
@@ -305,15 +372,16 @@ def wilson(successes: int, trials: int, confidence: float = 0.95) -> Proportion:
         raise ValueError(f"expected 0 <= successes <= trials, got {successes} of {trials}")
     if trials == 0:
         return Proportion(0, 0, math.nan, math.nan, math.nan, "wilson")
-    z = NormalDist().inv_cdf(0.5 + confidence / 2)
-    p = successes / trials
-    denominator = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denominator
-    # At 0 or n successes the rounding of centre ± half can step just outside [0, 1] or off p.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return Proportion(successes, trials, p, low, high, "wilson")
+    low, high = _wilson_bounds(successes, trials, confidence)
+    return Proportion(successes, trials, successes / trials, low, high, "wilson")
+
+
+@functools.cache
+def _wilson_bounds(successes: int, trials: int, confidence: float) -> tuple[float, float]:
+    # binomtest computes its exact p-value too, a millisecond a call; a report asks for the same
+    # few counts again and again (every cell of a screening has the same number of runs).
+    interval = stats.binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return float(interval.low), float(interval.high)
 
 
 def cluster_bootstrap(
@@ -323,7 +391,8 @@ def cluster_bootstrap(
     resamples: int = BOOTSTRAP_RESAMPLES,
     seed: int = 0,
 ) -> Proportion:
-    """A pooled proportion over clusters with a percentile bootstrap interval over clusters.
+    """A pooled proportion over clusters with a percentile bootstrap interval over clusters
+    (scipy's ``bootstrap``, resampling the clusters' successes and sizes in pairs).
 
     Used for successful robots: each run is a cluster of robots whose outcomes are correlated
     (runs are nearly all or nothing), so resampling robots would make the interval far too narrow.
@@ -342,21 +411,35 @@ def cluster_bootstrap(
     total_k, total_n = int(k.sum()), int(n.sum())
     if len(k) < 2:
         return wilson(total_k, total_n, confidence)
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(k), size=(resamples, len(k)))
-    ratios = k[picks].sum(axis=1) / n[picks].sum(axis=1)
-    tail = (1 - confidence) / 2
-    low, high = np.quantile(ratios, [tail, 1 - tail])
-    return Proportion(total_k, total_n, total_k / total_n, float(low), float(high), "bootstrap")
+    result = stats.bootstrap(
+        (k, n),
+        _pooled_share,
+        paired=True,
+        vectorized=True,
+        n_resamples=resamples,
+        confidence_level=confidence,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
+    interval = result.confidence_interval
+    return Proportion(
+        total_k, total_n, total_k / total_n, float(interval.low), float(interval.high), "bootstrap"
+    )
 
 
-def summarize(runs: Iterable[RunRecord]) -> Summary:
+def _pooled_share(successes: np.ndarray, sizes: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The pooled proportion of resampled clusters (scipy's vectorised statistic)."""
+    return successes.sum(axis=axis) / sizes.sum(axis=axis)
+
+
+def summarize(runs: Iterable[ReportRun]) -> Summary:
     """Success figures for a group of runs; unfinished runs count only in ``runs_total``."""
     all_runs = list(runs)
     done = [r for r in all_runs if r.finished and r.robots > 0]
     successes = [r.successful_robots for r in done]
     sizes = [r.robots for r in done]
     successful_runs = sum(r.successful for r in done)
+    won = [r for r in done if r.successful]
     return Summary(
         runs_total=len(all_runs),
         runs=len(done),
@@ -366,17 +449,46 @@ def summarize(runs: Iterable[RunRecord]) -> Summary:
         mean_fitness=float(np.mean([r.mean_fitness for r in done])) if done else math.nan,
         run_rate=wilson(successful_runs, len(done)),
         robot_rate=(cluster_bootstrap(successes, sizes) if done else wilson(0, 0)),
+        positive_in_successful=(
+            cluster_bootstrap([r.successful_robots for r in won], [r.robots for r in won])
+            if won
+            else wilson(0, 0)
+        ),
+        discovery=discovery_of(done),
     )
 
 
-def setting_effects(runs: Iterable[RunRecord]) -> list[EffectRow]:
+def discovery_of(runs: Iterable[ReportRun]) -> Discovery:
+    """The discovery times and failure kinds of the finished runs with known records."""
+    recorded = [r for r in runs if r.recorded]
+    times = np.array([math.inf if r.first_positive is None else r.first_positive for r in recorded])
+    quartiles: tuple[int | None, ...] = (None,) * len(DISCOVERY_QUANTILES)
+    if len(times):
+        # inverted_cdf picks a recorded cycle (or inf, a run that never discovered) rather than
+        # interpolating between two.
+        picked = np.quantile(times, DISCOVERY_QUANTILES, method="inverted_cdf")
+        quartiles = tuple(None if math.isinf(t) else int(t) for t in picked)
+    failed = [r for r in recorded if not r.successful]
+    never = sum(r.first_positive is None for r in recorded)
+    failed_never = sum(r.first_positive is None for r in failed)
+    return Discovery(
+        runs=len(recorded),
+        quartiles=quartiles,
+        never=wilson(never, len(recorded)),
+        failed=len(failed),
+        failed_never=failed_never,
+        failed_lost=len(failed) - failed_never,
+    )
+
+
+def setting_effects(runs: Iterable[ReportRun]) -> list[EffectRow]:
     """Each varied setting's values, each pooled over every other factor and p >= 2.
 
     Settings come in the order of the runs' ``varied`` pairs, values in the order they first
     appear among the runs (an experiment's runs follow its grid); a setting with one value only
     is left out.
     """
-    groups: dict[str, dict[str, list[RunRecord]]] = {}
+    groups: dict[str, dict[str, list[ReportRun]]] = {}
     for run in runs:
         if run.parents < 2:
             continue
@@ -390,15 +502,15 @@ def setting_effects(runs: Iterable[RunRecord]) -> list[EffectRow]:
     ]
 
 
-def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
+def success_tables(runs: Iterable[ReportRun]) -> SuccessTables:
     """The per-cell table, the per-set table (p >= 2) and the overall figures.
 
     Args:
         runs: every run of one experiment, finished or not.
     """
     all_runs = list(runs)
-    by_cell: dict[Cell, list[RunRecord]] = defaultdict(list)
-    by_set: dict[SetKey, list[RunRecord]] = defaultdict(list)
+    by_cell: dict[CellKey, list[ReportRun]] = defaultdict(list)
+    by_set: dict[SetKey, list[ReportRun]] = defaultdict(list)
     for run in all_runs:
         by_cell[run.cell].append(run)
         if run.parents >= 2:
@@ -406,9 +518,7 @@ def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
     cells = [CellRow(cell, summarize(by_cell[cell])) for cell in sorted(by_cell)]
     sets = []
     for key in sorted(by_set, key=_set_order):
-        number = key.paper_set
-        published = PUBLISHED_SETS[number] if number is not None else None
-        sets.append(SetRow(key, summarize(by_set[key]), published))
+        sets.append(SetRow(key, summarize(by_set[key]), key.published))
     overall = summarize(r for r in all_runs if r.parents >= 2)
     finished = sum(r.finished for r in all_runs)
     return SuccessTables(
@@ -421,7 +531,7 @@ def success_tables(runs: Iterable[RunRecord]) -> SuccessTables:
     )
 
 
-def is_paper_design(runs: Iterable[RunRecord]) -> bool:
+def is_paper_design(runs: Iterable[ReportRun]) -> bool:
     """Whether the runs cover the paper's eight sets at every p = 1..10, with no other variant."""
     present = {(r.variant, r.memory_genome, r.task, r.recombination, r.parents) for r in runs}
     wanted = {

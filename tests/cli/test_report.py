@@ -6,15 +6,14 @@ import json
 import sqlite3
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from marbctl.cli import app
 from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.report.document import CELL_COLUMNS
-from marbctl.report.groups import GroupRule, window_counts
-from marbctl.report.source import Activity, run_groups, window_activity
+from marbctl.report.groups import GroupRule
+from marbctl.report.source import run_groups
 from marbctl.store.storage import Storage
 from tests.cli.tiny_study import TINY, tiny_database
 
@@ -164,38 +163,6 @@ def test_an_experiment_not_yet_run(tmp_path: Path) -> None:
     assert "1. The Memory Genome" not in plain.output
 
 
-@pytest.mark.parametrize("window", [1000, 1200, 10_000])
-def test_window_activity_agrees_with_the_snapshots(tiny_db: Path, window: int) -> None:
-    # The exploit guard's one SQL query against the per-robot windows the behaviour groups use:
-    # 1200 is no multiple of the record interval (500), 10,000 is longer than the runs.
-    with Storage(tiny_db, create=False) as storage:
-        activity = window_activity(storage, 1, window)
-        runs = [r for r in storage.runs(1) if r.status == "finished"]
-        assert sorted(activity) == sorted(r.run_id for r in runs)
-        for run in runs:
-            snapshots = storage.snapshots(run.run_id)
-            counts = window_counts(snapshots, run.robots or 0, window)
-            assert activity[run.run_id] == Activity(
-                robot_cycles=sum(c.cycles for c in counts),
-                moving_cycles=sum(c.moving_cycles for c in counts),
-                collisions=sum(c.collisions for c in counts),
-                blocked_cycles=blocked_in_window(snapshots, window),
-            )
-
-
-def blocked_in_window(snapshots: np.ndarray, window: int) -> int:
-    """Blocked cycles of all robots between the last record and the latest one at least
-    ``window`` cycles before it (the run's start where there is none), from the array."""
-    cycles = np.unique(snapshots["cycle"])
-    stop = cycles[-1]
-    earlier = cycles[cycles <= stop - window]
-    end = snapshots[snapshots["cycle"] == stop]["blocked_cycles"].sum()
-    start = (
-        snapshots[snapshots["cycle"] == earlier[-1]]["blocked_cycles"].sum() if len(earlier) else 0
-    )
-    return int(end - start)
-
-
 def test_report_shows_the_exploit_guard(tiny_db: Path) -> None:
     result = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "json"])
     assert result.exit_code == 0, result.output
@@ -214,3 +181,51 @@ def test_out_may_name_the_document(tiny_db: Path, tmp_path: Path) -> None:
     assert "](figures/" in text
     assert (tmp_path / "results" / "figures").is_dir()
     assert not (tmp_path / "results" / "tiny.md" / "report.md").exists()
+
+
+TWO_CELLS = """\
+name = "two-cells"
+seeds = 2
+
+[settings]
+robots = 4
+cycles = 1000
+
+[grid]
+parents = [1, 5]
+"""
+
+
+def test_a_varied_setting_is_listed_only_as_varied(tmp_path: Path) -> None:
+    # The experiment's settings hold the default parents = 5, which the grid overrides: shared
+    # must mean the same value in every run.
+    db = tmp_path / "two.db"
+    with Storage(db) as storage:
+        storage.register_experiment(
+            ExperimentFile(Path("two-cells.toml"), TWO_CELLS, parse_experiment(TWO_CELLS))
+        )
+    result = runner.invoke(
+        app, ["report", "--db", str(db), "--format", "markdown", "--out", str(tmp_path / "rep")]
+    )
+    assert result.exit_code == 0, result.output
+    markdown = (tmp_path / "rep" / "report.md").read_text()
+    shared = markdown[markdown.index("Shared by every run:") : markdown.index("Varied:")]
+    varied = markdown[markdown.index("Varied:") :]
+    assert "| robots | 4 |" in shared and "| task | collision_avoidance |" in shared
+    assert "| parents |" not in shared
+    assert "| parents | 1, 5 |" in varied
+    data = json.loads(runner.invoke(app, ["report", "--db", str(db), "--format", "json"]).output)
+    assert "parents" not in data["settings"] and data["settings"]["robots"] == 4
+    assert data["grid"] == {"parents": [1, 5]}
+
+
+def test_report_reads_discovery_from_the_records(tiny_db: Path) -> None:
+    # 2,000 cycles are too short for a positive robot: every run failed and never had one.
+    result = runner.invoke(app, ["report", "--db", str(tiny_db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    for cell in data["cells"]:
+        assert cell["failed_runs"] == cell["failed_never_positive"] == cell["runs"] == 2
+        assert cell["failed_lost_positive"] == 0 and cell["never_positive_pct"] == 100.0
+        assert cell["discovery_median"] is None and cell["successful_blocked_pct"] is None
+    assert data["overall"]["discovery_cycles"] == [None, None, None]

@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import importlib
+import inspect
 import math
+import pkgutil
 
 import numpy as np
 import pytest
@@ -9,9 +12,11 @@ from hypothesis import strategies as st
 
 from marbctl.report.tables import (
     PUBLISHED_SETS,
-    RunRecord,
+    ReportRun,
     SetKey,
     cluster_bootstrap,
+    discovery_of,
+    published_positive_share,
     setting_effects,
     success_tables,
     summarize,
@@ -48,6 +53,47 @@ def test_wilson_refuses_impossible_counts() -> None:
         wilson(5, 4)
 
 
+def textbook_wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval by its closed form (Newcombe 1998, method 3)."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (0.0 if k == 0 else centre - half, 1.0 if k == n else centre + half)
+
+
+@given(st.integers(1, 2500).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
+@settings(max_examples=200, deadline=None)
+def test_wilson_is_the_closed_form(kn: tuple[int, int]) -> None:
+    k, n = kn
+    low, high = textbook_wilson(k, n)
+    p = wilson(k, n)
+    assert p.low == pytest.approx(low, abs=1e-12) and p.high == pytest.approx(high, abs=1e-12)
+    if k == 0:
+        assert p.low == 0.0
+    if k == n:
+        assert p.high == 1.0
+
+
+def by_hand_bootstrap(k: np.ndarray, n: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    """The percentile bootstrap over clusters, resampled with numpy alone."""
+    picks = np.random.default_rng(seed).integers(0, len(k), size=(2000, len(k)))
+    ratios = k[picks].sum(axis=1) / n[picks].sum(axis=1)
+    low, high = np.quantile(ratios, [0.025, 0.975])
+    return float(low), float(high)
+
+
+@pytest.mark.parametrize("clusters", [2, 3, 26, 234])
+def test_cluster_bootstrap_is_the_same_resampling_by_scipy(clusters: int) -> None:
+    # scipy draws the same indices from the same generator: the same interval up to rounding.
+    rng = np.random.default_rng(clusters)
+    n = rng.integers(20, 27, clusters)
+    k = np.minimum(rng.integers(0, 27, clusters), n)
+    low, high = by_hand_bootstrap(k, n)
+    p = cluster_bootstrap(k, n)
+    assert p.method == "bootstrap" and p.low < p.high
+    assert p.low == pytest.approx(low, abs=1e-12) and p.high == pytest.approx(high, abs=1e-12)
+
+
 def test_cluster_bootstrap_is_wider_than_treating_robots_as_independent() -> None:
     # All-or-nothing runs: 13 of 26 runs with every robot good. Robots are strongly clustered.
     successes = [26] * 13 + [0] * 13
@@ -67,7 +113,7 @@ def test_cluster_bootstrap_is_reproducible_and_falls_back_for_one_run() -> None:
 
 def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -77,7 +123,7 @@ def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
             successful_robots=20,
             mean_fitness=4.0,
         ),
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -87,7 +133,7 @@ def test_summary_ignores_unfinished_runs_except_in_the_total() -> None:
             successful_robots=0,
             mean_fitness=0.0,
         ),
-        RunRecord(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
+        ReportRun(True, "collision_avoidance", "trivial", 5, 2, status="pending"),
     ]
     s = summarize(runs)
     assert (s.runs_total, s.runs, s.successful_runs) == (3, 2, 1)
@@ -104,7 +150,7 @@ def test_paper_set_numbers_follow_table_2() -> None:
     assert SetKey("", True, "other", "cross").paper_set is None
 
 
-def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None:
+def test_success_tables_of_the_paper_design(paper_runs: list[ReportRun]) -> None:
     tables = success_tables(paper_runs)
     assert tables.paper_design
     assert tables.progress == (2080, 2080)
@@ -123,7 +169,7 @@ def test_success_tables_of_the_paper_design(paper_runs: list[RunRecord]) -> None
 
 def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             False,
             "gate_passing",
             "cross",
@@ -145,7 +191,7 @@ def test_unfinished_experiment_reports_progress_and_is_not_the_paper_design() ->
 
 def test_variants_are_separate_sets() -> None:
     runs = [
-        RunRecord(
+        ReportRun(
             True,
             "collision_avoidance",
             "trivial",
@@ -163,7 +209,7 @@ def test_variants_are_separate_sets() -> None:
     assert np.isclose(tables.sets[1].summary.run_rate.estimate, 1 / 3)
 
 
-def _screening_runs() -> list[RunRecord]:
+def _screening_runs() -> list[ReportRun]:
     """A 2 x 2 screening (a in x, y; b in 1, 2) at p = 5, plus p = 1 runs that must not count."""
     runs = []
     for a in ("y", "x"):
@@ -171,7 +217,7 @@ def _screening_runs() -> list[RunRecord]:
             for seed in range(4):
                 for parents in (1, 5):
                     runs.append(
-                        RunRecord(
+                        ReportRun(
                             True,
                             "collision_avoidance",
                             "trivial",
@@ -201,5 +247,71 @@ def test_setting_effects_pool_each_value_over_the_other_settings() -> None:
     assert success_tables(_screening_runs()).effects == effects
 
 
-def test_no_effects_without_settings_beyond_the_paper_factors(paper_runs: list[RunRecord]) -> None:
+def test_no_effects_without_settings_beyond_the_paper_factors(paper_runs: list[ReportRun]) -> None:
     assert setting_effects(paper_runs) == []
+
+
+def test_no_two_classes_of_the_package_share_a_name() -> None:
+    # One vocabulary: the report's record of a run is not the store's RunRecord, nor its cell key
+    # the experiment's Cell.
+    import marbctl
+
+    defined: dict[str, list[str]] = {}
+    for info in pkgutil.walk_packages(marbctl.__path__, "marbctl."):
+        if info.name.endswith("__main__"):
+            continue
+        module = importlib.import_module(info.name)
+        for name, value in vars(module).items():
+            if inspect.isclass(value) and value.__module__ == info.name:
+                defined.setdefault(name, []).append(info.name)
+    assert {"ReportRun", "RunRecord", "Cell", "CellKey"} <= set(defined)
+    assert {n: m for n, m in defined.items() if len(m) > 1} == {}
+
+
+def _recorded(k: int, first: int | None, parents: int = 5, robots: int = 26) -> ReportRun:
+    last = None if first is None else (80_000 if k else first)
+    return ReportRun(
+        True,
+        "collision_avoidance",
+        "trivial",
+        parents,
+        0,
+        robots=robots,
+        successful_robots=k,
+        first_positive=first,
+        last_positive=last,
+        last_record=80_000,
+    )
+
+
+def test_positive_share_in_successful_runs_is_their_mean_share() -> None:
+    runs = [_recorded(26, 1000), _recorded(13, 5000), _recorded(0, None), _recorded(0, 2000)]
+    share = summarize(runs).positive_in_successful
+    assert share.estimate == pytest.approx((1 + 0.5) / 2) and share.trials == 52
+    assert share.method == "bootstrap" and share.low < share.estimate < share.high
+    assert summarize([_recorded(0, None)]).positive_in_successful.trials == 0
+
+
+def test_the_papers_share_in_a_successful_run_is_its_robots_over_its_runs() -> None:
+    assert published_positive_share(PUBLISHED_SETS[1]) == pytest.approx(79.48, abs=0.01)
+    shares = [published_positive_share(PUBLISHED_SETS[n]) for n in range(1, 9)]
+    assert [round(s, 1) for s in shares] == [79.5, 88.0, 84.4, 83.4, 81.2, 89.1, 78.0, 84.0]
+    assert published_positive_share(None) is None
+
+
+def test_discovery_quartiles_count_the_runs_that_never_discover_as_latest() -> None:
+    times = [1000, 2000, 3000, None]
+    d = discovery_of([_recorded(1 if t == 1000 else 0, t) for t in times])
+    assert d.runs == 4 and d.quartiles == (1000, 2000, 3000)
+    assert d.never.estimate == 0.25 and d.never.method == "wilson"
+    # Failed runs: one never had a positive robot, two had one and lost it.
+    assert (d.failed, d.failed_never, d.failed_lost) == (3, 1, 2)
+    mostly_never = discovery_of([_recorded(0, 7000)] + [_recorded(0, None)] * 3)
+    assert mostly_never.quartiles == (7000, None, None)
+
+
+def test_runs_without_known_records_have_no_discovery() -> None:
+    unknown = ReportRun(True, "collision_avoidance", "trivial", 5, 0, robots=26)
+    pending = ReportRun(True, "collision_avoidance", "trivial", 5, 1, status="pending")
+    d = discovery_of([unknown, pending])
+    assert d.runs == 0 and d.quartiles == (None, None, None) and d.failed == 0
