@@ -4,18 +4,22 @@ The paper sorted successful behaviours by hand into (1) Collision Avoidance, (2)
 Passing with Collision Avoidance and (3) "egoistic" Gate Passing, and asked for an objective
 method. This module classifies every robot of a final population into those three groups or
 "trivial", from what a run records: the cumulative collisions, gate passes and moving cycles of
-the snapshots over the last part of the run, and the automaton's reachable Move and Turn states.
-The rule, applied in this order (:class:`GroupRule` holds the thresholds; docs/report.md explains
-them):
+the snapshots over the last part of the run, the positions recorded there, and the automaton's
+reachable Move and Turn states. The rule, applied in this order (:class:`GroupRule` holds the
+thresholds; docs/report.md explains them):
 
 1. trivial: the automaton has no reachable Move state or no reachable Turn state (the paper's §4
    structural test), or the robot moved in less than ``min_moving_share`` of the window's cycles;
 2. egoistic Gate Passing: at least ``egoistic_passes`` gate passes per 1000 cycles (driving
    through the gate back and forth, whatever the collisions);
 3. trivial: more than ``max_collisions`` collisions per 1000 cycles (moving, but not avoiding);
-4. altruistic Gate Passing: at least one gate pass in the window (occasional passes, with
+4. trivial: its recorded positions in the window lie a median of less than ``min_step`` mm apart
+   from one record to the next (it moves, but in place: a small circle or back and forth on the
+   spot, never driving anywhere);
+5. altruistic Gate Passing: at least one gate pass in the window (occasional passes, with
    collision avoidance);
-5. Collision Avoidance: everything else (moving, few collisions, no gate pass).
+6. Collision Avoidance: everything else (driving through the field, few collisions, no gate
+   pass).
 """
 
 from __future__ import annotations
@@ -60,12 +64,20 @@ class GroupRule:
         egoistic_passes: gate passes per 1000 cycles from which passing is the behaviour itself.
             A robot crossing back and forth with small loops passes every 50-150 cycles, one that
             follows the walls and passes now and then (Fig. 14) about once per 1000 or more.
+        min_step: mm; a robot whose consecutive recorded positions (``record_interval`` cycles
+            apart) lie a median of less than this apart stays in place. Alternating Move and Turn
+            every cycle drives a circle of 46 mm, so its records lie at most 46 mm apart however
+            far neighbours or a short-lived mutant push it now and then; a robot that drives
+            through the 1440 x 980 mm field is hundreds of mm from where it was 1000 cycles
+            before. The median, not the largest distance, because those pushes move a circling
+            robot by a few hundred mm once or twice a window.
     """
 
     window: int = 10_000
     min_moving_share: float = 0.2
     max_collisions: float = 5.0
     egoistic_passes: float = 4.0
+    min_step: float = 100.0
 
 
 DEFAULT_RULE = GroupRule()
@@ -80,12 +92,15 @@ class WindowCounts:
         collisions: collisions in the window.
         gate_passes: gate passes in the window.
         moving_cycles: cycles in which the robot moved.
+        median_step: mm, the median distance between the robot's consecutive recorded positions
+            in the window (:func:`median_step`); 0 with fewer than two positions.
     """
 
     cycles: int
     collisions: int
     gate_passes: int
     moving_cycles: int
+    median_step: float
 
     @property
     def moving_share(self) -> float:
@@ -95,6 +110,21 @@ class WindowCounts:
     def per_1000(self, count: int) -> float:
         """A count as a rate per 1000 cycles."""
         return 1000.0 * count / self.cycles if self.cycles else 0.0
+
+
+def median_step(xy: np.ndarray) -> float:
+    """The median distance between consecutive positions, mm.
+
+    Args:
+        xy: positions in time order, shape (n, 2), mm.
+
+    Returns:
+        The median of the n - 1 distances; 0 for fewer than two positions.
+    """
+    points = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(points) < 2:
+        return 0.0
+    return float(np.median(np.hypot(*np.diff(points, axis=0).T)))
 
 
 def has_move_and_turn(automaton: Automaton) -> tuple[bool, bool]:
@@ -112,6 +142,8 @@ def classify(counts: WindowCounts, automaton: Automaton, rule: GroupRule = DEFAU
         return Group.EGOISTIC
     if counts.per_1000(counts.collisions) > rule.max_collisions:
         return Group.TRIVIAL
+    if counts.median_step < rule.min_step:
+        return Group.TRIVIAL
     if counts.gate_passes > 0:
         return Group.ALTRUISTIC
     return Group.COLLISION_AVOIDANCE
@@ -122,7 +154,9 @@ def window_counts(snapshots: np.ndarray, robots: int, window: int) -> list[Windo
 
     The counters of the snapshots are cumulative from the start of the run, so a window is the
     difference of two records: the last one and the latest one at least ``window`` cycles
-    earlier, or the start of the run (all counts 0 at cycle 0) when the run is shorter.
+    earlier, or the start of the run (all counts 0 at cycle 0) when the run is shorter. The
+    median step is taken over the positions recorded from the first of those records to the
+    last.
 
     Args:
         snapshots: a structured array of ``SNAPSHOT_DTYPE``, shape (records,).
@@ -133,7 +167,7 @@ def window_counts(snapshots: np.ndarray, robots: int, window: int) -> list[Windo
         ValueError: the snapshots lack a robot.
     """
     if len(snapshots) == 0:
-        return [WindowCounts(0, 0, 0, 0) for _ in range(robots)]
+        return [WindowCounts(0, 0, 0, 0, 0.0) for _ in range(robots)]
     cycles = np.unique(snapshots["cycle"])
     end = int(cycles[-1])
     earlier = cycles[cycles <= end - window]
@@ -145,15 +179,22 @@ def window_counts(snapshots: np.ndarray, robots: int, window: int) -> list[Windo
         )
     else:
         first = _by_robot(snapshots[snapshots["cycle"] == start], robots, start)
+    inside = snapshots[snapshots["cycle"] >= start]
     return [
         WindowCounts(
             cycles=end - start,
             collisions=int(last["collisions"][i] - first["collisions"][i]),
             gate_passes=int(last["gate_passes"][i] - first["gate_passes"][i]),
             moving_cycles=int(last["moving_cycles"][i] - first["moving_cycles"][i]),
+            median_step=median_step(_positions(inside, i)),
         )
         for i in range(robots)
     ]
+
+
+def _positions(snapshots: np.ndarray, robot: int) -> np.ndarray:
+    rows = snapshots[snapshots["robot"] == robot]
+    return np.stack([rows["x"], rows["y"]], axis=1)
 
 
 def _by_robot(rows: np.ndarray, robots: int, cycle: int) -> np.ndarray:
@@ -181,17 +222,33 @@ def classify_run(
 
 
 def classify_trajectory(
-    cycles: int,
+    poses: np.ndarray,
     collisions: Sequence[int] | np.ndarray,
     gate_passes: Sequence[int] | np.ndarray,
     moving_cycles: Sequence[int] | np.ndarray,
     genomes: Sequence[Automaton],
+    record_interval: int,
     rule: GroupRule = DEFAULT_RULE,
 ) -> list[Group]:
-    """The group of every robot of a replay, its whole length taken as the window."""
+    """The group of every robot of a replay, its whole length taken as the window.
+
+    Args:
+        poses: (cycles + 1, robots, 3) as a replay records them (x mm, y mm, heading degrees).
+        collisions: per robot, collisions over the replay.
+        gate_passes: per robot, gate passes over the replay.
+        moving_cycles: per robot, cycles in which it moved.
+        genomes: each robot's automaton.
+        record_interval: cycles between the positions the median step is taken over, as a run
+            records them (``Settings.record_interval``), so that a replay is judged as a run is.
+        rule: the thresholds.
+    """
+    cycles = poses.shape[0] - 1
+    sampled = poses[::record_interval, :, :2]
     return [
-        classify(WindowCounts(cycles, int(c), int(g), int(m)), a, rule)
-        for c, g, m, a in zip(collisions, gate_passes, moving_cycles, genomes, strict=True)
+        classify(WindowCounts(cycles, int(c), int(g), int(m), median_step(sampled[:, r])), a, rule)
+        for r, (c, g, m, a) in enumerate(
+            zip(collisions, gate_passes, moving_cycles, genomes, strict=True)
+        )
     ]
 
 

@@ -261,10 +261,11 @@ def replay(
     )
     trajectory = simulate(field, poses, [automaton] * robots, settings, cycles, engine=engine)
     groups = classify_trajectory(
-        cycles,
+        trajectory.poses,
         trajectory.collisions,
         trajectory.gate_passes,
         trajectory.moving_cycles,
         [automaton] * robots,
+        settings.record_interval,
     )
     return Replay(field, settings, trajectory, groups)

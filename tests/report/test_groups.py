@@ -14,6 +14,7 @@ from marbctl.report.groups import (
     classify_trajectory,
     count_groups,
     has_move_and_turn,
+    median_step,
     window_counts,
 )
 
@@ -48,13 +49,16 @@ def test_structural_test_follows_reachability() -> None:
 @pytest.mark.parametrize(
     ("counts", "automaton", "group"),
     [
-        (WindowCounts(10_000, 10, 0, 9_000), MOVER_TURNER, Group.COLLISION_AVOIDANCE),
-        (WindowCounts(10_000, 10, 3, 9_000), MOVER_TURNER, Group.ALTRUISTIC),
-        (WindowCounts(10_000, 400, 120, 6_000), MOVER_TURNER, Group.EGOISTIC),
-        (WindowCounts(10_000, 400, 3, 6_000), MOVER_TURNER, Group.TRIVIAL),  # moves into walls
-        (WindowCounts(10_000, 0, 0, 500), MOVER_TURNER, Group.TRIVIAL),  # turns in place
-        (WindowCounts(10_000, 0, 0, 9_000), MOVER_ONLY, Group.TRIVIAL),
-        (WindowCounts(10_000, 0, 0, 0), EMPTY, Group.TRIVIAL),
+        (WindowCounts(10_000, 10, 0, 9_000, 400.0), MOVER_TURNER, Group.COLLISION_AVOIDANCE),
+        (WindowCounts(10_000, 10, 3, 9_000, 400.0), MOVER_TURNER, Group.ALTRUISTIC),
+        # Small circles across the gate line: egoistic, however little it roams.
+        (WindowCounts(10_000, 400, 120, 6_000, 30.0), MOVER_TURNER, Group.EGOISTIC),
+        (WindowCounts(10_000, 400, 3, 6_000, 400.0), MOVER_TURNER, Group.TRIVIAL),  # into walls
+        (WindowCounts(10_000, 0, 0, 500, 400.0), MOVER_TURNER, Group.TRIVIAL),  # turns in place
+        # Moves half the time without a collision, but in a 46 mm circle: it goes nowhere.
+        (WindowCounts(10_000, 0, 0, 5_000, 40.0), MOVER_TURNER, Group.TRIVIAL),
+        (WindowCounts(10_000, 0, 0, 9_000, 400.0), MOVER_ONLY, Group.TRIVIAL),
+        (WindowCounts(10_000, 0, 0, 0, 0.0), EMPTY, Group.TRIVIAL),
     ],
 )
 def test_the_rule_in_order(counts: WindowCounts, automaton: Automaton, group: Group) -> None:
@@ -62,9 +66,16 @@ def test_the_rule_in_order(counts: WindowCounts, automaton: Automaton, group: Gr
 
 
 def test_thresholds_are_settings() -> None:
-    counts = WindowCounts(10_000, 10, 30, 9_000)  # 3 passes per 1000 cycles
+    counts = WindowCounts(10_000, 10, 30, 9_000, 120.0)  # 3 passes per 1000 cycles
     assert classify(counts, MOVER_TURNER) is Group.ALTRUISTIC
     assert classify(counts, MOVER_TURNER, GroupRule(egoistic_passes=2.5)) is Group.EGOISTIC
+    assert classify(counts, MOVER_TURNER, GroupRule(min_step=150.0)) is Group.TRIVIAL
+
+
+def test_median_step_is_the_median_distance_between_consecutive_positions() -> None:
+    assert median_step(np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.0], [3.0, 14.0]])) == 5.0
+    assert median_step(np.array([[1.0, 2.0]])) == 0.0
+    assert median_step(np.zeros((0, 2))) == 0.0
 
 
 def _snapshots(
@@ -72,7 +83,9 @@ def _snapshots(
 ) -> np.ndarray:
     rows = np.zeros(len(cycles) * robots, dtype=SNAPSHOT_DTYPE)
     k = 0
-    for c in cycles:
+    for n, c in enumerate(cycles):
+        # Every record 500 mm further along x than the last, then back: a robot that roams.
+        x = 100.0 + 500.0 * (n % 2)
         for r in range(robots):
             collisions, passes, moving = rates[r]
             rows[k] = (
@@ -83,7 +96,7 @@ def _snapshots(
                 2,
                 2,
                 2,
-                100.0,
+                x,
                 100.0,
                 0.0,
                 int(collisions * c),
@@ -98,8 +111,8 @@ def _snapshots(
 def test_window_counts_take_the_difference_of_cumulative_records() -> None:
     snaps = _snapshots([1000 * i for i in range(1, 81)], 2, [(0.001, 0.0, 0.9), (0.0, 0.01, 0.5)])
     counts = window_counts(snaps, 2, 10_000)
-    assert counts[0] == WindowCounts(10_000, 10, 0, 9_000)
-    assert counts[1] == WindowCounts(10_000, 0, 100, 5_000)
+    assert counts[0] == WindowCounts(10_000, 10, 0, 9_000, 500.0)
+    assert counts[1] == WindowCounts(10_000, 0, 100, 5_000, 500.0)
     groups = classify_run(snaps, [MOVER_TURNER, MOVER_TURNER])
     assert groups == [Group.COLLISION_AVOIDANCE, Group.EGOISTIC]
     assert count_groups(groups + [None]) == {
@@ -112,8 +125,17 @@ def test_window_counts_take_the_difference_of_cumulative_records() -> None:
 
 def test_a_run_shorter_than_the_window_counts_from_its_start() -> None:
     snaps = _snapshots([1000, 2000], 1, [(0.0, 0.002, 0.8)])
-    assert window_counts(snaps, 1, 10_000) == [WindowCounts(2000, 0, 4, 1600)]
-    assert window_counts(snaps[:0], 1, 10_000) == [WindowCounts(0, 0, 0, 0)]
+    assert window_counts(snaps, 1, 10_000) == [WindowCounts(2000, 0, 4, 1600, 500.0)]
+    assert window_counts(snaps[:0], 1, 10_000) == [WindowCounts(0, 0, 0, 0, 0.0)]
+
+
+def test_the_median_step_covers_the_window_only() -> None:
+    snaps = _snapshots([1000 * i for i in range(1, 21)], 1, [(0.0, 0.0, 0.5)])
+    # Still from cycle 10,000 on: the roaming before the window does not count.
+    snaps["x"][snaps["cycle"] >= 10_000] = 300.0
+    [counts] = window_counts(snaps, 1, 10_000)
+    assert counts.median_step == 0.0
+    assert classify(counts, MOVER_TURNER) is Group.TRIVIAL
 
 
 def test_missing_robots_are_an_error() -> None:
@@ -123,5 +145,10 @@ def test_missing_robots_are_an_error() -> None:
 
 
 def test_classify_trajectory_uses_the_whole_replay() -> None:
-    groups = classify_trajectory(2000, [0, 50], [0, 0], [1800, 1800], [MOVER_TURNER] * 2)
-    assert groups == [Group.COLLISION_AVOIDANCE, Group.TRIVIAL]
+    poses = np.zeros((2001, 3, 3))
+    poses[:, :, 0] = np.linspace(0.0, 1000.0, 2001)[:, None]  # 500 mm per 1000 cycles
+    poses[:, 2, 0] = 200.0 + 20.0 * np.sin(np.arange(2001))  # jiggles on the spot
+    groups = classify_trajectory(
+        poses, [0, 50, 0], [0, 0, 0], [1800, 1800, 1800], [MOVER_TURNER] * 3, 1000
+    )
+    assert groups == [Group.COLLISION_AVOIDANCE, Group.TRIVIAL, Group.TRIVIAL]

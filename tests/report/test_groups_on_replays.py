@@ -61,6 +61,8 @@ PRESSER = _alternating("Move", "Move", "(h2 < 5 AND h2 > 10)")
 SPINNER = _alternating("TurnLeft", "TurnLeft", None)
 
 CYCLES = 3000
+#: Positions every 500 cycles: six steps over a replay, as a run's records would give.
+RECORD_INTERVAL = 500
 
 
 def _group(automaton: Automaton, field: str, pose: tuple[float, float, float]) -> Group:
@@ -69,7 +71,9 @@ def _group(automaton: Automaton, field: str, pose: tuple[float, float, float]) -
         {"task": "gate_passing" if world.gate is not None else "collision_avoidance"}
     )
     t = simulate(world, np.array([pose]), [automaton], settings, CYCLES)
-    [group] = classify_trajectory(CYCLES, t.collisions, t.gate_passes, t.moving_cycles, [automaton])
+    [group] = classify_trajectory(
+        t.poses, t.collisions, t.gate_passes, t.moving_cycles, [automaton], RECORD_INTERVAL
+    )
     return group
 
 
@@ -85,6 +89,8 @@ def _group(automaton: Automaton, field: str, pose: tuple[float, float, float]) -
         (PRESSER, "empty", (60.0, 490.0, 180.0), Group.TRIVIAL),
         # Turns in place; no Move state at all.
         (SPINNER, "empty", (300.0, 300.0, 0.0), Group.TRIVIAL),
+        # Moves half the time and never collides, but drives a 46 mm circle: it goes nowhere.
+        (CIRCLER, "empty", (300.0, 300.0, 0.0), Group.TRIVIAL),
     ],
 )
 def test_replays_fall_into_the_expected_group(
