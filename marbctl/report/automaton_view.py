@@ -433,8 +433,8 @@ def _dot_string(text: str) -> str:
 
 def render_dot(automaton: Automaton, analysis: Analysis | None = None) -> str:
     """Graphviz DOT: states as circles labelled "id: Cmd par", the initial state marked by an
-    arrow from a point and a double circle, transitions labelled "k: condition"; inactive states
-    and transitions that never fire drawn gray."""
+    entry arrow from a point (a MARB has no accepting states, so no double circle), transitions
+    labelled "k: condition"; inactive states and transitions that never fire drawn gray."""
     analysis = analysis or analyze(automaton)
     lines = [
         "digraph marb {",
@@ -447,8 +447,6 @@ def render_dot(automaton: Automaton, analysis: Analysis | None = None) -> str:
         lines.append(f"  start -> q{automaton.initial};")
     for state in automaton.states:
         attributes = [f"label={_dot_string(f'{state.id}: {state.op.value} {state.par}')}"]
-        if state.id == automaton.initial:
-            attributes.append("shape=doublecircle")
         if state.id not in analysis.active:
             attributes += [f'color="{GRAY}"', f'fontcolor="{GRAY}"']
         lines.append(f"  q{state.id} [{', '.join(attributes)}];")
@@ -472,8 +470,9 @@ def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> st
     """A Mermaid flowchart with the same content as :func:`render_dot`.
 
     Mermaid's state diagrams cannot colour single transitions, so this is a flowchart: states are
-    round nodes, the initial one has an incoming arrow from a small start node, inactive states get
-    the class ``inactive`` and dead transitions a gray dashed ``linkStyle``.
+    round nodes, the initial one has an incoming arrow from a small start node (no double circle:
+    a MARB has no accepting states), inactive states get the class ``inactive`` and dead
+    transitions a gray dashed ``linkStyle``.
     """
     analysis = analysis or analyze(automaton)
     lines = ["flowchart LR"]
@@ -484,8 +483,7 @@ def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> st
         links += 1
     for state in automaton.states:
         label = _mermaid_text(f"{state.id}: {state.op.value} {state.par}")
-        shape = f'((("{label}")))' if state.id == automaton.initial else f'(("{label}"))'
-        lines.append(f"  q{state.id}{shape}")
+        lines.append(f'  q{state.id}(("{label}"))')
     for state, k, t in _edges(automaton):
         label = _mermaid_text(f"{k + 1}: {short_text(t.cond)}")
         lines.append(f'  q{state.id} -->|"{label}"| q{t.to}')

@@ -202,7 +202,8 @@ def test_dot_paints_dead_parts_gray_and_marks_the_initial_state() -> None:
     dot = render_dot(Automaton.from_json(FIG16_LIKE))
     assert dot.startswith("digraph marb {") and dot.rstrip().endswith("}")
     assert "start -> q1;" in dot
-    assert 'q1 [label="1: Move 5", shape=doublecircle];' in dot
+    # An entry arrow marks q0; a double circle would say "accepting", which MARBs have not.
+    assert 'q1 [label="1: Move 5"];' in dot and "doublecircle" not in dot
     assert 'q3 [label="3: Idle 1", color="#9e9e9e"' in dot
     assert 'q2 [label="2: TurnLeft 30"];' in dot
     assert 'q1 -> q2 [label="1: (h2 > 40 AND t)"];' in dot
@@ -214,6 +215,7 @@ def test_mermaid_uses_entities_and_gray_link_styles() -> None:
     mermaid = render_mermaid(Automaton.from_json(FIG16_LIKE))
     lines = mermaid.splitlines()
     assert lines[0] == "flowchart LR" and lines[1] == '  start((" ")) --> q1'
+    assert '  q1(("1: Move 5"))' in lines
     assert '  q1 -->|"1: (h2 #gt; 40 AND t)"| q2' in lines
     assert "  class q3,q4,q5 inactive" in lines
     # Links count from 0 with the start arrow first: 1 -> 2 (1), 1 -> 3 (2), 1 -> 1 (3), ...
