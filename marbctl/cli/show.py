@@ -12,8 +12,8 @@ import typer
 from marbctl.model.automaton import Automaton, AutomatonError
 from marbctl.report.automaton_view import (
     GraphvizError,
-    GraphvizNotFoundError,
     analyze,
+    graphviz_program,
     render_dot,
     render_image,
     render_mermaid,
@@ -36,8 +36,54 @@ class ShowFormat(StrEnum):
     png = "png"
 
 
+#: The format each extension of --out means, for --out without --format.
+SUFFIX_FORMATS = {
+    ".txt": ShowFormat.text,
+    ".json": ShowFormat.json,
+    ".dot": ShowFormat.dot,
+    ".gv": ShowFormat.dot,
+    ".mmd": ShowFormat.mermaid,
+    ".svg": ShowFormat.svg,
+    ".png": ShowFormat.png,
+}
+
+
 class SourceError(ValueError):
     """A FILE or RUN ROBOT argument that names no automaton."""
+
+
+class OutputFormatError(ValueError):
+    """An --out path whose extension gives no format or contradicts --format."""
+
+
+def output_format(fmt: ShowFormat | None, out: Path | None) -> ShowFormat:
+    """The format to write: --format if given, else the one --out's extension names, else text.
+
+    Raises:
+        OutputFormatError: --out has an extension of no known format and no --format is given,
+            or its extension names another format than --format.
+    """
+    implied = SUFFIX_FORMATS.get(out.suffix.lower()) if out is not None else None
+    if fmt is None:
+        if out is None:
+            return ShowFormat.text
+        if implied is None:
+            known = ", ".join(SUFFIX_FORMATS)
+            raise OutputFormatError(
+                f"{out}: no format for the extension {out.suffix or '(none)'!r}; expected one "
+                f"of {known}, or give --format"
+            )
+        return implied
+    if out is not None and implied is not None and implied is not fmt:
+        raise OutputFormatError(
+            f"{out}: the extension says {implied.value}, --format says {fmt.value}; "
+            f"write {out.with_suffix('.' + _suffix(fmt))} or leave out --format"
+        )
+    return fmt
+
+
+def _suffix(fmt: ShowFormat) -> str:
+    return {"text": "txt", "mermaid": "mmd"}.get(fmt.value, fmt.value)
 
 
 def load_automaton(
@@ -89,8 +135,12 @@ def show_automaton(
         bool, typer.Option("--memory", help="Show the robot's stored Memory Genome.")
     ] = False,
     fmt: Annotated[
-        ShowFormat, typer.Option("--format", help="text, json, dot, mermaid, svg or png.")
-    ] = ShowFormat.text,
+        ShowFormat | None,
+        typer.Option(
+            "--format",
+            help="text, json, dot, mermaid, svg or png; default: from --out's extension, or text.",
+        ),
+    ] = None,
     simplified: Annotated[
         bool,
         typer.Option(
@@ -100,20 +150,28 @@ def show_automaton(
     ] = False,
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Write to this file (svg/png default: STEM.svg / STEM.png)."),
+        typer.Option(
+            "--out",
+            help=(
+                "Write to this file; .txt, .json, .dot/.gv, .mmd, .svg or .png choose the format "
+                "(svg/png default: STEM.svg / STEM.png)."
+            ),
+        ),
     ] = None,
     db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
 ) -> None:
     """Show an automaton from a file or the store as text, JSON, DOT, Mermaid, SVG or PNG.
 
     States carry their operations, transitions their conditions (true/false as t/f) in their
-    order, the initial state is marked, and the parts that can never act (unreachable states,
-    transitions that never fire) are marked or painted gray, as in the paper's Fig. 16. svg and
-    png need Graphviz's `dot`.
+    order, the initial state is marked by an entry arrow, and the parts that can never act
+    (unreachable states, transitions that never fire) are marked or painted gray, as in the
+    paper's Fig. 16. svg and png are laid out by Graphviz's `dot` when it is installed, and drawn
+    with matplotlib otherwise.
     """
     try:
+        fmt = output_format(fmt, out)
         automaton, where, stem = load_automaton(target, robot, memory, db)
-    except (SourceError, StoreError, ReportSourceError) as error:
+    except (OutputFormatError, SourceError, StoreError, ReportSourceError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1) from None
     if simplified:
@@ -125,13 +183,18 @@ def show_automaton(
         )
     if fmt in (ShowFormat.svg, ShowFormat.png):
         try:
-            image = render_image(render_dot(automaton), fmt.value)
-        except (GraphvizNotFoundError, GraphvizError) as error:
+            image = render_image(automaton, fmt.value, title=where)
+        except GraphvizError as error:
             typer.echo(f"error: {error}", err=True)
             raise typer.Exit(1) from None
         path = out or Path(f"{stem}.{fmt.value}")
         path.write_bytes(image)
-        typer.echo(f"wrote {path}")
+        how = (
+            "laid out by Graphviz"
+            if graphviz_program()
+            else "drawn with matplotlib; Graphviz's dot, when installed, lays out better"
+        )
+        typer.echo(f"wrote {path} ({how})")
         return
     if fmt is ShowFormat.text:
         analysis = analyze(automaton)

@@ -1,4 +1,4 @@
-"""Looking at an automaton: which parts can act, renderings as text, DOT and Mermaid, and simplify.
+"""Looking at an automaton: which parts can act, renderings (text, DOT, Mermaid, images), simplify.
 
 As in the paper's Fig. 16, parts that cannot influence behaviour are painted gray:
 
@@ -20,13 +20,14 @@ sensors, so a satisfiable condition is never painted gray.
 
 from __future__ import annotations
 
+import io
 import shutil
 import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import lru_cache
-from typing import Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -43,23 +44,15 @@ from marbctl.model.condition import (
     Sensor,
 )
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 #: Conditions over at most this many distinct sensors are decided exactly.
 EXACT_SENSORS: Final = 3
 
 _VALUES: Final = np.arange(MAX_NUMBER + 1, dtype=np.int16)
 
 GRAY: Final = "#9e9e9e"
-
-#: What to install for svg/png output.
-GRAPHVIZ_HINT: Final = (
-    "Graphviz's `dot` is not on PATH: install the graphviz package (apt install graphviz, "
-    "brew install graphviz or conda install graphviz), or write --format dot and render it "
-    "elsewhere"
-)
-
-
-class GraphvizNotFoundError(RuntimeError):
-    """Graphviz's ``dot`` program is needed for svg/png output and is not installed."""
 
 
 class GraphvizError(RuntimeError):
@@ -502,26 +495,35 @@ def render_mermaid(automaton: Automaton, analysis: Analysis | None = None) -> st
     return "\n".join(lines) + "\n"
 
 
-def render_image(dot: str, fmt: str) -> bytes:
-    """Lay out DOT text with Graphviz's ``dot`` and return the image.
+def graphviz_program() -> str | None:
+    """The path of Graphviz's ``dot``, or None when it is not on PATH."""
+    return shutil.which("dot")
+
+
+def render_image(automaton: Automaton, fmt: str, title: str = "") -> bytes:
+    """The automaton as an SVG or PNG image, gray parts as in :func:`render_dot`.
+
+    Laid out by Graphviz's ``dot`` when it is on PATH (the better layout: it routes edges
+    around nodes and places labels without overlap), else drawn with matplotlib
+    (:func:`automaton_figure`), so a machine without Graphviz still gets a picture.
 
     Args:
-        dot: the graph, e.g. from :func:`render_dot`.
+        automaton: the automaton.
         fmt: "svg" or "png".
+        title: a line above the graph (matplotlib only; Graphviz draws no title).
 
     Raises:
-        GraphvizNotFoundError: ``dot`` is not on PATH.
         GraphvizError: ``dot`` failed.
         ValueError: another format.
     """
     if fmt not in ("svg", "png"):
         raise ValueError(f"format: expected 'svg' or 'png', got {fmt!r}")
-    program = shutil.which("dot")
+    program = graphviz_program()
     if program is None:
-        raise GraphvizNotFoundError(GRAPHVIZ_HINT)
+        return _matplotlib_image(automaton_figure(automaton, title=title), fmt)
     done = subprocess.run(
         [program, f"-T{fmt}"],
-        input=dot.encode("utf-8"),
+        input=render_dot(automaton).encode("utf-8"),
         capture_output=True,
         check=False,
         timeout=60,
@@ -530,3 +532,281 @@ def render_image(dot: str, fmt: str) -> bytes:
         message = done.stderr.decode("utf-8", "replace").strip()
         raise GraphvizError(f"{program} -T{fmt} failed (exit {done.returncode}): {message}")
     return done.stdout
+
+
+# Drawing without Graphviz ----------------------------------------------------------------------
+
+#: Layout in inches (the drawing's data unit): node radius, gap between rows of a layer, least
+#: gap between layers, and the width of one character of an edge label at _EDGE_FONT points.
+_RADIUS: Final = 0.5
+_ROW_GAP: Final = 1.7
+_LAYER_GAP: Final = 2.2
+_EDGE_FONT: Final = 7.5
+_CHAR_WIDTH: Final = 0.56 * _EDGE_FONT / 72
+
+
+def layers(automaton: Automaton) -> dict[int, tuple[int, int]]:
+    """A layered layout: each state's (layer, row), left to right from q0.
+
+    A state's layer is its distance from q0 along transitions (breadth first, in the order of the
+    states' transition lists), as Graphviz's ``rankdir=LR`` roughly does; the states q0 does
+    not reach start one layer after the last of those it reaches, in the automaton's order, each
+    with the states it reaches behind it. Rows number the states of a layer in the order they
+    were found.
+    """
+    layer_of: dict[int, int] = {}
+
+    def place(root: int, layer: int) -> None:
+        layer_of[root] = layer
+        queue = [root]
+        while queue:
+            state = automaton.state(queue.pop(0))
+            for t in state.transitions:
+                if t.to not in layer_of:
+                    layer_of[t.to] = layer_of[state.id] + 1
+                    queue.append(t.to)
+
+    if automaton.initial is not None:
+        place(automaton.initial, 0)
+    unreached = max(layer_of.values(), default=-1) + 1
+    for state in automaton.states:
+        if state.id not in layer_of:
+            place(state.id, unreached)
+    rows: dict[int, int] = {}
+    placed: dict[int, tuple[int, int]] = {}
+    for state_id, layer in layer_of.items():
+        placed[state_id] = (layer, rows.get(layer, 0))
+        rows[layer] = rows.get(layer, 0) + 1
+    return placed
+
+
+def automaton_figure(
+    automaton: Automaton, analysis: Analysis | None = None, title: str = ""
+) -> Figure:
+    """The automaton drawn with matplotlib in a layered layout (:func:`layers`).
+
+    States are circles labelled "id" over "Command par", transitions arrows labelled
+    "k: condition", the initial state has an entry arrow; inactive states and transitions that
+    never fire (or leave an inactive state) are gray, the transitions dashed, as in
+    :func:`render_dot` and the paper's Fig. 16. One data unit is one inch.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle, FancyArrowPatch
+    from matplotlib.path import Path as MplPath
+
+    analysis = analysis or analyze(automaton)
+    placed = layers(automaton)
+    figure = Figure()
+    axes = figure.add_axes((0.0, 0.0, 1.0, 1.0))
+    axes.set_axis_off()
+    axes.set_aspect("equal")
+    if not automaton.states:
+        axes.text(0.5, 0.5, "(empty automaton)", ha="center", va="center")
+        figure.set_size_inches(3, 1)
+        return figure
+    # A layer is as far from the next as its longest label needs; rows are centred on y = 0.
+    label_width: dict[int, float] = {}
+    for state, k, t in _edges(automaton):
+        layer = placed[state.id][0]
+        width = _CHAR_WIDTH * len(f"{k + 1}: {short_text(t.cond)}")
+        label_width[layer] = max(label_width.get(layer, 0.0), width)
+    n_layers = max(layer for layer, _ in placed.values()) + 1
+    xs = [0.0]
+    for layer in range(n_layers - 1):
+        xs.append(xs[-1] + max(_LAYER_GAP, label_width.get(layer, 0.0) + 2 * _RADIUS + 0.4))
+    rows = {
+        layer: 1 + max(r for l_, r in placed.values() if l_ == layer) for layer in range(n_layers)
+    }
+    position = {
+        state_id: (xs[layer], ((rows[layer] - 1) / 2 - row) * _ROW_GAP)
+        for state_id, (layer, row) in placed.items()
+    }
+    circles = {}
+    for state in automaton.states:
+        colour = "black" if state.id in analysis.active else GRAY
+        circle = Circle(
+            position[state.id],
+            _RADIUS,
+            facecolor="white",
+            edgecolor=colour,
+            linewidth=1.2,
+            zorder=2,
+        )
+        axes.add_patch(circle)
+        circles[state.id] = circle
+        axes.text(
+            *position[state.id],
+            f"{state.id}\n{state.op.value} {state.par}",
+            ha="center",
+            va="center",
+            fontsize=8.5,
+            color=colour,
+            zorder=3,
+        )
+    if automaton.initial is not None:
+        x, y = position[automaton.initial]
+        axes.add_patch(
+            FancyArrowPatch(
+                (x - _RADIUS - 0.6, y),
+                (x - _RADIUS, y),
+                arrowstyle="-|>",
+                mutation_scale=12,
+                color="black",
+                shrinkA=0,
+                shrinkB=0,
+            )
+        )
+        axes.plot([x - _RADIUS - 0.6], [y], marker="o", markersize=3, color="black")
+    pairs: dict[frozenset[int], int] = {}
+    loops: dict[int, int] = {}
+    # Boxes (left, bottom, right, top) that labels must not cover: the states, then each label.
+    taken = [(x - _RADIUS, y - _RADIUS, x + _RADIUS, y + _RADIUS) for x, y in position.values()]
+    for state, k, t in _edges(automaton):
+        gray = analysis.is_dead(state.id, k) or state.id not in analysis.active
+        colour = GRAY if gray else "black"
+        linestyle: Any = (0, (4, 3)) if gray else "-"
+        label = f"{k + 1}: {short_text(t.cond)}"
+        width, height = _CHAR_WIDTH * len(label) + 0.08, 0.2
+        (x0, y0), (x1, y1) = position[state.id], position[t.to]
+        if t.to == state.id:
+            # Self-loops alternate above and below the state, each further one larger.
+            j = loops.get(state.id, 0)
+            loops[state.id] = j + 1
+            side = 1 if j % 2 == 0 else -1
+            reach = _RADIUS * (1.4 + 0.7 * (j // 2))
+            rim = y0 + side * 0.93 * _RADIUS
+            far = y0 + side * (_RADIUS + reach)
+            path = MplPath(
+                [
+                    (x0 - 0.35 * _RADIUS, rim),
+                    (x0 - 1.1 * _RADIUS, far),
+                    (x0 + 1.1 * _RADIUS, far),
+                    (x0 + 0.35 * _RADIUS, rim),
+                ],
+                [MplPath.MOVETO, MplPath.CURVE4, MplPath.CURVE4, MplPath.CURVE4],
+            )
+            arrow = FancyArrowPatch(path=path, shrinkA=0, shrinkB=0)
+            top = y0 + side * (_RADIUS + 0.75 * reach)
+            centre = (x0, top + side * height / 2)
+        else:
+            # Parallel and opposite edges bend apart; edges that go back or skip layers bend more
+            # so they pass beside the states in between rather than through them.
+            pair = frozenset((state.id, t.to))
+            j = pairs.get(pair, 0)
+            pairs[pair] = j + 1
+            forward = placed[t.to][0] == placed[state.id][0] + 1
+            rad = (0.12 if forward else 0.3) + 0.18 * j
+            arrow = FancyArrowPatch(
+                (x0, y0),
+                (x1, y1),
+                connectionstyle=f"arc3,rad={rad}",
+                patchA=circles[state.id],
+                patchB=circles[t.to],
+            )
+            # matplotlib's arc3 is the quadratic Bezier curve whose control point is the chord's
+            # middle moved by rad times the chord turned clockwise; the label goes on the curve
+            # where it covers no state and no other label, the middle if it can.
+            control = ((x0 + x1) / 2 + rad * (y1 - y0), (y0 + y1) / 2 - rad * (x1 - x0))
+            centre = _free_spot(
+                [_bezier((x0, y0), control, (x1, y1), u) for u in _LABEL_SPOTS],
+                width,
+                height,
+                taken,
+            )
+        arrow.set(
+            arrowstyle="-|>",
+            mutation_scale=11,
+            color=colour,
+            linewidth=1.0,
+            linestyle=linestyle,
+            zorder=1,
+        )
+        axes.add_patch(arrow)
+        taken.append(_box(centre, width, height))
+        axes.text(
+            *centre,
+            label,
+            ha="center",
+            va="center",
+            fontsize=_EDGE_FONT,
+            color=colour,
+            zorder=4,
+            bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none"},
+        )
+    xs_all = [x for x, _ in position.values()]
+    ys_all = [y for _, y in position.values()]
+    margin = 1.0 + _RADIUS
+    left, right = min(xs_all) - margin, max(xs_all) + margin
+    bottom, top = min(ys_all) - margin, max(ys_all) + margin
+    axes.set_xlim(left, right)
+    axes.set_ylim(bottom, top)
+    figure.set_size_inches(right - left, top - bottom)
+    notes = []
+    if title:
+        notes.append(title)
+    if len(analysis.active) < len(automaton.states) or analysis.dead:
+        notes.append("gray: inactive states and transitions that never fire")
+    if notes:
+        axes.set_title("\n".join(notes), fontsize=9, loc="left")
+    return figure
+
+
+#: Where along an edge (0 at its source, 1 at its target) its label may go, in order of preference.
+_LABEL_SPOTS: Final = (0.5, 0.4, 0.6, 0.3, 0.7, 0.22, 0.78)
+
+
+def _bezier(
+    a: tuple[float, float], c: tuple[float, float], b: tuple[float, float], u: float
+) -> tuple[float, float]:
+    return (
+        (1 - u) ** 2 * a[0] + 2 * (1 - u) * u * c[0] + u**2 * b[0],
+        (1 - u) ** 2 * a[1] + 2 * (1 - u) * u * c[1] + u**2 * b[1],
+    )
+
+
+def _box(
+    centre: tuple[float, float], width: float, height: float
+) -> tuple[float, float, float, float]:
+    return (
+        centre[0] - width / 2,
+        centre[1] - height / 2,
+        centre[0] + width / 2,
+        centre[1] + height / 2,
+    )
+
+
+def _free_spot(
+    spots: list[tuple[float, float]],
+    width: float,
+    height: float,
+    taken: list[tuple[float, float, float, float]],
+) -> tuple[float, float]:
+    """The first spot where a label of that size overlaps nothing taken, else the least covered."""
+
+    def covered(spot: tuple[float, float]) -> float:
+        left, bottom, right, top = _box(spot, width, height)
+        return sum(
+            max(0.0, min(right, r) - max(left, l_)) * max(0.0, min(top, t) - max(bottom, b))
+            for l_, b, r, t in taken
+        )
+
+    areas = [covered(spot) for spot in spots]
+    return spots[min(range(len(spots)), key=lambda i: (areas[i] > 0, areas[i] if areas[i] else i))]
+
+
+def _matplotlib_image(figure: Figure, fmt: str) -> bytes:
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    # A fixed date and salt keep the SVG byte-stable, as the report's figures are.
+    with matplotlib.rc_context({"svg.hashsalt": "marbctl"}):
+        figure.savefig(
+            buffer,
+            format=fmt,
+            dpi=120,
+            bbox_inches="tight",
+            metadata={"Date": None} if fmt == "svg" else {},
+        )
+    return buffer.getvalue()

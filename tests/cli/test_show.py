@@ -56,13 +56,56 @@ def test_simplify_drops_the_dead_parts(fig16: Path, tmp_path: Path) -> None:
     assert "simplified from 5 states and 8 transitions to 2 and 1" in text
 
 
-def test_svg_without_graphviz_names_the_package(
-    fig16: Path, monkeypatch: pytest.MonkeyPatch
+def test_png_and_svg_without_graphviz_are_drawn_with_matplotlib(
+    fig16: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(shutil, "which", lambda name: None)
-    result = runner.invoke(app, ["show-automaton", str(fig16), "--format", "svg"])
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    assert shutil.which("dot") is None
+    png = tmp_path / "x.png"
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--out", str(png)])
+    assert result.exit_code == 0, result.output
+    assert "drawn with matplotlib" in result.output
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and b"digraph" not in data
+    svg = tmp_path / "x.svg"
+    result = runner.invoke(
+        app, ["show-automaton", str(fig16), "--format", "svg", "--out", str(svg)]
+    )
+    assert result.exit_code == 0, result.output
+    text = svg.read_text()
+    assert "<svg" in text and "digraph" not in text and "#9e9e9e" in text
+
+
+@pytest.mark.parametrize(
+    ("name", "marker"),
+    [("a.dot", "digraph marb {"), ("a.mmd", "flowchart LR"), ("a.json", '"initial": 1')],
+)
+def test_out_alone_takes_the_format_from_its_extension(
+    fig16: Path, tmp_path: Path, name: str, marker: str
+) -> None:
+    out = tmp_path / name
+    result = runner.invoke(app, ["show-automaton", str(fig16), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert marker in out.read_text()
+
+
+def test_an_extension_that_contradicts_the_format_or_names_none_is_refused(
+    fig16: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "a.png"
+    result = runner.invoke(
+        app, ["show-automaton", str(fig16), "--format", "dot", "--out", str(out)]
+    )
     assert result.exit_code == 1
-    assert "install the graphviz package" in result.output
+    assert "the extension says png, --format says dot" in result.output
+    assert not out.exists()
+    unknown = runner.invoke(app, ["show-automaton", str(fig16), "--out", str(tmp_path / "a.xyz")])
+    assert unknown.exit_code == 1 and "no format for the extension '.xyz'" in unknown.output
+    # An extension of no known format is fine when --format says what to write.
+    named = runner.invoke(
+        app, ["show-automaton", str(fig16), "--format", "dot", "--out", str(tmp_path / "a.xyz")]
+    )
+    assert named.exit_code == 0 and (tmp_path / "a.xyz").read_text().startswith("digraph")
 
 
 def test_svg_and_png_go_through_dot(
@@ -78,10 +121,9 @@ def test_svg_and_png_go_through_dot(
     monkeypatch.setattr(shutil, "which", lambda name: str(fake) if name == "dot" else None)
     for fmt in ("svg", "png"):
         out = tmp_path / f"fig.{fmt}"
-        result = runner.invoke(
-            app, ["show-automaton", str(fig16), "--format", fmt, "--out", str(out)]
-        )
+        result = runner.invoke(app, ["show-automaton", str(fig16), "--out", str(out)])
         assert result.exit_code == 0, result.output
+        assert "laid out by Graphviz" in result.output
         assert out.read_bytes() == b"<svg>image</svg>"
         assert (tmp_path / "args").read_text().strip() == f"-T{fmt}"
         assert (tmp_path / "input").read_text().startswith("digraph marb {")

@@ -11,11 +11,14 @@ from marbctl.model.automaton import Automaton
 from marbctl.model.condition import FALSE, TRUE, Condition, parse_condition
 from marbctl.report.automaton_view import (
     Reason,
+    GRAY,
     analyze,
+    automaton_figure,
     can_fire,
     fold,
     is_unsatisfiable,
     is_valid,
+    layers,
     render_dot,
     render_mermaid,
     render_text,
@@ -335,3 +338,27 @@ def test_simplify_drops_transitions_the_later_ones_make_redundant() -> None:
         "h2 = 7",
     ]
     assert simplified.to_json()["states"][1]["transitions"] == [{"to": 3, "cond": "true"}]
+
+
+def test_layers_run_from_q0_and_put_unreached_states_after_the_rest() -> None:
+    # FIG16_LIKE: q0 = 1 reaches 2 and 3 (layer 1), 2 reaches 4 (layer 2); 5 is unreached.
+    assert layers(Automaton.from_json(FIG16_LIKE)) == {
+        1: (0, 0),
+        2: (1, 0),
+        3: (1, 1),
+        4: (2, 0),
+        5: (3, 0),
+    }
+
+
+def test_the_matplotlib_drawing_paints_the_same_parts_gray_as_dot() -> None:
+    automaton = Automaton.from_json(FIG16_LIKE)
+    figure = automaton_figure(automaton, title="FIG16_LIKE")
+    [axes] = figure.axes
+    texts = {t.get_text(): t.get_color() for t in axes.texts}
+    assert texts["1\nMove 5"] == "black" and texts["3\nIdle 1"] == GRAY
+    assert texts["1: (h2 > 40 AND t)"] == "black"
+    assert texts["2: (h1 < 5 AND h1 > 10)"] == GRAY
+    # One arrow per transition plus the entry arrow.
+    assert len(axes.patches) - len(automaton.states) == automaton.n_transitions + 1
+    assert "gray: inactive states" in axes.get_title(loc="left")
