@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from marbctl.model.automaton import Automaton
 from marbctl.model.condition import FALSE, TRUE, Condition, parse_condition
 from marbctl.report.automaton_view import (
-    Reason,
     GRAY,
+    Reason,
     analyze,
     automaton_figure,
     can_fire,
