@@ -89,7 +89,8 @@ def report(
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1) from None
     if fmt is ReportFormat.text:
-        print_report(result, Console(width=160))
+        # Rich takes the terminal's width, or COLUMNS where that is set (or nothing is a terminal).
+        print_report(result, Console())
         return
     if fmt is ReportFormat.markdown:
         text, name = to_markdown(result), "report.md"

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.table import Table
 
@@ -27,12 +28,14 @@ def status(
     if not progress:
         typer.echo(f"no experiments in {db}")
         return
-    table = Table(title=str(db))
-    table.add_column("experiment")
-    table.add_column("runs", justify="right")
+    # Rich takes the terminal's width (or COLUMNS); in a narrow one, names fold onto more lines
+    # rather than being cut, and the light box leaves them the room of the vertical rules.
+    table = Table(title=str(db), box=box.SIMPLE_HEAD, show_edge=False)
+    table.add_column("experiment", overflow="fold")
+    table.add_column("runs", justify="right", overflow="fold")
     for name in RUN_STATUSES:
-        table.add_column(name, justify="right")
-    table.add_column("progress", justify="right")
+        table.add_column(name, justify="right", overflow="fold")
+    table.add_column("progress", justify="right", overflow="fold")
     for experiment in progress:
         share = 100.0 * experiment.done / experiment.total if experiment.total else 100.0
         table.add_row(
@@ -41,7 +44,7 @@ def status(
             *(str(experiment.counts[name]) for name in RUN_STATUSES),
             f"{share:.1f} %",
         )
-    Console(width=120).print(table)
+    Console().print(table)
     for experiment in progress:
         if experiment.stale:
             typer.echo(

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rich.cells import cell_len
 from typer.testing import CliRunner
 
 from marbctl.cli import app
@@ -214,3 +215,11 @@ def test_out_may_name_the_document(tiny_db: Path, tmp_path: Path) -> None:
     assert "](figures/" in text
     assert (tmp_path / "results" / "figures").is_dir()
     assert not (tmp_path / "results" / "tiny.md" / "report.md").exists()
+
+
+def test_text_report_fits_the_terminal_width_from_columns(tiny_db: Path) -> None:
+    result = runner.invoke(app, ["report", "--db", str(tiny_db)], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert any(line.startswith("┏") for line in lines)  # the tables are there
+    assert max(cell_len(line) for line in lines) <= 80
