@@ -5,17 +5,20 @@ from __future__ import annotations
 import json
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from marbctl.cli.show import SourceError, load_automaton
 from marbctl.engine.settings import Settings
-from marbctl.report.groups import GROUP_LABELS
+from marbctl.report.groups import GROUP_LABELS, Group
 from marbctl.report.source import ReportSourceError, stored_genome
 from marbctl.store.migration import StoreError
 from marbctl.store.storage import Storage
 from marbctl.world.field import FieldError, load_field
+
+if TYPE_CHECKING:
+    from marbctl.report.trajectory import Replay
 
 
 class EngineChoice(StrEnum):
@@ -27,16 +30,51 @@ class EngineChoice(StrEnum):
 
 def _settings(
     target: str, robot: int | None, memory: bool, db: Path, field: str | None
-) -> tuple[Settings, str]:
-    """The run's settings for RUN ROBOT; the defaults (task from the field) for a FILE."""
+) -> tuple[Settings, str, list[str]]:
+    """The run's settings for RUN ROBOT, the defaults (task from the field) for a FILE.
+
+    Returns:
+        The settings, the field's name, and the title's first lines: for RUN ROBOT the run, the
+        robot, its fitness and its behaviour group as the run stored them, and the run's cell.
+    """
     if robot is not None:
+        # Imported here: the report's tables may load scipy, which --help should not wait for.
+        from marbctl.report.tables import TASK_LABELS
+
         with Storage(db, create=False) as storage:
-            run = stored_genome(storage, int(target), robot, memory).run
+            genome = stored_genome(storage, int(target), robot, memory)
+            [stored] = [
+                a for a in storage.automata(genome.run.run_id, genome.kind) if a.robot == robot
+            ]
+        run = genome.run
         settings = Settings.model_validate(run.settings)
-        return settings, field or settings.field_name
+        group = (
+            f", {GROUP_LABELS[Group(stored.behaviour_group)]}"
+            if stored.behaviour_group is not None
+            else ""
+        )
+        kind = "Memory Genome" if memory else "final genome"
+        heading = [
+            f"run {run.run_id}, robot {robot}, its {kind}: fitness {genome.fitness:g}{group} "
+            "at the end of the run",
+            f"{'MG' if run.memory_genome else 'no MG'}, {TASK_LABELS.get(run.task, run.task)}, "
+            f"{run.recombination}, p = {run.parents}, seed {run.seed}",
+        ]
+        return settings, field or settings.field_name, heading
     name = field or "empty"
     task = "gate_passing" if load_field(name).gate is not None else "collision_avoidance"
-    return Settings.model_validate({"task": task}), name
+    return Settings.model_validate({"task": task}), name, [target]
+
+
+def _replay_line(result: Replay, robots: int, cycles: int) -> str:
+    """What was replayed and what the first robot, the one carrying the picture's colour, did."""
+    t = result.trajectory
+    swarm = "alone" if robots == 1 else f"with {robots - 1} copies"
+    return (
+        f"replayed {swarm} in the {result.field.name} field for {cycles:,} cycles: "
+        f"fitness {t.fitness[0]:g}, {t.collisions[0]} collisions, {t.gate_passes[0]} gate "
+        f"passes, {GROUP_LABELS[result.groups[0]]}"
+    )
 
 
 def replay_command(
@@ -87,7 +125,8 @@ def replay_command(
 
     N robots all carry the automaton, from random non-overlapping start poses (--seed); fitness
     is computed as in a run of the field's task. The picture shows the field, walls and gate,
-    each start (x) and path.
+    each start (x), path and end position, with a legend, under a title that names the run, the
+    robot, its fitness and behaviour group and what the replay did.
     """
     # Imported here: the engine and matplotlib take seconds to load, which other commands (and
     # --help) should not wait for.
@@ -103,7 +142,7 @@ def replay_command(
 
     try:
         automaton, where, _ = load_automaton(target, robot, memory, db)
-        settings, field_name = _settings(target, robot, memory, db, field)
+        settings, field_name, heading = _settings(target, robot, memory, db, field)
         world = load_field(field_name)
         if out is not None and out.suffix.lower() not in (".png", ".svg", ".gif"):
             raise TrajectoryFormatError(f"{out}: expected a .png, .svg or .gif file")
@@ -111,13 +150,13 @@ def replay_command(
             # The reference world senses along rays; the kernel's rays mode is its twin.
             settings = settings.model_copy(update={"sensor_mode": "rays"})
         result = replay(automaton, world, settings, robots, cycles, seed, engine.value)
+        title = "\n".join([*heading, _replay_line(result, robots, cycles)])
         if out is not None and out.suffix.lower() == ".gif":
             frames = save_animation(
-                world, result.trajectory.poses, out, radius=settings.body_radius
+                world, result.trajectory.poses, out, radius=settings.body_radius, title=title
             )
             message = f"wrote {out} ({frames} frames)"
         elif out is not None:
-            title = f"{where}\n{world.name} field, {robots} robot(s), {cycles} cycles"
             figure = trajectory_figure(
                 world, result.trajectory.poses, title, radius=settings.body_radius
             )

@@ -2,22 +2,26 @@
 
 :func:`replay` runs copies of one automaton without evolution; :func:`trajectory_figure` draws a
 still picture (saved as PNG or SVG), :func:`save_animation` a GIF of the swarm moving
-(matplotlib's PillowWriter; Pillow comes with matplotlib).
+(matplotlib's Agg canvas, written by Pillow, which comes with matplotlib).
 """
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib import rcParams
 from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
+from matplotlib.transforms import ScaledTranslation
+from PIL import Image
 
 from marbctl.engine.replay import Engine, simulate
 from marbctl.engine.settings import Settings
@@ -31,8 +35,9 @@ from marbctl.world.sensors import ROBOT_RADIUS_MM
 #: Path colours; the first robot, the one a replay is usually about, is drawn darkest.
 _COLOURS = ("#1f3b73", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
-#: Frames of an animation by default at most; longer replays skip cycles between frames. Each
-#: frame is a full Agg render (about 30 ms), so 200 frames take a few seconds.
+_GATE_COLOUR = "#2ca02c"
+
+#: Frames of an animation by default at most; longer replays skip cycles between frames.
 MAX_FRAMES = 200
 
 
@@ -50,15 +55,15 @@ def _check_poses(poses: np.ndarray) -> np.ndarray:
 def draw_field(axes: Axes, field: Field) -> None:
     """The field's walls (black) and the gate's opening (green, dotted) on ``axes``, in mm."""
     segments = list(field.segments.reshape(-1, 2, 2))
-    axes.add_collection(LineCollection(segments, colors="black", linewidths=2.0))
+    axes.add_collection(LineCollection(segments, colors="black", linewidths=2.0, label="walls"))
     if field.gate is not None:
         gate = field.gate
         axes.plot(
             [gate.x, gate.x],
             [gate.y_low, gate.y_high],
-            color="#2ca02c",
+            color=_GATE_COLOUR,
             linestyle=":",
-            linewidth=1.5,
+            linewidth=2.0,
             label="gate",
         )
     margin = 20.0
@@ -69,22 +74,73 @@ def draw_field(axes: Axes, field: Field) -> None:
     axes.set_ylabel("y (mm)")
 
 
+def _legend(axes: Axes, field: Field, moving: bool) -> None:
+    """A legend half an inch under the field (below its axis label) for the marks it uses."""
+    handles = [
+        Line2D([], [], color=_COLOURS[0], linewidth=1.0, label="trail" if moving else "path"),
+        Line2D(
+            [],
+            [],
+            color=_COLOURS[0],
+            marker="x",
+            markersize=8,
+            markeredgewidth=2.0,
+            linestyle="none",
+            label="start",
+        ),
+        Line2D(
+            [],
+            [],
+            marker="o",
+            markersize=9,
+            markerfacecolor=_COLOURS[0],
+            markeredgecolor="black",
+            linestyle="none",
+            label="robot (to scale)" if moving else "end position (to scale)",
+        ),
+        Line2D([], [], color="black", linewidth=2.0, label="wall"),
+    ]
+    if field.gate is not None:
+        handles.append(
+            Line2D([], [], color=_GATE_COLOUR, linestyle=":", linewidth=2.0, label="gate opening")
+        )
+    below = axes.transAxes + ScaledTranslation(0, -0.5, axes.figure.dpi_scale_trans)
+    axes.legend(
+        handles=handles,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        bbox_transform=below,
+        ncol=len(handles),
+        fontsize="small",
+        frameon=False,
+    )
+
+
+def _title(text: str, width: int) -> str:
+    """Each line of the title wrapped to ``width`` characters, so none runs off the figure."""
+    return "\n".join(textwrap.fill(line, width) for line in text.splitlines())
+
+
 def trajectory_figure(
     field: Field, poses: np.ndarray, title: str = "", radius: float = ROBOT_RADIUS_MM
 ) -> Figure:
     """A still picture of a replay: the field, each robot's path, its start (x) and end (disc).
 
+    A legend under the field names the marks; the title's lines are wrapped to the figure's
+    width.
+
     Args:
         field: the world.
         poses: (cycles + 1, robots, 3): x mm, y mm, heading degrees; row 0 is the start.
-        title: the figure's title.
+        title: the figure's title, one or more lines (for a run's robot: the run, the robot, its
+            fitness and behaviour group, and what was replayed).
         radius: the robots' body radius, mm (the run's ``body_radius``).
 
     Raises:
         ValueError: poses of the wrong shape.
     """
     poses = _check_poses(poses)
-    figure = Figure(figsize=(9, 9 * field.height / field.width + 0.6))
+    figure = Figure(figsize=(9, 9 * field.height / field.width + 1.4))
     axes = figure.subplots()
     draw_field(axes, field)
     robots = poses.shape[1]
@@ -110,7 +166,9 @@ def trajectory_figure(
             )
         )
     cycles = poses.shape[0] - 1
-    axes.set_title(title or f"{robots} robot{'s' if robots > 1 else ''}, {cycles} cycles")
+    text = title or f"{robots} robot{'s' if robots > 1 else ''}, {cycles} cycles"
+    axes.set_title(_title(text, 100), fontsize="medium")
+    _legend(axes, field, moving=False)
     figure.tight_layout()
     return figure
 
@@ -125,7 +183,13 @@ def save_trajectory(figure: Figure, path: Path) -> Path:
     if fmt not in ("png", "svg"):
         raise TrajectoryFormatError(f"{path}: expected a .png or .svg file for a picture")
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, format=fmt, dpi=120, metadata={"Date": None} if fmt == "svg" else {})
+    figure.savefig(
+        path,
+        format=fmt,
+        dpi=120,
+        bbox_inches="tight",
+        metadata={"Date": None} if fmt == "svg" else {},
+    )
     return path
 
 
@@ -137,8 +201,14 @@ def save_animation(
     trail: int = 150,
     max_frames: int = MAX_FRAMES,
     radius: float = ROBOT_RADIUS_MM,
+    title: str = "",
 ) -> int:
     """Write a GIF of the swarm: robots as discs with a heading tick and a fading trail.
+
+    The field, its legend and the title are drawn once; each frame restores that background and
+    draws only the robots, their trails and the cycle over it (matplotlib's blitting), and Pillow
+    maps every frame onto one palette taken from the last frame, so no frame pays for a full
+    render or its own colour quantisation.
 
     Args:
         field: the world.
@@ -148,6 +218,7 @@ def save_animation(
         trail: cycles of path drawn behind each robot.
         max_frames: frames at most (plus the last pose); longer replays skip cycles.
         radius: the robots' body radius, mm (the run's ``body_radius``).
+        title: the animation's title, one or more lines, as for :func:`trajectory_figure`.
 
     Returns:
         The number of frames written.
@@ -164,22 +235,54 @@ def save_animation(
     frames = list(range(0, steps, every))
     if frames[-1] != steps - 1:
         frames.append(steps - 1)
-    figure = Figure(figsize=(6, 6 * field.height / field.width + 0.4), dpi=72)
-    FigureCanvasAgg(figure)
+    figure = Figure(figsize=(7.2, 7.2 * field.height / field.width + 1.5), dpi=100)
+    canvas = FigureCanvasAgg(figure)
     axes = figure.subplots()
     draw_field(axes, field)
     robots = poses.shape[1]
     colours = [_COLOURS[r % len(_COLOURS)] for r in range(robots)]
-    trails = [axes.plot([], [], color=c, linewidth=0.8, alpha=0.6)[0] for c in colours]
+    for r in range(robots):
+        axes.plot(
+            poses[0, r, 0],
+            poses[0, r, 1],
+            marker="x",
+            markersize=7,
+            markeredgewidth=1.8,
+            color=colours[r],
+            alpha=0.6,
+        )
+    figure.suptitle(_title(title or f"{robots} robot(s)", 90), fontsize="small")
+    # The axes' title keeps a line free for the cycle, drawn there frame by frame.
+    axes.set_title(" ", fontsize="small")
+    _legend(axes, field, moving=True)
+    figure.tight_layout()
+    trails = [
+        axes.plot([], [], color=c, linewidth=0.9, alpha=0.6, animated=True)[0] for c in colours
+    ]
     discs = [
-        Circle((0.0, 0.0), radius, facecolor=c, edgecolor="black", linewidth=0.5) for c in colours
+        Circle((0.0, 0.0), radius, facecolor=c, edgecolor="black", linewidth=0.5, animated=True)
+        for c in colours
     ]
     for disc in discs:
         axes.add_patch(disc)
-    ticks = [axes.plot([], [], color="white", linewidth=1.5)[0] for _ in colours]
-    title = axes.set_title("")
+    ticks = [axes.plot([], [], color="white", linewidth=1.5, animated=True)[0] for _ in colours]
+    clock = axes.annotate(
+        "",
+        xy=(0.5, 1.0),
+        xycoords="axes fraction",
+        xytext=(0, rcParams["axes.titlepad"]),
+        textcoords="offset points",
+        ha="center",
+        va="bottom",
+        fontsize="small",
+        animated=True,
+    )
+    canvas.draw()
+    background = canvas.copy_from_bbox(figure.bbox)
+    moving: list[Artist] = [*trails, *discs, *ticks, clock]
 
-    def update(t: int) -> list[Artist]:
+    def render(t: int) -> Image.Image:
+        canvas.restore_region(background)
         start = max(0, t - trail)
         for r in range(robots):
             x, y, heading = poses[t, r]
@@ -187,12 +290,26 @@ def save_animation(
             discs[r].center = (x, y)
             angle = np.radians(heading)
             ticks[r].set_data([x, x + radius * np.cos(angle)], [y, y + radius * np.sin(angle)])
-        title.set_text(f"cycle {t}")
-        return [*trails, *discs, *ticks, title]
+        clock.set_text(f"cycle {t:,} of {steps - 1:,}")
+        for artist in moving:
+            axes.draw_artist(artist)
+        return Image.frombuffer(
+            "RGBA", canvas.get_width_height(), canvas.buffer_rgba(), "raw", "RGBA", 0, 1
+        ).convert("RGB")
 
-    animation = FuncAnimation(figure, update, frames=frames, blit=False)
+    last = render(frames[-1])
+    palette = last.quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    images = [render(t).quantize(palette=palette, dither=Image.Dither.NONE) for t in frames[:-1]]
+    images.append(last.quantize(palette=palette, dither=Image.Dither.NONE))
     path.parent.mkdir(parents=True, exist_ok=True)
-    animation.save(str(path), writer=PillowWriter(fps=fps))
+    images[0].save(
+        path,
+        format="GIF",
+        save_all=True,
+        append_images=images[1:],
+        duration=round(1000 / fps),
+        loop=0,
+    )
     return len(frames)
 
 

@@ -3,11 +3,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from matplotlib.figure import Figure
 from PIL import Image
 from typer.testing import CliRunner
 
 from marbctl.cli import app
+from marbctl.report.groups import GROUP_LABELS
+from marbctl.world.field import Field
 from tests.cli.tiny_study import tiny_database
 from tests.report.test_groups_on_replays import AVOIDER
 
@@ -85,3 +89,31 @@ def test_replay_errors(avoider: Path, tmp_path: Path) -> None:
     assert bad_field.exit_code == 1 and "unknown field 'moon'" in bad_field.output
     no_robots = runner.invoke(app, ["replay", str(avoider), "--robots", "0"])
     assert no_robots.exit_code == 2 and "--robots" in no_robots.output
+
+
+def test_a_stored_robots_picture_names_the_run_robot_fitness_and_group(
+    tiny_db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import marbctl.report.trajectory as trajectory
+
+    titles = []
+    draw = trajectory.trajectory_figure
+
+    def spy(field: Field, poses: np.ndarray, title: str = "", radius: float = 13.0) -> Figure:
+        titles.append(title)
+        return draw(field, poses, title, radius=radius)
+
+    monkeypatch.setattr(trajectory, "trajectory_figure", spy)
+    out = tmp_path / "r.png"
+    result = runner.invoke(
+        app, ["replay", "1", "0", "--db", str(tiny_db), "--cycles", "200", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    [title] = titles
+    first, cell, replayed = title.splitlines()
+    assert first.startswith("run 1, robot 0, its final genome: fitness ")
+    assert any(label in first for label in GROUP_LABELS.values())
+    assert cell.startswith(("MG, ", "no MG, ")) and ", seed " in cell
+    assert replayed.startswith("replayed alone in the ")
+    assert replayed.endswith(tuple(GROUP_LABELS.values()))
+    assert Image.open(out).format == "PNG"

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from PIL import Image
 
 from marbctl.report.trajectory import (
@@ -69,3 +70,43 @@ def test_end_discs_have_the_runs_body_radius() -> None:
     large = trajectory_figure(load_field("empty"), poses, radius=18.38)
     assert [p.get_radius() for p in default.axes[0].patches] == [13.0, 13.0]
     assert [p.get_radius() for p in large.axes[0].patches] == [18.38, 18.38]
+
+
+def test_still_picture_has_a_legend_and_a_title_that_fits(tmp_path: Path) -> None:
+    title = "run 7, robot 3, its final genome: " + "a long description, " * 12
+    figure = trajectory_figure(load_field("gate"), _circle(50, 1), title + "\nsecond line")
+    axes = figure.axes[0]
+    legend = [t.get_text() for t in axes.get_legend().get_texts()]
+    assert legend == ["path", "start", "end position (to scale)", "wall", "gate opening"]
+    lines = axes.get_title().splitlines()
+    assert len(lines) > 2 and lines[-1] == "second line"
+    assert max(len(line) for line in lines) <= 100
+    # Saved tight: nothing of the title or the legend is cut at the picture's edge.
+    png = save_trajectory(figure, tmp_path / "t.png")
+    width, height = Image.open(png).size
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for artist in (axes.title, axes.get_legend()):
+        box = artist.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.x1 <= figure.bbox.width
+    assert width > 1000 and height > 700
+    empty = [
+        t.get_text()
+        for t in trajectory_figure(load_field("empty"), _circle(5, 1))
+        .axes[0]
+        .get_legend()
+        .get_texts()
+    ]
+    assert "gate opening" not in empty
+
+
+def test_animation_frames_show_the_cycle_under_a_title(tmp_path: Path) -> None:
+    path = tmp_path / "a.gif"
+    assert save_animation(load_field("gate"), _circle(40, 2), path, title="run 1, robot 0") == 41
+    gif = Image.open(path)
+    assert gif.size[0] >= 700
+    first = np.asarray(gif.convert("RGB"))
+    gif.seek(gif.n_frames - 1)
+    last = np.asarray(gif.convert("RGB"))
+    assert first.shape == last.shape and np.any(first != last)
