@@ -23,6 +23,7 @@ from __future__ import annotations
 import io
 import shutil
 import subprocess
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
@@ -551,8 +552,9 @@ def layers(automaton: Automaton) -> dict[int, tuple[int, int]]:
     A state's layer is its distance from q0 along transitions (breadth first, in the order of the
     states' transition lists), as Graphviz's ``rankdir=LR`` roughly does; the states q0 does
     not reach start one layer after the last of those it reaches, in the automaton's order, each
-    with the states it reaches behind it. Rows number the states of a layer in the order they
-    were found.
+    with the states it reaches behind it, a layer holding no more of them than the tallest layer
+    q0 reaches (three at least). Rows number the states of a layer in the order they were
+    found.
     """
     layer_of: dict[int, int] = {}
 
@@ -569,9 +571,16 @@ def layers(automaton: Automaton) -> dict[int, tuple[int, int]]:
     if automaton.initial is not None:
         place(automaton.initial, 0)
     unreached = max(layer_of.values(), default=-1) + 1
+    # Unreached states fill columns no taller than the reached part (three at least), so a dozen
+    # of them make a block beside the graph rather than a tower.
+    tallest = max([*Counter(layer_of.values()).values(), 3])
     for state in automaton.states:
         if state.id not in layer_of:
-            place(state.id, unreached)
+            counts = Counter(layer_of.values())
+            layer = unreached
+            while counts[layer] >= tallest:
+                layer += 1
+            place(state.id, layer)
     rows: dict[int, int] = {}
     placed: dict[int, tuple[int, int]] = {}
     for state_id, layer in layer_of.items():
@@ -661,6 +670,7 @@ def automaton_figure(
     loops: dict[int, int] = {}
     # Boxes (left, bottom, right, top) that labels must not cover: the states, then each label.
     taken = [(x - _RADIUS, y - _RADIUS, x + _RADIUS, y + _RADIUS) for x, y in position.values()]
+    bends: list[tuple[float, float]] = []
     for state, k, t in _edges(automaton):
         gray = analysis.is_dead(state.id, k) or state.id not in analysis.active
         colour = GRAY if gray else "black"
@@ -707,6 +717,7 @@ def automaton_figure(
             # middle moved by rad times the chord turned clockwise; the label goes on the curve
             # where it covers no state and no other label, the middle if it can.
             control = ((x0 + x1) / 2 + rad * (y1 - y0), (y0 + y1) / 2 - rad * (x1 - x0))
+            bends.append(_bezier((x0, y0), control, (x1, y1), 0.5))
             centre = _free_spot(
                 [_bezier((x0, y0), control, (x1, y1), u) for u in _LABEL_SPOTS],
                 width,
@@ -733,11 +744,12 @@ def automaton_figure(
             zorder=4,
             bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none"},
         )
-    xs_all = [x for x, _ in position.values()]
-    ys_all = [y for _, y in position.values()]
-    margin = 1.0 + _RADIUS
-    left, right = min(xs_all) - margin, max(xs_all) + margin
-    bottom, top = min(ys_all) - margin, max(ys_all) + margin
+    # The drawing spans every state, label and the farthest point of every bent edge.
+    margin = 0.3
+    left = min([b[0] for b in taken] + [x for x, _ in bends]) - margin - 0.6
+    right = max([b[2] for b in taken] + [x for x, _ in bends]) + margin
+    bottom = min([b[1] for b in taken] + [y for _, y in bends]) - margin
+    top = max([b[3] for b in taken] + [y for _, y in bends]) + margin
     axes.set_xlim(left, right)
     axes.set_ylim(bottom, top)
     figure.set_size_inches(right - left, top - bottom)

@@ -362,3 +362,23 @@ def test_the_matplotlib_drawing_paints_the_same_parts_gray_as_dot() -> None:
     # One arrow per transition plus the entry arrow.
     assert len(axes.patches) - len(automaton.states) == automaton.n_transitions + 1
     assert "gray: inactive states" in axes.get_title(loc="left")
+
+
+def test_unreached_states_fill_columns_no_taller_than_three() -> None:
+    lone = Automaton.from_json(
+        {
+            "initial": 1,
+            "states": [{"id": i, "op": "Move", "par": 1, "transitions": []} for i in range(1, 9)],
+        }
+    )
+    placed = layers(lone)
+    assert placed[1] == (0, 0)
+    assert [placed[i] for i in range(2, 9)] == [
+        (1, 0),
+        (1, 1),
+        (1, 2),
+        (2, 0),
+        (2, 1),
+        (2, 2),
+        (3, 0),
+    ]
