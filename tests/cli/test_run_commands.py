@@ -78,16 +78,7 @@ def test_run_then_status_then_a_no_op(cli: CliRunner, study: Path, tmp_path: Pat
     status = cli.invoke(app, ["status", "--db", str(db)])
     assert status.exit_code == 0
     line = next(row for row in status.output.splitlines() if "cli" in row and "%" in row)
-    assert line.split("│")[1:-1] == [
-        " cli        ",
-        "    4 ",
-        "       0 ",
-        "       0 ",
-        "        4 ",
-        "      0 ",
-        "      0 ",
-        "  100.0 % ",
-    ]
+    assert line.split() == ["cli", "4", "0", "0", "4", "0", "0", "100.0", "%"]
 
 
 def test_a_changed_file_is_refused(cli: CliRunner, study: Path, tmp_path: Path) -> None:
