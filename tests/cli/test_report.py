@@ -7,6 +7,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+from rich.cells import cell_len
 from typer.testing import CliRunner
 
 from marbctl.cli import app
@@ -229,3 +230,11 @@ def test_report_reads_discovery_from_the_records(tiny_db: Path) -> None:
         assert cell["failed_lost_positive"] == 0 and cell["never_positive_pct"] == 100.0
         assert cell["discovery_median"] is None and cell["successful_blocked_pct"] is None
     assert data["overall"]["discovery_cycles"] == [None, None, None]
+
+
+def test_text_report_fits_the_terminal_width_from_columns(tiny_db: Path) -> None:
+    result = runner.invoke(app, ["report", "--db", str(tiny_db)], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert any(line.startswith("┏") for line in lines)  # the tables are there
+    assert max(cell_len(line) for line in lines) <= 80

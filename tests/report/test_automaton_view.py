@@ -10,12 +10,15 @@ from hypothesis import strategies as st
 from marbctl.model.automaton import Automaton
 from marbctl.model.condition import FALSE, TRUE, Condition, parse_condition
 from marbctl.report.automaton_view import (
+    GRAY,
     Reason,
     analyze,
+    automaton_figure,
     can_fire,
     fold,
     is_unsatisfiable,
     is_valid,
+    layers,
     render_dot,
     render_mermaid,
     render_text,
@@ -202,7 +205,8 @@ def test_dot_paints_dead_parts_gray_and_marks_the_initial_state() -> None:
     dot = render_dot(Automaton.from_json(FIG16_LIKE))
     assert dot.startswith("digraph marb {") and dot.rstrip().endswith("}")
     assert "start -> q1;" in dot
-    assert 'q1 [label="1: Move 5", shape=doublecircle];' in dot
+    # An entry arrow marks q0; a double circle would say "accepting", which MARBs have not.
+    assert 'q1 [label="1: Move 5"];' in dot and "doublecircle" not in dot
     assert 'q3 [label="3: Idle 1", color="#9e9e9e"' in dot
     assert 'q2 [label="2: TurnLeft 30"];' in dot
     assert 'q1 -> q2 [label="1: (h2 > 40 AND t)"];' in dot
@@ -214,6 +218,7 @@ def test_mermaid_uses_entities_and_gray_link_styles() -> None:
     mermaid = render_mermaid(Automaton.from_json(FIG16_LIKE))
     lines = mermaid.splitlines()
     assert lines[0] == "flowchart LR" and lines[1] == '  start((" ")) --> q1'
+    assert '  q1(("1: Move 5"))' in lines
     assert '  q1 -->|"1: (h2 #gt; 40 AND t)"| q2' in lines
     assert "  class q3,q4,q5 inactive" in lines
     # Links count from 0 with the start arrow first: 1 -> 2 (1), 1 -> 3 (2), 1 -> 1 (3), ...
@@ -333,3 +338,47 @@ def test_simplify_drops_transitions_the_later_ones_make_redundant() -> None:
         "h2 = 7",
     ]
     assert simplified.to_json()["states"][1]["transitions"] == [{"to": 3, "cond": "true"}]
+
+
+def test_layers_run_from_q0_and_put_unreached_states_after_the_rest() -> None:
+    # FIG16_LIKE: q0 = 1 reaches 2 and 3 (layer 1), 2 reaches 4 (layer 2); 5 is unreached.
+    assert layers(Automaton.from_json(FIG16_LIKE)) == {
+        1: (0, 0),
+        2: (1, 0),
+        3: (1, 1),
+        4: (2, 0),
+        5: (3, 0),
+    }
+
+
+def test_the_matplotlib_drawing_paints_the_same_parts_gray_as_dot() -> None:
+    automaton = Automaton.from_json(FIG16_LIKE)
+    figure = automaton_figure(automaton, title="FIG16_LIKE")
+    [axes] = figure.axes
+    texts = {t.get_text(): t.get_color() for t in axes.texts}
+    assert texts["1\nMove 5"] == "black" and texts["3\nIdle 1"] == GRAY
+    assert texts["1: (h2 > 40 AND t)"] == "black"
+    assert texts["2: (h1 < 5 AND h1 > 10)"] == GRAY
+    # One arrow per transition plus the entry arrow.
+    assert len(axes.patches) - len(automaton.states) == automaton.n_transitions + 1
+    assert "gray: inactive states" in axes.get_title(loc="left")
+
+
+def test_unreached_states_fill_columns_no_taller_than_three() -> None:
+    lone = Automaton.from_json(
+        {
+            "initial": 1,
+            "states": [{"id": i, "op": "Move", "par": 1, "transitions": []} for i in range(1, 9)],
+        }
+    )
+    placed = layers(lone)
+    assert placed[1] == (0, 0)
+    assert [placed[i] for i in range(2, 9)] == [
+        (1, 0),
+        (1, 1),
+        (1, 2),
+        (2, 0),
+        (2, 1),
+        (2, 2),
+        (3, 0),
+    ]
