@@ -25,7 +25,7 @@ from marbctl.report.source import (
     run_groups,
 )
 from marbctl.report.tables import RECOMBINATIONS, CellKey
-from marbctl.store.queries import Activity, behaviour_group_counts, window_activity
+from marbctl.store.queries import Activity, window_activity
 from marbctl.store.storage import Storage
 
 #: The parent count whose fitness over time is drawn by default, as in the paper's Fig. 5/6.
@@ -78,17 +78,12 @@ def generate_report(
 
 
 def _groups(storage: Storage, data: ExperimentData) -> dict[CellKey, dict[Group, int]]:
-    stored_counts = behaviour_group_counts(storage, data.experiment.experiment_id)
     totals: dict[CellKey, dict[Group, int]] = {}
     for stored, run in zip(data.stored, data.runs, strict=True):
         if not run.finished:
             continue
-        if stored.run_id in stored_counts:
-            counts = {Group(g): n for g, n in stored_counts[stored.run_id].items()}
-        else:
-            counts = count_groups(run_groups(storage, stored))
         total = totals.setdefault(run.cell, dict.fromkeys(Group, 0))
-        for group, n in counts.items():
+        for group, n in count_groups(run_groups(storage, stored)).items():
             total[group] += n
     return totals
 

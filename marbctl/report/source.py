@@ -182,13 +182,10 @@ def fitness_series(
 def run_groups(storage: Storage, run: RunRecord, rule: GroupRule = DEFAULT_RULE) -> list[Group]:
     """The behaviour group of each robot of a finished run's final population.
 
-    Stored groups are used where present (they were computed with the default rule); otherwise,
-    or for another rule, the robots are classified from the snapshots and final automata.
+    Always classified from the snapshots and final automata with ``rule``: the groups a worker
+    stored are those of the rule of the marbctl that ran it, which may be older.
     """
     finals = storage.automata(run.run_id, kind="final")
-    stored = [a.behaviour_group for a in finals]
-    if rule == DEFAULT_RULE and finals and all(g is not None for g in stored):
-        return [Group(str(g)) for g in stored]
     genomes = [Automaton.from_json(json.loads(a.automaton_json)) for a in finals]
     counts = window_counts(storage.snapshots(run.run_id), len(genomes), rule.window)
     return [classify(c, g, rule) for c, g in zip(counts, genomes, strict=True)]

@@ -70,30 +70,6 @@ class Activity:
         return 1000.0 * self.collisions / self.robot_cycles if self.robot_cycles else math.nan
 
 
-def behaviour_group_counts(storage: Storage, experiment_id: int) -> dict[int, dict[str, int]]:
-    """Per finished run with stored groups, how many final robots fall into each group.
-
-    Groups are the ``automata.behaviour_group`` text. Runs whose final automata lack a stored
-    group (stored before schema revision 0002) are left out, for the report to classify.
-    """
-    rows = _query(
-        storage,
-        "SELECT a.run_id, a.behaviour_group, COUNT(*) FROM automata AS a "
-        "JOIN runs AS r ON r.run_id = a.run_id "
-        "WHERE r.experiment_id = ? AND r.status = 'finished' AND a.kind = 'final' "
-        "GROUP BY a.run_id, a.behaviour_group",
-        (experiment_id,),
-    )
-    counts: dict[int, dict[str, int]] = {}
-    incomplete = set()
-    for run_id, group, n in rows:
-        if group is None:
-            incomplete.add(run_id)
-            continue
-        counts.setdefault(run_id, {})[group] = n
-    return {run_id: c for run_id, c in counts.items() if run_id not in incomplete}
-
-
 @dataclass(frozen=True)
 class PositiveRecords:
     """When a run's records show a robot with positive fitness.

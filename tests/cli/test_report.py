@@ -114,16 +114,19 @@ def test_stored_groups_agree_with_the_rule(tiny_db: Path) -> None:
             assert [g.value for g in again] == stored
 
 
-def test_runs_without_stored_groups_are_classified_on_the_fly(
-    tiny_db: Path, tmp_path: Path
+@pytest.mark.parametrize("stored", [None, "collision_avoidance"])
+def test_the_report_classifies_with_its_own_rule_whatever_is_stored(
+    tiny_db: Path, tmp_path: Path, stored: str | None
 ) -> None:
-    # As for a run stored before schema revision 0002: the report must count the same groups.
+    # A run stored before schema revision 0002 has no groups; one stored by an older marbctl has
+    # the groups of its rule: the report counts the groups of the rule in force either way.
     copy = tmp_path / "old.db"
     source = sqlite3.connect(tiny_db)
     target = sqlite3.connect(copy)
     source.backup(target)
     source.close()
-    target.execute("UPDATE automata SET behaviour_group = NULL WHERE run_id IN (1, 2)")
+    target.execute("UPDATE automata SET behaviour_group = ? WHERE run_id IN (1, 2)", (stored,))
+    assert target.total_changes > 0
     target.commit()
     target.close()
 

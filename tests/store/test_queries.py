@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import sqlite3
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,6 @@ from marbctl.store.queries import (
     Activity,
     PositiveRecords,
     _query,
-    behaviour_group_counts,
     positive_records,
     window_activity,
 )
@@ -72,31 +70,12 @@ def blocked_in_window(snapshots: np.ndarray, window: int) -> int:
     return int(end - start)
 
 
-def test_behaviour_group_counts_are_the_stored_groups(tiny_db: Path) -> None:
-    with Storage(tiny_db, create=False) as storage:
-        counts = behaviour_group_counts(storage, 1)
-        runs = storage.runs(1)
-        assert sorted(counts) == sorted(r.run_id for r in runs)
-        for run in runs:
-            stored = Counter(a.behaviour_group for a in storage.automata(run.run_id, "final"))
-            assert counts[run.run_id] == dict(stored) and sum(stored.values()) == run.robots
-
-
-def test_runs_without_stored_groups_or_results_are_left_out(storage: Storage) -> None:
+def test_runs_without_results_are_left_out(storage: Storage) -> None:
     def make(index: int) -> RunData | None:
-        if index == 0:
-            return None  # still running
-        data = run_data(seed=index)
-        if index == 1:  # stored before the groups were
-            automata = tuple((r, k, j, f, None) for r, k, j, f, _ in data.automata)
-            data = dataclasses.replace(data, automata=automata)
-        return data
+        return None if index == 0 else run_data(seed=index)  # run 0 still running
 
     experiment_id = finish_all(storage, make)
     run_ids = [r.run_id for r in storage.runs(experiment_id)]
-    counts = behaviour_group_counts(storage, experiment_id)
-    assert sorted(counts) == run_ids[2:]
-    assert all(c == {"trivial": 3} for c in counts.values())
     assert sorted(window_activity(storage, experiment_id, 1000)) == run_ids[1:]
 
 
