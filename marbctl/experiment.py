@@ -15,8 +15,9 @@ An experiment file is TOML::
     parents = [1, 2, 3]
 
 Values are checked against the settings model's types and bounds, strictly (``"5"`` is not an
-integer); a field file named in ``field`` is read by the worker that computes the run, relative to
-its working directory.
+integer). ``load_experiment`` also loads every field the study names and places each swarm once
+(:func:`check_worlds`), so that a missing field file or a swarm without room is refused before
+anything is stored; a field file is read relative to the working directory.
 
 The cells are the cartesian product of the ``[grid]`` lists (in the order of the settings model's
 fields, whatever the order in the file); the runs are the cells times the replicates, listed
@@ -37,18 +38,23 @@ import difflib
 import hashlib
 import itertools
 import json
+import math
 import re
 import sys
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 from pydantic.fields import FieldInfo
 
 from marbctl.engine.settings import Settings
+from marbctl.errors import MarbctlError
+from marbctl.world.field import FieldError, load_field
+from marbctl.world.placement import PlacementError, initial_poses
 
 #: The JSON Schema dialect of ``schemas/experiment.schema.json``.
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
@@ -63,8 +69,17 @@ SCHEMA_PATH = Path("schemas") / "experiment.schema.json"
 #: differ by 2x between cells (automaton size, Cross, the gate), so the estimate is a guide.
 ROBOT_STEPS_PER_SECOND = 1.0e6
 
+#: The most runs one experiment may have. Registering stores one row per run (about 1 kB), and
+#: at the paper's 80,000 cycles a million runs are some 500 CPU-days: a study beyond this is a
+#: mistake in the grid, refused before anything is expanded.
+MAX_RUNS = 1_000_000
 
-class ExperimentError(ValueError):
+#: The most cycles one run may have: 1,250 times the paper's 80,000, about an hour for a swarm of
+#: 26 robots. Beyond this a run is a typo, and the kernel's 64-bit cycle counters are not far.
+MAX_CYCLES = 100_000_000
+
+
+class ExperimentError(MarbctlError, ValueError):
     """An experiment file that cannot be read or does not describe a valid study."""
 
 
@@ -247,33 +262,56 @@ class Experiment(BaseModel):
         """The defaults with the fixed settings applied."""
         return Settings(**self.settings.model_dump(include=self.fixed_keys))
 
-    def cells(self) -> tuple[Cell, ...]:
-        """The cartesian product of the grid; a study without a grid has one cell."""
+    def cell_count(self) -> int:
+        """How many cells the grid has, counted without expanding it."""
+        return math.prod(len(values) for values in self.varied.values())
+
+    def run_count(self) -> int:
+        """How many runs the study has: cells times seeds."""
+        return self.cell_count() * self.seeds
+
+    def iter_cells(self) -> Iterator[Cell]:
+        """The cartesian product of the grid, one cell at a time; without a grid, one cell."""
         keys = self.varied_keys
         native = {key: list(getattr(self.grid, key)) for key in keys}
         dumped = self.varied
         fixed = self.settings.model_dump(include=self.fixed_keys)
-        cells = []
         positions = itertools.product(*(range(len(native[key])) for key in keys))
         for index, position in enumerate(positions):
             values = {key: native[key][i] for key, i in zip(keys, position, strict=True)}
             varied = {key: dumped[key][i] for key, i in zip(keys, position, strict=True)}
-            cells.append(Cell(index, varied, Settings(**fixed, **values)))
-        return tuple(cells)
+            yield Cell(index, varied, Settings(**fixed, **values))
+
+    def cells(self) -> tuple[Cell, ...]:
+        """Every cell (see :meth:`iter_cells`)."""
+        return tuple(self.iter_cells())
+
+    def iter_runs(self, first_replicate: int = 0) -> Iterator[RunSpec]:
+        """Every run, replicate-major: replicate 0 of every cell first, then replicate 1, ...
+
+        Args:
+            first_replicate: start at this replicate (the runs a grown study adds).
+        """
+        for replicate in range(first_replicate, self.seeds):
+            for cell in self.iter_cells():
+                yield RunSpec(cell, replicate, derive_seed(self.base_seed, cell.varied, replicate))
 
     def runs(self) -> tuple[RunSpec, ...]:
-        """Every run, replicate-major: replicate 0 of every cell first, then replicate 1, ..."""
-        cells = self.cells()
-        return tuple(
-            RunSpec(cell, replicate, derive_seed(self.base_seed, cell.varied, replicate))
-            for replicate in range(self.seeds)
-            for cell in cells
-        )
+        """Every run (see :meth:`iter_runs`)."""
+        return tuple(self.iter_runs())
 
     def robot_steps(self) -> int:
-        """Total simulated robot-cycles of the study: sum over runs of robots x cycles."""
-        per_cell = sum(cell.settings.robots * cell.settings.cycles for cell in self.cells())
-        return per_cell * self.seeds
+        """Total simulated robot-cycles of the study: sum over runs of robots x cycles.
+
+        Summed over the grid's lists rather than its cells, so a large grid is not expanded.
+        """
+        base = self.base_settings
+        robots = self.varied.get("robots", [base.robots])
+        cycles = self.varied.get("cycles", [base.cycles])
+        others = math.prod(
+            len(values) for key, values in self.varied.items() if key not in ("robots", "cycles")
+        )
+        return sum(robots) * sum(cycles) * others * self.seeds
 
     def definition(self) -> dict[str, Any]:
         """What makes two files the same study: seeds, base seed, fixed settings and grid.
@@ -306,10 +344,17 @@ def _table_problems(fixed: set[str], grid: Mapping[str, list[Any]]) -> list[Prob
                     "keep each setting in one table",
                 )
             )
-        texts = [json.dumps(value, sort_keys=True) for value in grid[key]]
-        if len(set(texts)) != len(texts):
+        values = list(grid[key])
+        # By equality, not by text: the file's 2 and 2.0 are one value of a float setting.
+        repeated = [value for i, value in enumerate(values) if value in values[:i]]
+        if repeated:
+            texts = ", ".join(json.dumps(value, sort_keys=True) for value in values)
             problems.append(
-                Problem(f"grid.{key}", f"expected distinct values, got {', '.join(texts)}")
+                Problem(
+                    f"grid.{key}",
+                    f"expected distinct values, got {texts} "
+                    f"({json.dumps(repeated[0], sort_keys=True)} is repeated)",
+                )
             )
     return problems
 
@@ -403,23 +448,132 @@ def parse_experiment(text: str, source: str = "<experiment>") -> Experiment:
             for problem in _table_problems(set(settings), grid):
                 table, key = problem.key.split(".", 1)
                 problems.append(Problem(problem.key, problem.message, lines.get((table, key))))
+        if not problems:
+            problems = [Problem("", str(detail["msg"])) for detail in error.errors()]
         raise ExperimentFileError(source, problems) from None
-    try:
-        experiment.cells()
-    except ValidationError as error:
-        problems = [
-            Problem("settings", f"a cell's settings are inconsistent: {detail['msg']}")
-            for detail in error.errors()
-        ]
-        raise ExperimentFileError(source, problems) from None
+    problems = _size_problems(experiment, lines) or _cell_problems(experiment, lines)
+    if problems:
+        raise ExperimentFileError(source, problems)
     return experiment
 
 
+def _where(experiment: Experiment, key: str) -> str:
+    """The table a setting is given in: ``grid``, else ``settings``."""
+    return "grid" if key in experiment.varied else "settings"
+
+
+def _size_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int]) -> list[Problem]:
+    """A study beyond :data:`MAX_RUNS`, or a cycles value beyond :data:`MAX_CYCLES`."""
+    problems = []
+    cells, runs = experiment.cell_count(), experiment.run_count()
+    if runs > MAX_RUNS:
+        problems.append(
+            Problem(
+                "grid",
+                f"the study has {runs:,} runs ({cells:,} cells x {experiment.seeds:,} seeds): "
+                f"expected at most {MAX_RUNS:,}; use fewer values or seeds, or split the study",
+                lines.get(("", "grid"), lines.get(("", "seeds"))),
+            )
+        )
+    table = _where(experiment, "cycles")
+    values = experiment.varied.get("cycles", [experiment.base_settings.cycles])
+    for i, cycles in enumerate(values):
+        if cycles > MAX_CYCLES:
+            key = f"grid.cycles[{i}]" if table == "grid" else "settings.cycles"
+            problems.append(
+                Problem(
+                    key,
+                    f"expected at most {MAX_CYCLES:,} cycles per run, got {cycles:,}",
+                    lines.get((table, "cycles")),
+                )
+            )
+    return problems
+
+
+def _cell_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int]) -> list[Problem]:
+    """The first cell whose settings are inconsistent or record nothing, one cell at a time."""
+    try:
+        for cell in experiment.iter_cells():
+            settings = cell.settings
+            if settings.record_interval > settings.cycles:
+                table = _where(experiment, "record_interval")
+                return [
+                    Problem(
+                        f"{table}.record_interval",
+                        f"record_interval {settings.record_interval} is larger than cycles "
+                        f"{settings.cycles}{_cell_text(cell)}: the run would record no "
+                        "snapshot; expected record_interval <= cycles",
+                        lines.get((table, "record_interval")),
+                    )
+                ]
+    except ValidationError as error:
+        return [
+            Problem("settings", f"a cell's settings are inconsistent: {detail['msg']}")
+            for detail in error.errors()
+        ]
+    return []
+
+
+def _cell_text(cell: Cell) -> str:
+    if not cell.varied:
+        return ""
+    values = ", ".join(f"{key} = {json.dumps(value)}" for key, value in cell.varied.items())
+    return f" in cell {cell.index} ({values})"
+
+
+def check_worlds(experiment: Experiment) -> list[str]:
+    """Load every field the study names and place its swarm as its first run would.
+
+    The workers do both at the start of each run; a missing or broken field file, walls outside
+    the field, or a swarm with no room would otherwise fail every run of its cells. Each
+    distinct world is tried once, with the seed of the first run of the first cell that uses
+    it, which draws exactly that run's placement.
+
+    Returns:
+        One message per world that cannot be built, naming the cells that use it.
+    """
+    tried: dict[tuple[Any, ...], str | None] = {}
+    users: dict[tuple[Any, ...], list[int]] = {}
+    for cell in experiment.iter_cells():
+        s = cell.settings
+        world = (s.field_name, s.robots, s.start_clearance, s.start_region, s.body_radius)
+        users.setdefault(world, []).append(cell.index)
+        if world in tried:
+            continue
+        try:
+            field = load_field(s.field_name)
+            seed = derive_seed(experiment.base_seed, cell.varied, 0)
+            initial_poses(
+                field,
+                s.robots,
+                np.random.default_rng(seed),
+                clearance=s.start_clearance,
+                region=s.start_region,
+                radius=s.body_radius,
+            )
+        except (OSError, UnicodeDecodeError) as error:
+            tried[world] = f"field {s.field_name!r}: cannot read the file: {error}"
+        except (FieldError, PlacementError, ValueError) as error:
+            tried[world] = str(error)
+        else:
+            tried[world] = None
+    messages = []
+    for world, message in tried.items():
+        if message is not None:
+            cells = users[world]
+            if len(cells) < experiment.cell_count():
+                shown = ", ".join(str(cell) for cell in cells[:10])
+                message += f" (cells {shown}{', ...' if len(cells) > 10 else ''})"
+            messages.append(message)
+    return messages
+
+
 def load_experiment(path: str | Path) -> ExperimentFile:
-    """Read and validate an experiment file.
+    """Read and validate an experiment file, and build the world of each of its cells.
 
     Raises:
-        ExperimentFileError: the file is missing, unreadable or invalid.
+        ExperimentFileError: the file is missing, unreadable or invalid, or names a field that
+            cannot be loaded or a swarm that cannot be placed (see :func:`check_worlds`).
     """
     path = Path(path)
     try:
@@ -427,7 +581,11 @@ def load_experiment(path: str | Path) -> ExperimentFile:
     except (OSError, UnicodeDecodeError) as error:
         problem = Problem("", f"cannot read the file: {error}")
         raise ExperimentFileError(str(path), [problem]) from None
-    return ExperimentFile(path, text, parse_experiment(text, str(path)))
+    experiment = parse_experiment(text, str(path))
+    problems = [Problem("", message) for message in check_worlds(experiment)]
+    if problems:
+        raise ExperimentFileError(str(path), problems)
+    return ExperimentFile(path, text, experiment)
 
 
 def experiment_json_schema() -> dict[str, Any]:

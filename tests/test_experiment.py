@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 
 from marbctl.engine.settings import Settings
 from marbctl.experiment import (
+    MAX_CYCLES,
+    MAX_RUNS,
     SCHEMA_PATH,
     ExperimentFileError,
     derive_seed,
@@ -230,3 +232,103 @@ def test_schema_describes_every_setting_and_forbids_unknown_keys() -> None:
     parents = schema["$defs"]["GridTable"]["properties"]["parents"]
     assert parents["type"] == "array" and parents["minItems"] == 1
     assert parents["items"] == {"maximum": 64, "minimum": 1, "type": "integer"}
+
+
+def test_a_record_interval_beyond_the_cycles_is_refused() -> None:
+    # Such runs would end without a snapshot, and storing them failed on every rerun.
+    error = error_of(SMALL.replace("cycles = 2000", "cycles = 2000\nrecord_interval = 5000"))
+    assert str(error).startswith("study.toml:8: settings.record_interval: record_interval 5000")
+    assert "larger than cycles 2000" in str(error) and "expected record_interval <= cycles" in str(
+        error
+    )
+    grid = SMALL.replace("cycles = 2000\n", "").replace("parents = [1, 5]", "cycles = [6000, 500]")
+    (problem,) = error_of(grid).problems
+    assert problem.key == "settings.record_interval"  # the default, 1000
+    assert 'larger than cycles 500 in cell 1 (task = "collision_avoidance", cycles = 500)' in (
+        problem.message
+    )
+
+
+def test_a_study_beyond_the_run_limit_is_refused_before_it_is_expanded() -> None:
+    # Expanding either of these took gigabytes; counting them takes nothing.
+    seeds = error_of(
+        SMALL.replace("seeds = 3", "seeds = 100000").replace("[1, 5]", "[1, 2, 3, 4, 5, 6]")
+    )
+    assert [(p.key, p.line) for p in seeds.problems] == [("grid", 9)]
+    assert seeds.problems[0].message == (
+        f"the study has 1,200,000 runs (12 cells x 100,000 seeds): expected at most {MAX_RUNS:,}; "
+        "use fewer values or seeds, or split the study"
+    )
+    ten = ", ".join(str(v) for v in range(1, 11))
+    names = ("t_evap", "t_snap", "mutation_interval", "memory_interval", "parents", "robots")
+    lists = "\n".join(f"{name} = [{ten}]" for name in names)
+    halves = ten.replace(", ", ".5, ") + ".5"
+    cells = error_of(f'name = "many"\nseeds = 1\n\n[grid]\n{lists}\nevaporation = [{halves}]\n')
+    assert cells.problems[0].key == "grid"
+    assert cells.problems[0].message.startswith(
+        f"the study has 10,000,000 runs (10,000,000 cells x 1 seeds): expected at most {MAX_RUNS:,}"
+    )
+
+
+def test_cycles_have_an_upper_bound() -> None:
+    error = error_of(SMALL.replace("cycles = 2000", "cycles = 99999999999999999999"))
+    assert str(error) == (
+        f"study.toml:7: settings.cycles: expected at most {MAX_CYCLES:,} cycles per run, "
+        "got 99,999,999,999,999,999,999"
+    )
+    text = SMALL.replace("cycles = 2000\n", "")
+    varied = error_of(text.replace("parents = [1, 5]", f"cycles = [2000, {MAX_CYCLES + 1}]"))
+    assert [p.key for p in varied.problems] == ["grid.cycles[1]"]
+
+
+def test_equal_numbers_in_a_grid_list_are_named_as_repeated() -> None:
+    # 2 and 2.0 are one value of a float setting; the message used to be empty.
+    error = error_of(SMALL.replace("parents = [1, 5]", "evaporation = [2, 2.0]"))
+    assert str(error) == (
+        "study.toml:10: grid.evaporation: expected distinct values, got 2, 2.0 (2.0 is repeated)"
+    )
+
+
+def write_study(tmp_path: Path, settings: str) -> Path:
+    path = tmp_path / "study.toml"
+    path.write_text(SMALL.replace("cycles = 2000", f"cycles = 2000\n{settings}"))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("field_text", "expected"),
+    [
+        (None, "unknown field"),
+        ("walls = [[", "Invalid value"),
+        ("walls = [[0, 0, 5000, 0]]", "walls[0]: point (5000, 0) lies outside the field"),
+        ("\udcff", "cannot read the file"),
+    ],
+    ids=["missing", "garbage", "wall-outside", "not-utf8"],
+)
+def test_a_field_that_cannot_be_loaded_is_refused_when_the_file_is_loaded(
+    tmp_path: Path, field_text: str | None, expected: str
+) -> None:
+    field = tmp_path / "field.toml"
+    if field_text == "\udcff":
+        field.write_bytes(b"\xff\xfe walls")
+    elif field_text is not None:
+        field.write_text(field_text)
+    path = write_study(tmp_path, f'field = "{field}"')
+    parse_experiment(path.read_text())  # the text alone is valid
+    with pytest.raises(ExperimentFileError) as caught:
+        load_experiment(path)
+    assert str(caught.value).startswith(f"{path}: ")
+    assert expected in str(caught.value) and str(field) in str(caught.value)
+
+
+def test_a_swarm_that_cannot_be_placed_is_refused_naming_its_cells(tmp_path: Path) -> None:
+    path = tmp_path / "study.toml"
+    path.write_text(SMALL.replace("parents = [1, 5]", "start_region = [0.5, 0.01]"))
+    with pytest.raises(ExperimentFileError) as caught:
+        load_experiment(path)
+    message = str(caught.value)
+    assert "start_region 0.01" in message and "narrower than a robot" in message
+    assert message.count("\n") == 1  # one line per field: empty, gate
+    assert "(cells 1)\n" in message and message.endswith("(cells 3)")
+    path.write_text(SMALL)
+    assert len(load_experiment(path).experiment.runs()) == 12
