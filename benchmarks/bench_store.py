@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 
 from marbctl.experiment import load_experiment
-from marbctl.runner import RunTask, execute_run
 from marbctl.store.storage import RunData, Storage
+from marbctl.worker import RunTask, execute_run
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -3,27 +3,24 @@
 The coordinator registers the experiment, claims runs from the store a few at a time, submits
 them to a ``concurrent.futures`` executor (local worker processes, or a ``distributed`` cluster
 through its executor) and stores each result in one transaction as it comes back; it is the only
-process that writes. Workers only compute: :func:`execute_run` is a module-level function of
-picklable arguments that returns the run's rows already serialised, so the coordinator's share
-per run is one insert.
+process that writes. Workers only compute (:mod:`marbctl.worker`) and return the run's rows
+already serialised, so the coordinator's share per run is one insert.
 
 While it works the coordinator beats its heartbeat row; a later coordinator treats the running
 runs of a coordinator whose heartbeat has stopped (or whose process is gone) as stale and runs
 them again. Interrupting (Ctrl-C, SIGTERM) marks the runs in flight ``killed``; they run again
-on the next start.
+on the next start. A local worker process that dies (killed from outside, the OOM killer) takes
+the pool with it: the runs in flight go back to the queue and a new pool takes over, up to
+:data:`MAX_WORKER_DEATHS` times per run; local workers and their fork server die with the
+coordinator, even under ``kill -9``.
 """
 
 from __future__ import annotations
 
-import functools
-import importlib.metadata
 import logging
 import multiprocessing
 import os
-import platform
 import signal
-import socket
-import subprocess
 import threading
 import time
 import traceback
@@ -38,22 +35,12 @@ from concurrent.futures import (
 )
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal, Protocol
 
-import numpy as np
-
-import marbctl
-from marbctl.engine.settings import Settings
+from marbctl.errors import MarbctlError
 from marbctl.experiment import ExperimentFile
-from marbctl.store.storage import (
-    STALE_AFTER_S,
-    Provenance,
-    RunData,
-    RunRecord,
-    Storage,
-    run_data_from_result,
-)
+from marbctl.store.storage import STALE_AFTER_S, ExperimentNotFoundError, RunRecord, Storage
+from marbctl.worker import RunOutcome, RunTask, execute_run, start_worker
 
 ExecutorKind = Literal["local", "dask"]
 
@@ -61,28 +48,16 @@ ExecutorKind = Literal["local", "dask"]
 INTERRUPT_POLL_S = 0.2
 
 
-class ExecutorError(RuntimeError):
+#: How often one run may lose its worker process before it is marked failed; a run that kills
+#: its worker every time (memory) must not loop forever.
+MAX_WORKER_DEATHS = 3
+
+#: Seconds a pool's manager thread gets to notice its killed workers before it is unblocked.
+MANAGER_JOIN_S = 2.0
+
+
+class ExecutorError(MarbctlError, RuntimeError):
     """An executor that cannot be started (missing extra, unreachable scheduler)."""
-
-
-@dataclass(frozen=True)
-class RunTask:
-    """What a worker needs to compute one run (picklable)."""
-
-    run_id: int
-    settings: dict[str, Any]
-    seed: int
-
-
-@dataclass(frozen=True)
-class RunOutcome:
-    """What a worker sends back: the run's rows, or the traceback of its failure."""
-
-    run_id: int
-    data: RunData | None
-    error: str | None
-    duration_s: float
-    provenance: Provenance
 
 
 def available_cores() -> int:
@@ -90,67 +65,6 @@ def available_cores() -> int:
     if hasattr(os, "sched_getaffinity"):
         return max(1, len(os.sched_getaffinity(0)))
     return max(1, os.cpu_count() or 1)
-
-
-def _version(package: str) -> str | None:
-    try:
-        return importlib.metadata.version(package)
-    except importlib.metadata.PackageNotFoundError:
-        return None
-
-
-@functools.cache
-def provenance() -> Provenance:
-    """Versions and host of this process; the git commit where marbctl runs from a checkout."""
-    root = Path(marbctl.__file__).resolve().parent.parent
-    commit = None
-    if (root / ".git").exists():
-        try:
-            commit = subprocess.run(
-                ["git", "-C", str(root), "rev-parse", "HEAD"],
-                capture_output=True,
-                text=True,
-                timeout=10,
-                check=True,
-            ).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            commit = None
-    return Provenance(
-        marbctl_version=marbctl.__version__,
-        git_commit=commit or None,
-        host=socket.gethostname(),
-        python_version=platform.python_version(),
-        numpy_version=np.__version__,
-        numba_version=_version("numba"),
-    )
-
-
-def execute_run(task: RunTask) -> RunOutcome:
-    """Compute one run in a worker; an exception becomes a failed outcome with its traceback."""
-    from marbctl.engine.evolution import run_simulation
-    from marbctl.report.groups import classify_run
-
-    info = provenance()
-    start = time.perf_counter()
-    try:
-        result = run_simulation(Settings(**task.settings), task.seed)
-        duration = time.perf_counter() - start
-        groups = classify_run(result.snapshots, result.genomes)
-        data = run_data_from_result(result, duration, info, groups)
-    except Exception:
-        return RunOutcome(
-            task.run_id, None, traceback.format_exc(), time.perf_counter() - start, info
-        )
-    return RunOutcome(task.run_id, data, None, duration, info)
-
-
-def _ignore_interrupts() -> None:
-    # Ctrl-C (and a batch system's SIGTERM) reaches every process of the group; the coordinator
-    # alone handles it (marks the runs killed, then kills the workers), so that a dead worker is
-    # never mistaken for a failed run.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(signal, "SIGTERM"):
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 @dataclass(frozen=True)
@@ -178,6 +92,9 @@ class RunnerOptions:
 class RunListener(Protocol):
     """Receives the coordinator's progress (the CLI draws a progress bar from it)."""
 
+    def stage(self, text: str) -> None:
+        """What the coordinator is doing before the first run comes back (one line)."""
+
     def begin(self, to_run: int, total: int, finished: int) -> None:
         """Execution starts: ``to_run`` runs to execute of ``total``, ``finished`` already done."""
 
@@ -199,6 +116,7 @@ class RunSummary:
         counts: runs by status afterwards.
         interrupted: the call was interrupted; ``killed`` runs were in flight.
         killed: runs marked killed by the interruption.
+        added: runs a grown study (more seeds) added to a registered experiment.
     """
 
     experiment: str
@@ -210,6 +128,7 @@ class RunSummary:
     counts: dict[str, int]
     interrupted: bool = False
     killed: int = 0
+    added: int = 0
 
     @property
     def total(self) -> int:
@@ -239,9 +158,9 @@ def _local_pool(workers: int) -> _Pool:
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
     if method == "forkserver":
-        context.set_forkserver_preload(["marbctl.runner", "marbctl.worker_preload"])
+        context.set_forkserver_preload(["marbctl.worker", "marbctl.worker_preload"])
     executor = ProcessPoolExecutor(
-        max_workers=workers, mp_context=context, initializer=_ignore_interrupts
+        max_workers=workers, mp_context=context, initializer=start_worker
     )
 
     def stop() -> None:
@@ -252,14 +171,45 @@ def _local_pool(workers: int) -> _Pool:
             terminate()
             return
         processes = list((getattr(executor, "_processes", None) or {}).values())
+        # shutdown() forgets the manager thread and the result queue: take them first.
+        manager = getattr(executor, "_executor_manager_thread", None)
+        results = getattr(executor, "_result_queue", None)
         executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             process.kill()
         for process in processes:
             process.join(timeout=5)
+        _unblock_manager(manager, results)
 
     # One more run than workers keeps a worker busy while the coordinator stores a result.
     return _Pool(executor, workers + 1, stop)
+
+
+def _unblock_manager(manager: threading.Thread | None, results: Any) -> None:
+    """End a pool's manager thread that waits for the rest of a result no worker will send.
+
+    A worker killed while it writes its result leaves half a message in the result pipe; the
+    manager thread then waits in ``recv`` forever, and Python's exit, which joins it, hangs. The
+    coordinator holds the pipe's other end, so it completes the message with zero bytes: the
+    manager fails to unpickle them, marks the pool broken and ends.
+    """
+    if manager is None:
+        return
+    manager.join(MANAGER_JOIN_S)
+    writer = getattr(results, "_writer", None)
+    if not manager.is_alive() or writer is None:
+        return
+    descriptor = writer.fileno()
+    os.set_blocking(descriptor, False)
+    chunk = bytes(65536)
+    deadline = time.monotonic() + 30.0
+    while manager.is_alive() and time.monotonic() < deadline:
+        try:
+            os.write(descriptor, chunk)
+        except BlockingIOError:
+            manager.join(0.01)
+        except OSError:
+            return
 
 
 def _dask_pool(workers: int, scheduler: str | None) -> _Pool:
@@ -319,6 +269,24 @@ def _open_pool(options: RunnerOptions) -> Iterator[_Pool]:
             close()
 
 
+class _WorkerDied(Exception):
+    """A local worker process died: the pool is broken, its runs in flight must run again."""
+
+    def __init__(self, run_ids: list[int], reason: str) -> None:
+        super().__init__(reason)
+        self.run_ids = run_ids
+        self.reason = reason
+
+
+@dataclass
+class _Tally:
+    """Runs finished and failed by this coordinator, and worker deaths by run id."""
+
+    finished: int = 0
+    failed: int = 0
+    deaths: dict[int, int] = field(default_factory=dict)
+
+
 class _Interrupts:
     """Ctrl-C and SIGTERM during a run: noted by the handler, acted on between transactions.
 
@@ -374,19 +342,29 @@ def run_experiment(
 
     Raises:
         ExperimentChangedError: the name is registered with a different definition.
-        ExecutorError: the executor cannot be started, or a worker process died.
+        ExecutorError: the executor cannot be started.
     """
     options = options or RunnerOptions()
+    experiment = file.experiment
+    try:
+        registered = storage.get_experiment(experiment.name).seeds * experiment.cell_count()
+    except ExperimentNotFoundError:
+        registered = 0
+    if listener is not None and registered < experiment.run_count():
+        listener.stage(
+            f"registering {experiment.run_count() - registered:,} runs in {storage.path}"
+        )
     record, new = storage.register_experiment(file)
     experiment_id = record.experiment_id
     reset = storage.reset_failed(experiment_id) if options.retry_failed else 0
     coordinator = storage.add_coordinator(options.executor)
-    finished = failed = released = killed = 0
+    tally = _Tally()
+    released = killed = 0
     interrupted = False
     try:
         with _Interrupts() as interrupts:
-            released, finished, failed, killed = _execute(
-                storage, experiment_id, coordinator, options, listener, interrupts
+            released = _execute(
+                storage, experiment_id, coordinator, options, listener, interrupts, tally
             )
     except _Interrupted as interruption:
         interrupted, released, killed = True, interruption.released, interruption.killed
@@ -397,13 +375,14 @@ def run_experiment(
     return RunSummary(
         experiment=record.name,
         new=new,
-        finished=finished,
-        failed=failed,
+        finished=tally.finished,
+        failed=tally.failed,
         released=released,
         reset=reset,
         counts=storage.status_counts(experiment_id),
         interrupted=interrupted,
         killed=killed,
+        added=0 if new else experiment.run_count() - registered,
     )
 
 
@@ -414,29 +393,77 @@ def _execute(
     options: RunnerOptions,
     listener: RunListener | None,
     interrupts: _Interrupts,
-) -> tuple[int, int, int, int]:
-    """Release stale runs, then drive a pool; returns (released, finished, failed, killed)."""
+    tally: _Tally,
+) -> int:
+    """Release stale runs, then drive pools until nothing is left; returns the runs released."""
     released = storage.release_stale_runs(experiment_id, options.stale_after_s)
     counts = storage.status_counts(experiment_id)
     to_run = counts["pending"] + counts["killed"]
     if not to_run:
-        return released, 0, 0, 0
+        return released
     if listener is not None:
+        workers = options.workers or available_cores()
+        where = "dask workers" if options.executor == "dask" else f"{workers} worker processes"
+        listener.stage(
+            f"starting {where}: each loads the engine and its compiled kernel, so the first "
+            "runs take some seconds"
+        )
         listener.begin(to_run, sum(counts.values()), counts["finished"])
-    interrupts.check()
-    with _open_pool(options) as pool:
+    while True:
+        interrupts.check()
         try:
-            finished, failed = _drive(
-                storage, experiment_id, coordinator, pool, options, listener, interrupts
+            with _open_pool(options) as pool:
+                try:
+                    _drive(
+                        storage,
+                        experiment_id,
+                        coordinator,
+                        pool,
+                        options,
+                        listener,
+                        interrupts,
+                        tally,
+                    )
+                except _WorkerDied:
+                    raise
+                except BaseException as error:
+                    # Interrupted, or the executor broke: every run this coordinator holds (in
+                    # flight, or claimed a moment before) runs again later.
+                    killed = storage.kill_runs(coordinator)
+                    if isinstance(error, KeyboardInterrupt):
+                        raise _Interrupted(released, killed) from None
+                    raise
+            return released
+        except _WorkerDied as death:
+            _requeue(storage, coordinator, death, tally, listener)
+
+
+def _requeue(
+    storage: Storage,
+    coordinator: str,
+    death: _WorkerDied,
+    tally: _Tally,
+    listener: RunListener | None,
+) -> None:
+    """After a worker died: its pool's runs in flight run again, or fail after too many deaths.
+
+    Which run's worker died the pool does not say, so each run in flight counts one death.
+    """
+    for run_id in death.run_ids:
+        tally.deaths[run_id] = tally.deaths.get(run_id, 0) + 1
+        if tally.deaths[run_id] >= MAX_WORKER_DEATHS:
+            error = (
+                f"its worker process died {MAX_WORKER_DEATHS} times while it was in flight "
+                f"(last: {death.reason}); it may need more memory than a worker has"
             )
-        except BaseException as error:
-            # Interrupted, or the executor broke: every run this coordinator holds (in flight,
-            # or claimed a moment before) runs again later.
-            killed = storage.kill_runs(coordinator)
-            if isinstance(error, KeyboardInterrupt):
-                raise _Interrupted(released, killed) from None
-            raise
-    return released, finished, failed, 0
+            if storage.fail_run(run_id, coordinator, error, None, None):
+                tally.failed += 1
+    storage.kill_runs(coordinator, reason=f"worker died: {death.reason}")
+    if listener is not None:
+        listener.stage(
+            f"a worker process died ({death.reason}); its runs in flight go back to the queue "
+            "and new workers start"
+        )
 
 
 class _Interrupted(KeyboardInterrupt):
@@ -456,10 +483,14 @@ def _drive(
     options: RunnerOptions,
     listener: RunListener | None,
     interrupts: _Interrupts,
-) -> tuple[int, int]:
-    """Keep the pool full from the store until nothing is left to claim; returns (ok, failed)."""
+    tally: _Tally,
+) -> None:
+    """Keep the pool full from the store until nothing is left to claim.
+
+    Raises:
+        _WorkerDied: a local worker process died; the pool is unusable.
+    """
     inflight: dict[Future[RunOutcome], RunRecord] = {}
-    finished = failed = 0
     exhausted = False
     last_beat = time.monotonic()
     while True:
@@ -472,22 +503,26 @@ def _drive(
                 try:
                     inflight[pool.executor.submit(execute_run, task)] = run
                 except BrokenExecutor as error:
-                    raise ExecutorError(
-                        f"the executor cannot take runs ({error}); the runs in flight are "
-                        "marked killed; run again to go on"
-                    ) from None
+                    held = [record.run_id for record in (*inflight.values(), *claimed)]
+                    raise _WorkerDied(held, str(error)) from None
         if not inflight:
-            return finished, failed
+            return
         # A short wait: an interrupt is acted on within INTERRUPT_POLL_S.
         timeout = min(options.heartbeat_s, INTERRUPT_POLL_S)
         done, _ = wait(list(inflight), timeout=timeout, return_when=FIRST_COMPLETED)
         for future in done:
-            run = inflight.pop(future)
-            status, duration = _store(storage, coordinator, run, future)
+            run = inflight[future]
+            try:
+                status, duration = _store(storage, coordinator, run, future)
+            except BrokenExecutor as error:
+                raise _WorkerDied(
+                    [record.run_id for record in inflight.values()], str(error)
+                ) from None
+            del inflight[future]
             if status == "finished":
-                finished += 1
+                tally.finished += 1
             elif status == "failed":
-                failed += 1
+                tally.failed += 1
             if listener is not None and status in ("finished", "failed"):
                 listener.run_done(run, status, duration)
         if time.monotonic() - last_beat >= options.heartbeat_s:
@@ -498,18 +533,15 @@ def _drive(
 def _store(
     storage: Storage, coordinator: str, run: RunRecord, future: Future[RunOutcome]
 ) -> tuple[str, float]:
-    """Write one returned run; returns its status ('discarded' if no longer held)."""
+    """Write one returned run; returns its status ('discarded' if no longer held).
+
+    Raises:
+        BrokenExecutor: a worker process died (a crash, the OOM killer, a kill from outside).
+    """
     try:
         outcome = future.result()
-    except BrokenExecutor as error:
-        # A worker process died (a crash, the OOM killer): the pool is unusable. This run is
-        # failed with the executor's message; the caller kills the others it holds.
-        text = "".join(traceback.format_exception(error))
-        storage.fail_run(run.run_id, coordinator, text, None, None)
-        raise ExecutorError(
-            f"a worker process died while computing run {run.run_id} ({error}); it is marked "
-            "failed, the runs in flight killed; run again to go on"
-        ) from None
+    except BrokenExecutor:
+        raise
     except Exception as error:
         # The executor could not ship the call or its result (e.g. a dask worker lost): the run
         # is failed with what the executor says, and --retry-failed repeats it.

@@ -2,13 +2,15 @@
 
 The local executor's workers fork from a server process that imports this module first, so each
 worker inherits the kernel already compiled (or loaded from numba's cache) instead of loading it
-again, which takes about a second per worker and per pool.
+again, which takes about a second per worker and per pool. The server is the coordinator's
+child and ends with it (:func:`marbctl.worker.die_with_parent`).
 """
 
 from __future__ import annotations
 
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
+from marbctl.worker import die_with_parent
 
 
 def warm_up() -> None:
@@ -20,4 +22,5 @@ def warm_up() -> None:
         return
 
 
+die_with_parent()
 warm_up()

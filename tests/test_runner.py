@@ -25,9 +25,10 @@ from marbctl.cli import app
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
 from marbctl.experiment import ExperimentFile, parse_experiment
-from marbctl.runner import RunnerOptions, RunTask, execute_run, run_experiment
+from marbctl.runner import RunnerOptions, run_experiment
 from marbctl.store.models import CoordinatorModel
 from marbctl.store.storage import Storage, utcnow
+from marbctl.worker import RunTask, execute_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -326,28 +327,11 @@ def test_snapshots_keep_nan_for_nothing_stored(tmp_path: Path) -> None:
     assert np.isnan(stored).any() == np.isnan(result.snapshots["stored_fitness"]).any()
 
 
-def test_a_dead_worker_fails_its_run_and_stops_the_coordinator_cleanly(tmp_path: Path) -> None:
-    from concurrent.futures import Future
-    from concurrent.futures.process import BrokenProcessPool
-
-    from marbctl.runner import ExecutorError, _store
-
-    with Storage(tmp_path / "marb.db") as storage:
-        record, _ = storage.register_experiment(file_of())
-        me = storage.add_coordinator("local")
-        first, second = storage.claim_runs(record.experiment_id, me, 2)
-        future: Future[Any] = Future()
-        future.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
-        with pytest.raises(ExecutorError, match=f"died while computing run {first.run_id}"):
-            _store(storage, me, first, future)
-        assert storage.get_run(first.run_id).status == "failed"
-        assert "BrokenProcessPool" in (storage.get_run(first.run_id).error or "")
-        assert storage.kill_runs(me) == 1
-        assert storage.get_run(second.run_id).status == "killed"
-
-
 class _InterruptAfterFirst:
     """A listener that presses Ctrl-C when the first run is stored."""
+
+    def stage(self, text: str) -> None:
+        pass
 
     def begin(self, to_run: int, total: int, finished: int) -> None:
         pass

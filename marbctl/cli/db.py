@@ -7,14 +7,9 @@ from typing import Annotated
 
 import typer
 
-from marbctl.store.connection import make_engine
-from marbctl.store.migration import (
-    StoreError,
-    current_revision,
-    head_revision,
-    upgrade_command,
-)
+from marbctl.store.migration import head_revision, upgrade_command
 from marbctl.store.migration import upgrade as upgrade_store
+from marbctl.store.storage import StoreError, file_revision
 
 app = typer.Typer(
     help="Inspect and upgrade the schema of a results database.", no_args_is_help=True
@@ -25,19 +20,15 @@ DbOption = Annotated[Path, typer.Option("--db", help="Results database (SQLite).
 
 def _existing(db: Path) -> Path:
     if not db.is_file():
-        typer.echo(f"error: no database at {db}", err=True)
-        raise typer.Exit(1)
+        raise StoreError(f"no database at {db}")
     return db
 
 
 @app.command()
 def upgrade(db: DbOption = Path("marb.db")) -> None:
     """Migrate the database to the schema this marbctl uses (back the file up first)."""
-    try:
-        before, after = upgrade_store(_existing(db))
-    except StoreError as error:
-        typer.echo(f"error: {error}", err=True)
-        raise typer.Exit(1) from None
+    file_revision(_existing(db))  # refuses a foreign or damaged file before writing to it
+    before, after = upgrade_store(db)
     if before == after:
         typer.echo(f"{db}: already at revision {after} (head)")
     else:
@@ -47,16 +38,8 @@ def upgrade(db: DbOption = Path("marb.db")) -> None:
 @app.command()
 def current(db: DbOption = Path("marb.db")) -> None:
     """Print the database's schema revision and whether it is the one this marbctl uses."""
-    engine = make_engine(_existing(db))
-    try:
-        with engine.connect() as connection:
-            revision = current_revision(connection)
-        head = head_revision()
-    except StoreError as error:
-        typer.echo(f"error: {error}", err=True)
-        raise typer.Exit(1) from None
-    finally:
-        engine.dispose()
+    revision = file_revision(_existing(db))
+    head = head_revision()
     if revision == head:
         typer.echo(f"{db}: revision {revision} (head)")
     elif revision is None:

@@ -21,15 +21,13 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from marbctl.experiment import ExperimentError, load_experiment
+from marbctl.experiment import load_experiment
 from marbctl.runner import (
-    ExecutorError,
     RunnerOptions,
     RunSummary,
     available_cores,
     run_experiment,
 )
-from marbctl.store.migration import StoreError
 from marbctl.store.storage import RunRecord, Storage
 
 #: Exit status after an interruption (128 + SIGINT, the shell's convention).
@@ -68,22 +66,26 @@ def progress_columns() -> list[ProgressColumn]:
 
 
 class _ProgressBar:
-    """Draws the coordinator's progress: done / failed, throughput and time remaining."""
+    """Draws the coordinator's progress: what it is doing, done / failed, throughput, ETA."""
 
     def __init__(self, progress: Progress) -> None:
         self.progress = progress
         self.task: TaskID | None = None
         self.failed = 0
 
+    def stage(self, text: str) -> None:
+        self.progress.console.print(text, style="dim")
+
     def begin(self, to_run: int, total: int, finished: int) -> None:
-        self.task = self.progress.add_task("runs", total=to_run, failed=0)
+        # Until the first run comes back the workers are starting: say so on the bar itself.
+        self.task = self.progress.add_task("starting", total=to_run, failed=0)
 
     def run_done(self, run: RunRecord, status: str, duration_s: float) -> None:
         if self.task is None:
             return
         if status == "failed":
             self.failed += 1
-        self.progress.update(self.task, advance=1, failed=self.failed)
+        self.progress.update(self.task, advance=1, failed=self.failed, description="runs")
 
 
 def _report(summary: RunSummary, db: Path) -> int:
@@ -158,15 +160,12 @@ def run(
         retry_failed=retry_failed,
     )
     progress = Progress(*progress_columns(), console=Console(stderr=True))
+    file_ = load_experiment(file)
+    where = f"dask at {scheduler}" if scheduler else f"{workers or available_cores()} workers"
+    typer.echo(f"running {file} into {db} ({executor.value}, {where})")
     try:
-        file_ = load_experiment(file)
-        where = f"dask at {scheduler}" if scheduler else f"{workers or available_cores()} workers"
-        typer.echo(f"running {file} into {db} ({executor.value}, {where})")
         with Storage(db) as storage, progress:
             summary = run_experiment(file_, storage, options, _ProgressBar(progress))
-    except (ExperimentError, StoreError, ExecutorError) as error:
-        typer.echo(f"error: {error}", err=True)
-        raise typer.Exit(1) from None
     except KeyboardInterrupt:
         # Before the runs started (the runner handles interrupts once they run).
         typer.echo("interrupted before any run started", err=True)

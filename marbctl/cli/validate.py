@@ -8,12 +8,7 @@ from typing import Annotated
 
 import typer
 
-from marbctl.experiment import (
-    ROBOT_STEPS_PER_SECOND,
-    ExperimentError,
-    estimate_seconds,
-    load_experiment,
-)
+from marbctl.experiment import ROBOT_STEPS_PER_SECOND, estimate_seconds, load_experiment
 from marbctl.runner import available_cores
 
 
@@ -33,16 +28,13 @@ def validate(
         typer.Option("--workers", min=1, help="Workers for the estimate; default one per core."),
     ] = None,
 ) -> None:
-    """Check an experiment file; print its grid, runs, robot-steps and an estimated duration."""
-    try:
-        loaded = load_experiment(file)
-    except ExperimentError as error:
-        typer.echo(str(error), err=True)
-        raise typer.Exit(1) from None
-    experiment = loaded.experiment
+    """Check an experiment file; print its grid, runs, robot-steps and an estimated duration.
+
+    Checks the settings of every cell, loads every field the study names and places each swarm
+    once, as ``marbctl run`` does before it stores anything.
+    """
+    experiment = load_experiment(file).experiment
     workers = workers or available_cores()
-    cells = experiment.cells()
-    runs = len(cells) * experiment.seeds
     steps = experiment.robot_steps()
     typer.echo(f"{file}: valid")
     typer.echo(f"name         {experiment.name}")
@@ -56,9 +48,9 @@ def validate(
         label = "grid" if index == 0 else ""
         shown = ", ".join(json.dumps(value) for value in values)
         typer.echo(f"{label:<12} {key}: {shown} ({len(values)})")
-    typer.echo(f"cells        {len(cells)}")
+    typer.echo(f"cells        {experiment.cell_count()}")
     typer.echo(f"seeds        {experiment.seeds} per cell (base_seed {experiment.base_seed})")
-    typer.echo(f"runs         {runs}")
+    typer.echo(f"runs         {experiment.run_count()}")
     typer.echo(f"robot-steps  {steps:,} (robots x cycles, summed over runs)")
     typer.echo(
         f"estimate     {_duration(estimate_seconds(steps, workers))} on {workers} workers, "

@@ -13,12 +13,14 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
+from alembic.util import CommandError
 from sqlalchemy import Connection, inspect, text
 
+from marbctl.errors import MarbctlError
 from marbctl.store.connection import make_engine
 
 
-class StoreError(RuntimeError):
+class StoreError(MarbctlError, RuntimeError):
     """A results database that cannot be used as it is."""
 
 
@@ -127,10 +129,12 @@ def check_revision(path: Path, revision: str | None) -> None:
 
 
 def upgrade(path: Path, revision: str = "head") -> tuple[str | None, str]:
-    """Migrate the store at ``path`` (created if missing) to ``revision``.
+    """Migrate the store at ``path`` (created if missing) to ``revision``, in one transaction.
 
-    The migration holds the write lock from its start (``BEGIN IMMEDIATE``), so two processes
-    creating the same new database do not both build it.
+    The migration holds the write lock from its start (``BEGIN IMMEDIATE``) to its commit, so two
+    processes creating the same new database do not both build it, and no reader ever sees a
+    revision between the old one and the new (Alembic would commit after each revision, SQLite
+    DDL being non-transactional to it, unless it runs inside the caller's transaction).
 
     Returns:
         The revisions before and after.
@@ -138,18 +142,23 @@ def upgrade(path: Path, revision: str = "head") -> tuple[str | None, str]:
     Raises:
         IntegrityCheckError: the migrated rows break a foreign key.
         NotAStoreError: the file is some other SQLite database.
+        SchemaUnknownError: the file is at a revision this marbctl does not know.
     """
     engine = make_engine(path, foreign_keys=False)
     try:
         with engine.connect() as connection:
             before = current_revision(connection)
             connection.rollback()
+            if before is not None and before not in known_revisions():
+                check_revision(path, before)
             config = alembic_config(path)
-            config.attributes["connection"] = connection.execution_options(
-                marbctl_begin="IMMEDIATE"
-            )
-            command.upgrade(config, revision)
-            connection.commit()
+            writer = connection.execution_options(marbctl_begin="IMMEDIATE")
+            config.attributes["connection"] = writer
+            with writer.begin():
+                try:
+                    command.upgrade(config, revision)
+                except CommandError as error:
+                    raise StoreError(f"cannot upgrade {path} to {revision!r}: {error}") from None
             problems = connection.execute(text("PRAGMA foreign_key_check")).fetchall()
             after = current_revision(connection)
             connection.rollback()

@@ -13,8 +13,9 @@ from __future__ import annotations
 import json
 import os
 import socket
+import sqlite3
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -22,12 +23,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-from sqlalchemy import CursorResult, Engine, func, insert, select, update
-from sqlalchemy.exc import OperationalError
+from sqlalchemy import CursorResult, Engine, create_engine, func, insert, select, update
+from sqlalchemy.exc import DatabaseError, DBAPIError, OperationalError
 from sqlalchemy.orm import Session
 
 from marbctl.store.connection import make_engine
 from marbctl.store.migration import (
+    NotAStoreError,
     StoreError,
     check_revision,
     current_revision,
@@ -43,7 +45,6 @@ from marbctl.store.models import (
 )
 
 if TYPE_CHECKING:
-    from marbctl.engine.result import RunResult
     from marbctl.experiment import ExperimentFile
 
 #: Snapshot columns in the order of the engine's ``SNAPSHOT_DTYPE`` (run_id comes first).
@@ -62,6 +63,92 @@ class ExperimentNotFoundError(StoreError):
 
 class RunNotFoundError(StoreError):
     """No run with that id in the database."""
+
+
+class DatabaseFileError(StoreError):
+    """A database file that SQLite cannot read or write: damaged, truncated, read-only, full."""
+
+
+#: The first 16 bytes of every SQLite 3 database file.
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+#: Runs inserted per statement when an experiment is registered; memory stays flat however
+#: large the study.
+REGISTER_BATCH = 5_000
+
+
+def is_file_error(error: DBAPIError) -> bool:
+    """Whether SQLite failed because of the file (damaged, read-only, full, locked, missing).
+
+    Constraint and binding errors are not: they are marbctl's own bugs and keep their traceback.
+    """
+    return isinstance(error, OperationalError) or type(error) is DatabaseError
+
+
+def database_error(path: Path, error: DBAPIError | sqlite3.Error) -> DatabaseFileError:
+    """A one-line error for a failed SQLite call on ``path``, with what to do about it."""
+    reason = str(error.orig if isinstance(error, DBAPIError) else error)
+    lower = reason.lower()
+    if "readonly" in lower or "read-only" in lower:
+        hint = (
+            "make the file and its directory writable (SQLite keeps -wal and -shm files beside "
+            "it), or give --db another file"
+        )
+    elif "full" in lower:
+        hint = "free disk space, then run the same command again: what is stored is kept"
+    elif "malformed" in lower or "not a database" in lower or "corrupt" in lower:
+        hint = (
+            "the file is damaged: restore it from a backup, or recover what is readable with: "
+            f"sqlite3 {path} .recover | sqlite3 recovered.db"
+        )
+    elif "locked" in lower or "busy" in lower:
+        hint = "another process holds its lock too long; try again when it is done"
+    else:
+        hint = "check the path, its permissions and the disk"
+    return DatabaseFileError(f"{path}: {reason}; {hint}")
+
+
+def file_revision(path: Path) -> str | None:
+    """The revision of an existing file, read without writing to it (not even its journal mode).
+
+    Raises:
+        NotAStoreError: not a SQLite file, or a SQLite file without marbctl's schema.
+        DatabaseFileError: a truncated or unreadable file.
+    """
+    if path.is_dir():
+        raise StoreError(f"{path} is a directory; --db takes a database file")
+    try:
+        with path.open("rb") as stream:
+            header = stream.read(100)
+        size = path.stat().st_size
+    except OSError as error:
+        raise DatabaseFileError(f"cannot read {path}: {error.strerror}") from None
+    if not header:
+        return None
+    if len(header) < 100 or header[:16] != SQLITE_HEADER:
+        raise NotAStoreError(
+            f"{path} is not a SQLite database (it does not start with SQLite's header); "
+            "give --db a marbctl results database, or a new file name to create one"
+        )
+    page_size = int.from_bytes(header[16:18], "big")
+    page_size = 65536 if page_size == 1 else page_size
+    pages = int.from_bytes(header[28:32], "big")
+    # The page count in the header is valid when its "valid for" counter matches the file's
+    # change counter (SQLite's file format, section 1.3.7).
+    if header[24:28] == header[92:96] and size < pages * page_size:
+        raise DatabaseFileError(
+            f"{path} is truncated: {size:,} bytes where its header promises "
+            f"{pages * page_size:,}; restore it from a backup, or recover what is readable "
+            f"with: sqlite3 {path} .recover | sqlite3 recovered.db"
+        )
+    engine = create_engine(f"sqlite:///file:{path}?mode=ro&uri=true")
+    try:
+        with engine.connect() as connection:
+            return current_revision(connection)
+    except DBAPIError as error:
+        raise database_error(path, error) from None
+    finally:
+        engine.dispose()
 
 
 #: A coordinator whose heartbeat is older than this many seconds is dead (it beats every 5 s).
@@ -171,6 +258,8 @@ class ExperimentProgress:
 class RunData:
     """A finished run, ready to store: what the coordinator writes in one transaction.
 
+    Made by the worker that computed the run (:func:`marbctl.worker.run_data_from_result`).
+
     Attributes:
         successful_robots: robots with positive final fitness.
         robots: swarm size.
@@ -191,44 +280,6 @@ class RunData:
     automata: tuple[tuple[int, str, str, float, str | None], ...]
     duration_s: float
     provenance: Provenance
-
-
-def run_data_from_result(
-    result: RunResult,
-    duration_s: float,
-    provenance: Provenance,
-    groups: Sequence[str] | None = None,
-) -> RunData:
-    """Serialise a :class:`~marbctl.engine.result.RunResult` for the store.
-
-    Done in the worker, so the coordinator only inserts rows.
-
-    Args:
-        result: the engine's result.
-        duration_s: its compute time in seconds.
-        provenance: where it was computed.
-        groups: the behaviour group of each robot's final genome (marbctl.report.groups), or
-            None to leave them NULL.
-    """
-    automata: list[tuple[int, str, str, float, str | None]] = []
-    for robot, genome in enumerate(result.genomes):
-        text = json.dumps(genome.to_json(), separators=(",", ":"))
-        group = None if groups is None else str(groups[robot])
-        automata.append((robot, "final", text, float(result.fitness[robot]), group))
-    for robot, memory in enumerate(result.memory_genomes):
-        if memory is not None:
-            text = json.dumps(memory.to_json(), separators=(",", ":"))
-            automata.append((robot, "memory", text, float(result.memory_fitness[robot]), None))
-    return RunData(
-        successful_robots=result.successful_robots,
-        robots=len(result.genomes),
-        mean_fitness=result.mean_fitness,
-        successful=result.successful,
-        snapshots=result.snapshots,
-        automata=tuple(automata),
-        duration_s=duration_s,
-        provenance=provenance,
-    )
 
 
 def _experiment_record(row: ExperimentModel) -> ExperimentRecord:
@@ -304,19 +355,25 @@ class Storage:
         self.path = Path(path)
         if not create and not self.path.exists():
             raise StoreError(f"no database at {self.path}; `marbctl run` creates one")
-        self._engine: Engine = make_engine(self.path)
-        try:
-            with self._engine.connect() as connection:
-                revision = current_revision(connection)
-        except OperationalError as error:
-            self._engine.dispose()
-            raise StoreError(f"cannot open {self.path} as SQLite: {error.orig}") from None
+        # Checked before the store's own engine touches the file: that engine switches it to
+        # WAL mode, a write that a foreign or damaged file must never get.
+        revision = file_revision(self.path) if self.path.exists() else None
         if revision is None:
             if not create:
                 raise StoreError(f"{self.path} is empty; `marbctl run` creates the schema")
-            upgrade(self.path)
+            try:
+                upgrade(self.path)
+            except DBAPIError as error:
+                raise database_error(self.path, error) from None
         else:
             check_revision(self.path, revision)
+        self._engine: Engine = make_engine(self.path)
+        try:
+            with self._engine.connect():
+                pass
+        except DBAPIError as error:
+            self._engine.dispose()
+            raise database_error(self.path, error) from None
 
     def close(self) -> None:
         """Release the engine's resources."""
@@ -330,26 +387,42 @@ class Storage:
 
     @contextmanager
     def _read(self) -> Iterator[Session]:
-        with Session(self._engine, expire_on_commit=False) as session, session.begin():
-            yield session
+        try:
+            with Session(self._engine, expire_on_commit=False) as session, session.begin():
+                yield session
+        except DBAPIError as error:
+            if not is_file_error(error):
+                raise
+            raise database_error(self.path, error) from None
 
     @contextmanager
     def _write(self) -> Iterator[Session]:
-        with self._engine.connect() as connection:
-            connection.execution_options(marbctl_begin="IMMEDIATE")
-            with Session(bind=connection, expire_on_commit=False) as session, session.begin():
-                yield session
+        try:
+            with self._engine.connect() as connection:
+                connection.execution_options(marbctl_begin="IMMEDIATE")
+                with Session(bind=connection, expire_on_commit=False) as session, session.begin():
+                    yield session
+        except DBAPIError as error:
+            if not is_file_error(error):
+                raise
+            raise database_error(self.path, error) from None
 
     # Experiments.
 
     def register_experiment(self, file: ExperimentFile) -> tuple[ExperimentRecord, bool]:
         """Register an experiment and all its runs as pending, or find it registered.
 
+        A registered experiment may grow by seeds: the same definition with a larger ``seeds``
+        adds the new replicates of every cell as pending runs and leaves the existing runs and
+        their seeds as they are (a run's seed depends only on its cell and replicate). Runs are
+        inserted in batches of :data:`REGISTER_BATCH`, so memory does not grow with the study.
+
         Returns:
-            The experiment and whether it was new.
+            The experiment (as registered now) and whether it was new.
 
         Raises:
-            ExperimentChangedError: the name is registered with a different definition.
+            ExperimentChangedError: the name is registered with a different definition (other
+                than more seeds).
         """
         experiment = file.experiment
         fingerprint = experiment.fingerprint()
@@ -358,10 +431,19 @@ class Storage:
                 select(ExperimentModel).where(ExperimentModel.name == experiment.name)
             ).one_or_none()
             if row is not None:
-                if row.fingerprint != fingerprint:
+                if row.fingerprint == fingerprint:
+                    return _experiment_record(row), False
+                grown = experiment.seeds > row.seeds and (
+                    experiment.model_copy(update={"seeds": row.seeds}).fingerprint()
+                    == row.fingerprint
+                )
+                if not grown:
                     raise ExperimentChangedError(self._changed_message(row, file))
+                first = row.seeds
+                row.seeds, row.fingerprint = experiment.seeds, fingerprint
+                row.file_path, row.file_text = str(file.path), file.text
+                self._insert_runs(session, row.experiment_id, experiment, first)
                 return _experiment_record(row), False
-            now = utcnow()
             row = ExperimentModel(
                 name=experiment.name,
                 description=experiment.description,
@@ -372,38 +454,51 @@ class Storage:
                 base_seed=experiment.base_seed,
                 settings_json=json.dumps(experiment.base_settings.model_dump(mode="json")),
                 grid_json=json.dumps(experiment.varied),
-                created_at=now,
+                created_at=utcnow(),
             )
             session.add(row)
             session.flush()
-            rows = []
-            for spec in experiment.runs():
-                settings = spec.settings
-                rows.append(
-                    {
-                        "experiment_id": row.experiment_id,
-                        "cell": spec.cell.index,
-                        "replicate": spec.replicate,
-                        "seed": spec.seed,
-                        "memory_genome": settings.memory_genome,
-                        "task": settings.task,
-                        "recombination": settings.recombination,
-                        "parents": settings.parents,
-                        "cell_json": json.dumps(dict(spec.cell.varied)),
-                        "settings_json": settings.model_dump_json(),
-                        "status": "pending",
-                        "attempts": 0,
-                        "created_at": now,
-                    }
-                )
-            session.execute(insert(RunModel), rows)
+            self._insert_runs(session, row.experiment_id, experiment, 0)
             return _experiment_record(row), True
+
+    def _insert_runs(
+        self, session: Session, experiment_id: int, experiment: Any, first_replicate: int
+    ) -> None:
+        """Insert the runs of replicates ``first_replicate`` onwards as pending, in batches."""
+        now = utcnow()
+        batch: list[dict[str, Any]] = []
+        for spec in experiment.iter_runs(first_replicate):
+            settings = spec.settings
+            batch.append(
+                {
+                    "experiment_id": experiment_id,
+                    "cell": spec.cell.index,
+                    "replicate": spec.replicate,
+                    "seed": spec.seed,
+                    "memory_genome": settings.memory_genome,
+                    "task": settings.task,
+                    "recombination": settings.recombination,
+                    "parents": settings.parents,
+                    "cell_json": json.dumps(dict(spec.cell.varied)),
+                    "settings_json": settings.model_dump_json(),
+                    "status": "pending",
+                    "attempts": 0,
+                    "created_at": now,
+                }
+            )
+            if len(batch) == REGISTER_BATCH:
+                session.execute(insert(RunModel), batch)
+                batch = []
+        if batch:
+            session.execute(insert(RunModel), batch)
 
     def _changed_message(self, row: ExperimentModel, file: ExperimentFile) -> str:
         old = json.loads(row.settings_json), json.loads(row.grid_json), row.seeds, row.base_seed
         new = file.experiment
         changed = []
-        if old[2] != new.seeds:
+        if old[2] > new.seeds:
+            changed.append(f"seeds {old[2]} -> {new.seeds}, fewer")
+        elif old[2] != new.seeds:
             changed.append(f"seeds {old[2]} -> {new.seeds}")
         if old[3] != new.base_seed:
             changed.append(f"base_seed {old[3]} -> {new.base_seed}")
@@ -414,8 +509,9 @@ class Storage:
         return (
             f"experiment {row.name!r} in {self.path} was registered from {row.file_path} with a "
             f"different definition ({', '.join(changed)} changed in {file.path}); its runs would "
-            "no longer match the file. Give the changed study a new `name` in the file, or run it "
-            "against another database with --db; the registered text is in experiments.file_text"
+            "no longer match the file. Only more seeds may be added to a registered study; give "
+            "the changed study a new `name` in the file, or run it against another database "
+            "with --db; the registered text is in experiments.file_text"
         )
 
     def get_experiment(self, name: str) -> ExperimentRecord:
@@ -672,14 +768,19 @@ class Storage:
             )
             return held == 1
 
-    def kill_runs(self, coordinator_id: str) -> int:
-        """Mark every run the coordinator is running killed (it was interrupted); how many."""
+    def kill_runs(self, coordinator_id: str, reason: str = "interrupted") -> int:
+        """Mark every run the coordinator is running killed, to run again; how many.
+
+        Args:
+            coordinator_id: the coordinator.
+            reason: why, kept in the runs' ``error`` until they run again.
+        """
         with self._write() as session:
             return _update(
                 session,
                 update(RunModel)
                 .where(RunModel.status == "running", RunModel.coordinator_id == coordinator_id)
-                .values(status="killed", finished_at=utcnow(), error="interrupted"),
+                .values(status="killed", finished_at=utcnow(), error=reason),
             )
 
     def get_run(self, run_id: int) -> RunRecord:

@@ -12,7 +12,9 @@ from rich.progress import Progress
 from typer.testing import CliRunner
 
 from marbctl.cli import app
+from marbctl.cli import run as run_command
 from marbctl.cli.run import _ProgressBar, progress_columns
+from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.store import migration
 from marbctl.store.migration import head_revision
 
@@ -100,7 +102,15 @@ def test_a_changed_file_is_refused(cli: CliRunner, study: Path, tmp_path: Path) 
     assert "new `name`" in result.output
 
 
-def test_failed_runs_give_a_non_zero_exit(cli: CliRunner, study: Path, tmp_path: Path) -> None:
+def test_failed_runs_give_a_non_zero_exit(
+    cli: CliRunner, study: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A field that only the workers cannot read: the coordinator's world check is skipped.
+    monkeypatch.setattr(
+        run_command,
+        "load_experiment",
+        lambda path: ExperimentFile(path, path.read_text(), parse_experiment(path.read_text())),
+    )
     study.write_text(STUDY.replace("parents = [1, 2]", 'field = ["/nowhere/field.toml"]'))
     result = cli.invoke(
         app, ["run", str(study), "--db", str(tmp_path / "marb.db"), "--workers", "1"]
@@ -194,3 +204,107 @@ def test_the_progress_bar_shows_done_failed_throughput_and_eta() -> None:
     text = out.getvalue()
     assert "2/4" in text and "1 failed" in text
     assert "runs/min" in text and "ETA" in text
+
+
+def damaged(good: Path, kind: str, path: Path) -> Path:
+    """A copy of the finished database ``good``, spoilt as ``kind`` says."""
+    with sqlite3.connect(good) as shell:
+        shell.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    content = bytearray(good.read_bytes())
+    if kind == "text":
+        content = bytearray(b"these are not the runs you are looking for\n")
+    elif kind == "random-bytes":
+        content = bytearray(bytes(range(256)) * 64)
+    elif kind == "truncated":
+        content = content[: len(content) // 2]
+    elif kind == "damaged-pages":
+        for page in range(2, len(content) // 4096):
+            content[page * 4096 + 8 : page * 4096 + 4000] = b"\xff" * 3992
+    path.write_bytes(bytes(content))
+    return path
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("finished")
+    (folder / "cli.toml").write_text(STUDY)
+    db = folder / "marb.db"
+    result = CliRunner().invoke(
+        app, ["run", str(folder / "cli.toml"), "--db", str(db), "--workers", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    return db
+
+
+@pytest.mark.parametrize("kind", ["text", "random-bytes", "truncated", "damaged-pages"])
+@pytest.mark.parametrize(
+    "command",
+    [["status"], ["report", "cli"], ["db", "current"], ["db", "upgrade"], ["run", "STUDY"]],
+    ids=["status", "report", "db-current", "db-upgrade", "run"],
+)
+def test_a_bad_database_file_is_one_line_of_error(
+    cli: CliRunner, finished: Path, study: Path, tmp_path: Path, kind: str, command: list[str]
+) -> None:
+    db = damaged(finished, kind, tmp_path / "bad.db")
+    before = db.read_bytes()
+    args = [str(study) if part == "STUDY" else part for part in command]
+    result = cli.invoke(app, [*args, "--db", str(db)])
+    assert result.exit_code == 1, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    errors = [line for line in result.output.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in result.output, result.output
+    assert str(db) in errors[0] or "database" in errors[0]
+    if kind != "damaged-pages":
+        assert db.read_bytes() == before
+
+
+def test_db_upgrade_of_an_unknown_revision(cli: CliRunner, finished: Path, tmp_path: Path) -> None:
+    db = tmp_path / "newer.db"
+    db.write_bytes(finished.read_bytes())
+    with sqlite3.connect(db) as shell:
+        shell.execute("UPDATE alembic_version SET version_num = 'abcd'")
+    result = cli.invoke(app, ["db", "upgrade", "--db", str(db)])
+    assert (
+        result.exit_code == 1
+        and result.exception is None
+        or isinstance(result.exception, SystemExit)
+    )
+    assert f"error: {db} is at schema revision 'abcd', unknown to this marbctl" in result.output
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "fragment"),
+    [
+        ("record_interval = 500", "record_interval = 5000", "would record no snapshot"),
+        ("parents = [1, 2]", 'field = ["/nonexistent/field.toml"]', "unknown field"),
+        ("robots = 3", "robots = 3\nstart_region = 0.01", "narrower than a robot"),
+        ("parents = [1, 2]", "evaporation = [2, 2.0]", "(2.0 is repeated)"),
+        ("cycles = 1000", "cycles = 99999999999999999999", "expected at most 100,000,000"),
+        ("seeds = 2", "seeds = 100000", "the study has 1,100,000 runs (11 cells x 100,000"),
+    ],
+    ids=["no-snapshot", "missing-field", "no-room", "repeated", "cycles", "too-many-runs"],
+)
+def test_run_refuses_a_bad_file_before_it_creates_the_database(
+    cli: CliRunner, study: Path, tmp_path: Path, old: str, new: str, fragment: str
+) -> None:
+    study.write_text(STUDY.replace(old, new).replace("[1, 2]", str(list(range(1, 12)))))
+    db = tmp_path / "marb.db"
+    for command in (["validate", str(study)], ["run", str(study), "--db", str(db)]):
+        result = cli.invoke(app, command)
+        assert result.exit_code == 1, result.output
+        assert result.output.startswith(f"error: {study}") and fragment in result.output
+        assert "Traceback" not in result.output
+    assert not db.exists()
+
+
+def test_run_says_what_it_does_before_the_first_run_ends(
+    cli: CliRunner, study: Path, tmp_path: Path
+) -> None:
+    result = cli.invoke(
+        app, ["run", str(study), "--db", str(tmp_path / "marb.db"), "--workers", "1"]
+    )
+    assert result.exit_code == 0, result.output
+    out = result.output
+    assert "registering 4 runs in" in out
+    assert "starting 1 worker processes: each loads the engine and its compiled kernel" in out
+    assert out.index("registering") < out.index("starting") < out.index("4 runs finished")

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
+from sqlalchemy import Engine, event
 
 from marbctl.report.source import window_activity
 from marbctl.store import migration
@@ -143,3 +144,28 @@ def test_the_migrations_give_each_table_the_models_rowid_choice(db_path: Path) -
     for table in StoreBase.metadata.sorted_tables:
         with_rowid = table.dialect_options["sqlite"]["with_rowid"]
         assert ("WITHOUT ROWID" not in sql[table.name]) == (with_rowid is not False), table.name
+
+
+def test_creating_a_database_is_one_transaction(tmp_path: Path) -> None:
+    # Alembic commits after each revision unless it runs inside the caller's transaction; a
+    # second coordinator then read the half-built schema and refused it as "outdated".
+    commits: list[object] = []
+
+    def count(connection: object) -> None:
+        commits.append(connection)
+
+    event.listen(Engine, "commit", count)
+    try:
+        assert upgrade(tmp_path / "new.db") == (None, head_revision())
+    finally:
+        event.remove(Engine, "commit", count)
+    assert len(commits) == 1
+
+
+def test_upgrading_a_database_from_a_newer_marbctl_is_refused(db_path: Path) -> None:
+    Storage(db_path).close()
+    with sqlite3.connect(db_path) as connection:
+        connection.execute("UPDATE alembic_version SET version_num = '9999'")
+    with pytest.raises(SchemaUnknownError, match="'9999', unknown to this marbctl"):
+        upgrade(db_path)
+    assert revision_of(db_path) == "9999"

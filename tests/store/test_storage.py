@@ -3,21 +3,28 @@
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import subprocess
 import sys
 import threading
+import tracemalloc
 from datetime import timedelta
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from sqlalchemy import event as sqlalchemy_event
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError
 
 from marbctl.store import connection as connection_module
+from marbctl.store import storage as storage_module
+from marbctl.store.migration import NotAStoreError
 from marbctl.store.models import CoordinatorModel
 from marbctl.store.storage import (
+    DatabaseFileError,
     ExperimentChangedError,
     ExperimentNotFoundError,
     RunNotFoundError,
@@ -56,12 +63,41 @@ def test_registering_again_is_idempotent(storage: Storage) -> None:
 
 def test_a_changed_definition_is_refused_with_how_to_proceed(storage: Storage) -> None:
     storage.register_experiment(experiment_file())
-    changed = experiment_file(SMALL_TEXT.replace("seeds = 2", "seeds = 3"), "other.toml")
+    changed = experiment_file(SMALL_TEXT.replace("seeds = 2", "seeds = 1"), "other.toml")
     with pytest.raises(ExperimentChangedError) as caught:
         storage.register_experiment(changed)
     message = str(caught.value)
-    assert "'small'" in message and "seeds 2 -> 3" in message and "other.toml" in message
+    assert "'small'" in message and "seeds 2 -> 1, fewer" in message and "other.toml" in message
     assert "new `name`" in message and "--db" in message
+    more_and_other = SMALL_TEXT.replace("seeds = 2", "seeds = 3").replace("[1, 4]", "[1, 5]")
+    with pytest.raises(ExperimentChangedError, match=r"seeds 2 -> 3, \[grid\] changed"):
+        storage.register_experiment(experiment_file(more_and_other))
+    assert len(storage.runs(storage.get_experiment("small").experiment_id)) == 8
+
+
+def test_a_study_grows_by_seeds_and_its_runs_stay_as_they_were(storage: Storage) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    (claimed,) = storage.claim_runs(record.experiment_id, me, 1)
+    assert storage.finish_run(claimed.run_id, me, run_data())
+    before = storage.runs(record.experiment_id)
+    grown_file = experiment_file(SMALL_TEXT.replace("seeds = 2", "seeds = 3"), "grown.toml")
+    grown, new = storage.register_experiment(grown_file)
+    assert not new and grown.experiment_id == record.experiment_id
+    assert (grown.seeds, grown.file_path) == (3, "grown.toml")
+    assert grown.fingerprint == grown_file.experiment.fingerprint() != record.fingerprint
+    after = storage.runs(record.experiment_id)
+    assert after[: len(before)] == before  # ids, seeds, statuses and results untouched
+    added = after[len(before) :]
+    assert [(r.cell, r.replicate, r.status) for r in added] == [
+        (cell, 2, "pending") for cell in range(4)
+    ]
+    expected = {(r.cell.index, r.replicate): r.seed for r in grown_file.experiment.runs()}
+    assert {(r.cell, r.replicate): r.seed for r in after} == expected
+    assert storage.register_experiment(grown_file)[1] is False
+    assert len(storage.runs(record.experiment_id)) == 12
+    with pytest.raises(ExperimentChangedError, match="seeds 3 -> 2, fewer"):
+        storage.register_experiment(experiment_file())
 
 
 def test_lookups_of_missing_things_raise(storage: Storage) -> None:
@@ -265,3 +301,123 @@ def test_no_wal_on_a_network_file_system(tmp_path: Path, monkeypatch: pytest.Mon
 
 def test_file_system_type_finds_the_mount(tmp_path: Path) -> None:
     assert connection_module.file_system_type(tmp_path / "x.db") is not None
+
+
+def test_registration_inserts_in_batches_so_memory_stays_flat(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(storage_module, "REGISTER_BATCH", 250)
+
+    def peak_of_registering(seeds: int) -> int:
+        text = SMALL_TEXT.replace('"small"', f'"s{seeds}"').replace("seeds = 2", f"seeds = {seeds}")
+        with Storage(tmp_path / f"{seeds}.db") as store:
+            file = experiment_file(text)
+            tracemalloc.start()
+            try:
+                record, _ = store.register_experiment(file)
+                peak = tracemalloc.get_traced_memory()[1]
+            finally:
+                tracemalloc.stop()
+            runs = store.runs(record.experiment_id)
+        expected = {(r.cell.index, r.replicate): r.seed for r in file.experiment.iter_runs()}
+        assert {(r.cell, r.replicate): r.seed for r in runs} == expected
+        return peak
+
+    small, large = peak_of_registering(250), peak_of_registering(2000)  # 1,000 and 8,000 runs
+    assert large < 1.5 * small
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"hello, not a database\n", bytes(range(256)) * 20],
+    ids=["text", "random-bytes"],
+)
+def test_a_file_that_is_not_sqlite_is_refused_and_left_as_it_was(
+    tmp_path: Path, content: bytes
+) -> None:
+    path = tmp_path / "marb.db"
+    path.write_bytes(content)
+    with pytest.raises(NotAStoreError, match="is not a SQLite database"):
+        Storage(path)
+    assert path.read_bytes() == content
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["marb.db"]
+
+
+def test_a_foreign_sqlite_file_is_refused_before_anything_is_written(tmp_path: Path) -> None:
+    path = tmp_path / "other.db"
+    with sqlite3.connect(path) as shell:
+        shell.execute("CREATE TABLE notes (text TEXT)")
+    before = path.read_bytes()
+    with pytest.raises(NotAStoreError, match=r"tables \(notes\)"):
+        Storage(path)
+    assert path.read_bytes() == before  # not even switched to WAL mode
+    with sqlite3.connect(path) as shell:
+        assert shell.execute("PRAGMA journal_mode").fetchone() == ("delete",)
+
+
+def finished_store(tmp_path: Path) -> Path:
+    path = tmp_path / "good.db"
+    with Storage(path) as store:
+        record, _ = store.register_experiment(experiment_file())
+        me = store.add_coordinator("local")
+        for run in store.claim_runs(record.experiment_id, me, 8):
+            store.finish_run(run.run_id, me, run_data(seed=run.run_id))
+    with sqlite3.connect(path) as shell:
+        shell.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        shell.execute("PRAGMA journal_mode = DELETE")
+    return path
+
+
+def test_a_truncated_database_is_refused_with_what_to_do(tmp_path: Path) -> None:
+    good = finished_store(tmp_path).read_bytes()
+    path = tmp_path / "truncated.db"
+    path.write_bytes(good[: len(good) // 2])
+    with pytest.raises(DatabaseFileError) as caught:
+        Storage(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path} is truncated: {len(good) // 2:,} bytes")
+    assert ".recover" in message and "\n" not in message
+
+
+def test_a_damaged_page_is_a_store_error_where_it_is_read(tmp_path: Path) -> None:
+    good = bytearray(finished_store(tmp_path).read_bytes())
+    pages = len(good) // 4096
+    for page in range(2, pages):  # every page but the schema's
+        good[page * 4096 + 8 : page * 4096 + 4000] = b"\xff" * 3992
+    path = tmp_path / "damaged.db"
+    path.write_bytes(bytes(good))
+    with pytest.raises(DatabaseFileError) as caught, Storage(path, create=False) as store:
+        store.progress()
+    assert "database disk image is malformed" in str(caught.value)
+    assert ".recover" in str(caught.value)
+
+
+def test_a_full_disk_is_a_store_error_and_the_transaction_is_rolled_back(
+    storage: Storage,
+) -> None:
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    first, second = storage.claim_runs(record.experiment_id, me, 2)
+    assert storage.finish_run(first.run_id, me, run_data())
+
+    @sqlalchemy_event.listens_for(storage._engine, "begin")
+    def _full(connection: Any) -> None:
+        pages = connection.exec_driver_sql("PRAGMA page_count").scalar()
+        connection.exec_driver_sql(f"PRAGMA max_page_count = {pages}")
+
+    storage._engine.dispose()  # new connections get the limit
+    with pytest.raises(DatabaseFileError, match="database or disk is full; free disk space"):
+        storage.finish_run(second.run_id, me, run_data(records=200))
+    sqlalchemy_event.remove(storage._engine, "begin", _full)
+    storage._engine.dispose()
+    assert storage.get_run(second.run_id).status == "running"
+    assert len(storage.snapshots(second.run_id)) == 0
+    assert storage.finish_run(second.run_id, me, run_data(records=200))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes to read-only files")
+def test_a_read_only_database_is_refused_with_what_to_do(tmp_path: Path) -> None:
+    path = finished_store(tmp_path)
+    path.chmod(0o444)
+    with Storage(path) as store, pytest.raises(DatabaseFileError, match="make the file"):
+        store.add_coordinator("local")
