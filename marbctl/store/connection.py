@@ -76,7 +76,9 @@ def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
             drops and re-creates tables, and a drop under ``ON DELETE CASCADE`` would delete the
             rows that refer to the table.
     """
-    wal = uses_wal(path)
+    # A file this process may not write is still readable (status, report) without WAL; the
+    # first write then fails with SQLite's read-only error, which the store reports.
+    wal = uses_wal(path) and (not path.exists() or os.access(path, os.W_OK))
     # Pooled connections stay open between transactions: closing the last connection to a WAL
     # database checkpoints and removes the log, which cost ~20 ms per stored run. Workers never
     # inherit them (they are forked from a clean server, or run elsewhere).

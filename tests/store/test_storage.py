@@ -419,5 +419,7 @@ def test_a_full_disk_is_a_store_error_and_the_transaction_is_rolled_back(
 def test_a_read_only_database_is_refused_with_what_to_do(tmp_path: Path) -> None:
     path = finished_store(tmp_path)
     path.chmod(0o444)
-    with Storage(path) as store, pytest.raises(DatabaseFileError, match="make the file"):
-        store.add_coordinator("local")
+    with Storage(path) as store:
+        assert [p.name for p in store.progress()] == ["small"]  # readable, as status needs
+        with pytest.raises(DatabaseFileError, match="readonly database; make the file"):
+            store.add_coordinator("local")
