@@ -503,8 +503,8 @@ def _drive(
                 try:
                     inflight[pool.executor.submit(execute_run, task)] = run
                 except BrokenExecutor as error:
-                    held = [record.run_id for record in (*inflight.values(), *claimed)]
-                    raise _WorkerDied(held, str(error)) from None
+                    held = {record.run_id for record in (*inflight.values(), *claimed)}
+                    raise _WorkerDied(sorted(held), str(error)) from None
         if not inflight:
             return
         # A short wait: an interrupt is acted on within INTERRUPT_POLL_S.

@@ -98,6 +98,8 @@ def _report(summary: RunSummary, db: Path) -> int:
             err=True,
         )
         return EXIT_INTERRUPTED
+    if summary.added:
+        typer.echo(f"{summary.added} runs of the new seeds were added to the experiment")
     if summary.released:
         typer.echo(f"{summary.released} stale runs of a stopped coordinator were run again")
     if summary.executed == 0 and done == total:

@@ -308,3 +308,21 @@ def test_run_says_what_it_does_before_the_first_run_ends(
     assert "registering 4 runs in" in out
     assert "starting 1 worker processes: each loads the engine and its compiled kernel" in out
     assert out.index("registering") < out.index("starting") < out.index("4 runs finished")
+
+
+def test_more_seeds_add_runs_and_leave_the_finished_ones(
+    cli: CliRunner, study: Path, tmp_path: Path
+) -> None:
+    db = tmp_path / "marb.db"
+    assert cli.invoke(app, ["run", str(study), "--db", str(db), "--workers", "1"]).exit_code == 0
+    with sqlite3.connect(db) as shell:
+        before = shell.execute("SELECT run_id, seed, finished_at FROM runs").fetchall()
+    study.write_text(STUDY.replace("seeds = 2", "seeds = 3"))
+    grown = cli.invoke(app, ["run", str(study), "--db", str(db), "--workers", "1"])
+    assert grown.exit_code == 0, grown.output
+    assert "registering 2 runs" in grown.output
+    assert "2 runs of the new seeds were added to the experiment" in grown.output
+    assert "2 runs finished and 0 failed now; 6 of 6 finished" in grown.output
+    with sqlite3.connect(db) as shell:
+        after = shell.execute("SELECT run_id, seed, finished_at FROM runs").fetchall()
+    assert after[:4] == before and len(after) == 6
