@@ -403,11 +403,8 @@ def _execute(
         return released
     if listener is not None:
         workers = options.workers or available_cores()
-        where = "dask workers" if options.executor == "dask" else f"{workers} worker processes"
-        listener.stage(
-            f"starting {where}: each loads the engine and its compiled kernel, so the first "
-            "runs take some seconds"
-        )
+        where = "dask workers" if options.executor == "dask" else f"{workers} workers"
+        listener.stage(f"starting {where}: loading the engine and its kernel takes some seconds")
         listener.begin(to_run, sum(counts.values()), counts["finished"])
     while True:
         interrupts.check()

@@ -306,7 +306,7 @@ def test_run_says_what_it_does_before_the_first_run_ends(
     assert result.exit_code == 0, result.output
     out = result.output
     assert "registering 4 runs in" in out
-    assert "starting 1 worker processes: each loads the engine and its compiled kernel" in out
+    assert "starting 1 workers: loading the engine and its kernel takes some seconds" in out
     assert out.index("registering") < out.index("starting") < out.index("4 runs finished")
 
 
