@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import URL, Engine, create_engine, event
 
 #: How long a connection waits for a lock held by another process, in milliseconds.
 BUSY_TIMEOUT_MS = 60_000
@@ -82,7 +82,8 @@ def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
     # Pooled connections stay open between transactions: closing the last connection to a WAL
     # database checkpoints and removes the log, which cost ~20 ms per stored run. Workers never
     # inherit them (they are forked from a clean server, or run elsewhere).
-    engine = create_engine(f"sqlite:///{path}")
+    # URL.create, not a URL string: a '?', '#' or '%' in the path is part of the file name.
+    engine = create_engine(URL.create("sqlite", database=str(path)))
 
     @event.listens_for(engine, "connect")
     def _connect(dbapi_connection: Any, _record: Any) -> None:

@@ -65,7 +65,8 @@ def alembic_config(path: Path | None = None) -> Config:
     config = Config()
     config.set_main_option("script_location", str(migrations_dir()))
     if path is not None:
-        config.set_main_option("sqlalchemy.url", f"sqlite:///{path}")
+        # The configuration is an INI file in memory: '%' starts an interpolation there.
+        config.set_main_option("sqlalchemy.url", f"sqlite:///{path}".replace("%", "%%"))
     return config
 
 

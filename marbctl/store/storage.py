@@ -141,7 +141,8 @@ def file_revision(path: Path) -> str | None:
             f"{pages * page_size:,}; restore it from a backup, or recover what is readable "
             f"with: sqlite3 {path} .recover | sqlite3 recovered.db"
         )
-    engine = create_engine(f"sqlite:///file:{path}?mode=ro&uri=true")
+    uri = f"{path.absolute().as_uri()}?mode=ro"
+    engine = create_engine("sqlite://", creator=lambda: sqlite3.connect(uri, uri=True))
     try:
         with engine.connect() as connection:
             return current_revision(connection)

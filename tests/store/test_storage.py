@@ -423,3 +423,14 @@ def test_a_read_only_database_is_refused_with_what_to_do(tmp_path: Path) -> None
         assert [p.name for p in store.progress()] == ["small"]  # readable, as status needs
         with pytest.raises(DatabaseFileError, match="readonly database; make the file"):
             store.add_coordinator("local")
+
+
+def test_a_path_with_uri_and_ini_characters_is_the_file_named(tmp_path: Path) -> None:
+    folder = tmp_path / "a b?c#d%e"
+    folder.mkdir()
+    path = folder / "marb.db"
+    with Storage(path) as store:
+        store.register_experiment(experiment_file())
+    with Storage(path, create=False) as store:
+        assert [p.total for p in store.progress()] == [8]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a b?c#d%e"]
