@@ -415,6 +415,22 @@ def test_a_full_disk_is_a_store_error_and_the_transaction_is_rolled_back(
     assert storage.finish_run(second.run_id, me, run_data(records=200))
 
 
+def test_a_write_sqlite_refuses_as_read_only_is_one_line_with_what_to_do(storage: Storage) -> None:
+    # What SQLite says for a file it may not write, without needing a user who cannot write.
+    @sqlalchemy_event.listens_for(storage._engine, "connect")
+    def _read_only(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.execute("PRAGMA query_only = ON")
+
+    storage._engine.dispose()
+    with pytest.raises(DatabaseFileError) as caught:
+        storage.register_experiment(experiment_file())
+    assert str(caught.value) == (
+        f"{storage.path}: attempt to write a readonly database; make the file and its directory "
+        "writable (SQLite keeps -wal and -shm files beside it), or give --db another file"
+    )
+    assert storage.experiments() == []
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes to read-only files")
 def test_a_read_only_database_is_refused_with_what_to_do(tmp_path: Path) -> None:
     path = finished_store(tmp_path)
