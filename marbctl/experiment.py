@@ -331,6 +331,15 @@ class Experiment(BaseModel):
         text = json.dumps(self.definition(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
+    def grows(self, fingerprint: str, seeds: int) -> bool:
+        """Whether this study is the one of ``fingerprint`` and ``seeds`` with more seeds.
+
+        The one change a registered study may take: its new replicates are new runs, and every
+        other run keeps its seed (see :func:`derive_seed`).
+        """
+        same = self.model_copy(update={"seeds": seeds}).fingerprint() == fingerprint
+        return self.seeds > seeds and same
+
 
 def _table_problems(fixed: set[str], grid: Mapping[str, list[Any]]) -> list[Problem]:
     """Settings both fixed and varied, and grid lists with a repeated value."""

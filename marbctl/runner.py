@@ -347,13 +347,14 @@ def run_experiment(
     options = options or RunnerOptions()
     experiment = file.experiment
     try:
-        registered = storage.get_experiment(experiment.name).seeds * experiment.cell_count()
+        existing = storage.get_experiment(experiment.name)
     except ExperimentNotFoundError:
-        registered = 0
-    if listener is not None and registered < experiment.run_count():
-        listener.stage(
-            f"registering {experiment.run_count() - registered:,} runs in {storage.path}"
-        )
+        adding = experiment.run_count()
+    else:
+        grows = experiment.grows(existing.fingerprint, existing.seeds)
+        adding = (experiment.seeds - existing.seeds) * experiment.cell_count() if grows else 0
+    if listener is not None and adding:
+        listener.stage(f"registering {adding:,} runs in {storage.path}")
     record, new = storage.register_experiment(file)
     experiment_id = record.experiment_id
     reset = storage.reset_failed(experiment_id) if options.retry_failed else 0
@@ -382,7 +383,7 @@ def run_experiment(
         counts=storage.status_counts(experiment_id),
         interrupted=interrupted,
         killed=killed,
-        added=0 if new else experiment.run_count() - registered,
+        added=0 if new else adding,
     )
 
 

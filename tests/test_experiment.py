@@ -332,3 +332,15 @@ def test_a_swarm_that_cannot_be_placed_is_refused_naming_its_cells(tmp_path: Pat
     assert "(cells 1)\n" in message and message.endswith("(cells 3)")
     path.write_text(SMALL)
     assert len(load_experiment(path).experiment.runs()) == 12
+
+
+def test_a_study_grows_only_by_more_seeds() -> None:
+    small = parse_experiment(SMALL)
+    more = parse_experiment(SMALL.replace("seeds = 3", "seeds = 5"))
+    assert more.grows(small.fingerprint(), small.seeds)
+    assert not small.grows(more.fingerprint(), more.seeds)  # fewer
+    assert not small.grows(small.fingerprint(), small.seeds)  # the same
+    other = parse_experiment(SMALL.replace("seeds = 3", "seeds = 5").replace("[1, 5]", "[1, 6]"))
+    assert not other.grows(small.fingerprint(), small.seeds)
+    kept = {(r.cell.index, r.replicate): r.seed for r in small.runs()}
+    assert kept == {(r.cell.index, r.replicate): r.seed for r in more.runs() if r.replicate < 3}

@@ -434,11 +434,7 @@ class Storage:
             if row is not None:
                 if row.fingerprint == fingerprint:
                     return _experiment_record(row), False
-                grown = experiment.seeds > row.seeds and (
-                    experiment.model_copy(update={"seeds": row.seeds}).fingerprint()
-                    == row.fingerprint
-                )
-                if not grown:
+                if not experiment.grows(row.fingerprint, row.seeds):
                     raise ExperimentChangedError(self._changed_message(row, file))
                 first = row.seeds
                 row.seeds, row.fingerprint = experiment.seeds, fingerprint

@@ -99,7 +99,7 @@ def test_a_changed_file_is_refused(cli: CliRunner, study: Path, tmp_path: Path) 
     result = cli.invoke(app, ["run", str(study), "--db", str(db)])
     assert result.exit_code == 1
     assert "error: experiment 'cli'" in result.output and "[grid]" in result.output
-    assert "new `name`" in result.output
+    assert "new `name`" in result.output and "registering" not in result.output
 
 
 def test_failed_runs_give_a_non_zero_exit(
