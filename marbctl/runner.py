@@ -24,7 +24,7 @@ import signal
 import threading
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import (
     FIRST_COMPLETED,
     BrokenExecutor,
@@ -143,12 +143,16 @@ class RunSummary:
 
 @dataclass
 class _Pool:
-    """An executor with its capacity and how to end it: ``stop`` at once, ``release`` after."""
+    """An executor with its capacity and how to end it: ``stop`` at once, ``release`` after.
+
+    ``lost`` says whether one of its worker processes has died (local pools only).
+    """
 
     executor: Executor
     capacity: int
     stop: Any
     release: list[Any] = field(default_factory=list)
+    lost: Callable[[], bool] = lambda: False
 
 
 def _local_pool(workers: int) -> _Pool:
@@ -181,8 +185,14 @@ def _local_pool(workers: int) -> _Pool:
             process.join(timeout=5)
         _unblock_manager(manager, results)
 
+    def lost() -> bool:
+        # Workers end only when the pool shuts down; the pool's own thread usually notices a
+        # death first and breaks every future, but not a worker killed while it sent its result.
+        processes = (getattr(executor, "_processes", None) or {}).values()
+        return any(process.exitcode is not None for process in list(processes))
+
     # One more run than workers keeps a worker busy while the coordinator stores a result.
-    return _Pool(executor, workers + 1, stop)
+    return _Pool(executor, workers + 1, stop, lost=lost)
 
 
 def _unblock_manager(manager: threading.Thread | None, results: Any) -> None:
@@ -523,6 +533,9 @@ def _drive(
                 tally.failed += 1
             if listener is not None and status in ("finished", "failed"):
                 listener.run_done(run, status, duration)
+        if inflight and pool.lost():
+            running = [record.run_id for record in inflight.values()]
+            raise _WorkerDied(running, "a worker process ended while its pool was in use")
         if time.monotonic() - last_beat >= options.heartbeat_s:
             storage.beat(coordinator)
             last_beat = time.monotonic()

@@ -25,6 +25,7 @@ from marbctl.cli import app
 from marbctl.runner import MAX_WORKER_DEATHS, RunnerOptions, run_experiment
 from marbctl.store import storage as storage_module
 from marbctl.store.storage import Storage
+from marbctl.worker import RunOutcome, RunTask, execute_run
 from tests.test_runner import (
     FAULTS,
     ROOT,
@@ -129,6 +130,51 @@ def half_sent_result() -> None:
     writer = frame.f_locals["result_queue"]._writer
     writer._send(struct.pack("!i", 3000) + bytes(1000))
     os.kill(os.getpid(), signal.SIGKILL)
+
+
+def dies_mid_result_once(task: RunTask) -> RunOutcome:
+    """execute_run, except that the first call in a test sends half its result and dies."""
+    marker = Path(os.environ["MARBCTL_TEST_MARKER"])
+    try:
+        marker.touch(exist_ok=False)
+    except FileExistsError:
+        return execute_run(task)
+    half_sent_result()
+    raise AssertionError("unreachable: the worker is dead")
+
+
+def test_a_worker_killed_while_sending_its_result_is_replaced_and_the_study_completes(
+    tmp_path: Path, reference: Reference
+) -> None:
+    # The pool's own thread waits for the rest of the message and never reports the death.
+    script = textwrap.dedent(
+        """
+        import sys
+        import marbctl.runner
+        from tests.test_runner import file_of
+        from tests.test_runner_faults import dies_mid_result_once
+        from marbctl.store.storage import Storage
+
+        marbctl.runner.execute_run = dies_mid_result_once
+        with Storage(sys.argv[1]) as storage:
+            summary = marbctl.runner.run_experiment(
+                file_of(), storage, marbctl.runner.RunnerOptions(workers=1)
+            )
+        print(summary.finished, summary.failed)
+        """
+    )
+    db, marker = tmp_path / "marb.db", tmp_path / "died"
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(db)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+        env=dict(os.environ, MARBCTL_TEST_MARKER=str(marker)),
+    )
+    assert done.returncode == 0, done.stderr
+    assert marker.exists() and done.stdout.split() == [str(RUNS), "0"]
+    assert_complete_and_equal(db, reference)
 
 
 def test_stopping_a_pool_whose_worker_died_mid_result_does_not_hang(tmp_path: Path) -> None:
