@@ -35,7 +35,7 @@ from concurrent.futures import (
 )
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 from marbctl.errors import MarbctlError
 from marbctl.experiment import ExperimentFile
@@ -266,7 +266,8 @@ def _open_pool(options: RunnerOptions) -> Iterator[_Pool]:
     elif options.executor == "local":
         pool = _local_pool(workers)
     else:
-        raise ExecutorError(f"unknown executor {options.executor!r}: expected 'local' or 'dask'")
+        known = " or ".join(repr(kind) for kind in get_args(ExecutorKind))
+        raise ExecutorError(f"unknown executor {options.executor!r}: expected {known}")
     try:
         yield pool
     except BaseException:

@@ -6,7 +6,9 @@ models with the schema the migrations build.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from datetime import datetime
+from typing import Literal, get_args
 
 from sqlalchemy import (
     Boolean,
@@ -22,11 +24,18 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-#: The statuses of a run, in the order a run goes through them.
-RUN_STATUSES = ("pending", "running", "finished", "failed", "killed")
+#: A run's status; the statuses in the order a run goes through them.
+RunStatus = Literal["pending", "running", "finished", "failed", "killed"]
+RUN_STATUSES: tuple[RunStatus, ...] = get_args(RunStatus)
 
 #: The kinds of stored automaton: a robot's final genome and its stored Memory Genome.
-AUTOMATON_KINDS = ("final", "memory")
+AutomatonKind = Literal["final", "memory"]
+AUTOMATON_KINDS: tuple[AutomatonKind, ...] = get_args(AutomatonKind)
+
+
+def _one_of(column: str, values: Iterable[str]) -> str:
+    """The SQL of a check that ``column`` holds one of ``values``."""
+    return f"{column} IN ({', '.join(repr(value) for value in values)})"
 
 
 class StoreBase(DeclarativeBase):
@@ -72,7 +81,7 @@ class RunModel(StoreBase):
     __table_args__ = (
         UniqueConstraint("experiment_id", "cell", "replicate", name="uq_runs_cell_replicate"),
         CheckConstraint(
-            "status IN ('pending', 'running', 'finished', 'failed', 'killed')",
+            _one_of("status", RUN_STATUSES),
             name="ck_runs_status",
         ),
         Index("ix_runs_experiment_status", "experiment_id", "status"),
@@ -147,7 +156,7 @@ class AutomatonModel(StoreBase):
     __tablename__ = "automata"
     # A rowid table (revision 0003): an automaton's JSON is often larger than a twentieth of a
     # page, and such rows pack badly in a WITHOUT ROWID b-tree.
-    __table_args__ = (CheckConstraint("kind IN ('final', 'memory')", name="ck_automata_kind"),)
+    __table_args__ = (CheckConstraint(_one_of("kind", AUTOMATON_KINDS), name="ck_automata_kind"),)
 
     run_id: Mapped[int] = mapped_column(
         ForeignKey("runs.run_id", ondelete="CASCADE"), primary_key=True

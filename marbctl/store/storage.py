@@ -569,7 +569,7 @@ class Storage:
                 .where(RunModel.experiment_id == experiment_id)
                 .group_by(RunModel.status)
             ).all()
-        counts = dict.fromkeys(RUN_STATUSES, 0)
+        counts: dict[str, int] = dict.fromkeys(RUN_STATUSES, 0)
         counts.update({status: count for status, count in rows})
         return counts
 
