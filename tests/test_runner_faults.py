@@ -1,7 +1,7 @@
 """Faults the coordinator survives by being run again: dead workers, kill -9, a full disk, races.
 
 Real processes and real signals, each database compared with an uninterrupted run of the same
-file bit for bit (the helpers and the reference run are tests/test_runner.py's).
+file bit for bit (the reference run and the functions that compare are tests/test_runner.py's).
 """
 
 from __future__ import annotations
