@@ -54,12 +54,19 @@ def gone(process: psutil.Process) -> bool:
 
 
 def workers_of(coordinator: int) -> list[psutil.Process]:
-    """The coordinator's pool workers: the fork server's children."""
-    return [
-        child
-        for child in psutil.Process(coordinator).children(recursive=True)
-        if child.ppid() != coordinator
-    ]
+    """The coordinator's pool workers: the fork server's children (none once it has ended)."""
+    workers = []
+    try:
+        family = psutil.Process(coordinator).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    for child in family:
+        try:
+            if child.ppid() != coordinator:
+                workers.append(child)
+        except psutil.NoSuchProcess:
+            continue  # a worker that has just ended
+    return workers
 
 
 def test_kill_9_of_the_coordinator_ends_its_fork_server_and_workers(
