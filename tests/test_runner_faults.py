@@ -6,6 +6,7 @@ file bit for bit (the reference run and the functions that compare are tests/tes
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import struct
@@ -118,8 +119,9 @@ def test_a_run_whose_worker_always_dies_fails_after_a_bounded_number_of_tries(
     while process.poll() is None and len(killed) <= MAX_WORKER_DEATHS:
         for worker in workers_of(process.pid):
             if worker.pid not in killed and not gone(worker):
-                worker.send_signal(signal.SIGKILL)
-                killed.add(worker.pid)
+                with contextlib.suppress(psutil.NoSuchProcess):
+                    worker.send_signal(signal.SIGKILL)
+                    killed.add(worker.pid)
         time.sleep(0.02)
     _, stderr = process.communicate(timeout=120)
     assert len(killed) == MAX_WORKER_DEATHS
