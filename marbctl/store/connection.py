@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import URL, Engine, create_engine, event
 
 #: How long a connection waits for a lock held by another process, in milliseconds.
 BUSY_TIMEOUT_MS = 60_000
@@ -76,11 +76,14 @@ def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
             drops and re-creates tables, and a drop under ``ON DELETE CASCADE`` would delete the
             rows that refer to the table.
     """
-    wal = uses_wal(path)
+    # A file this process may not write is still readable (status, report) without WAL; the
+    # first write then fails with SQLite's read-only error, which the store reports.
+    wal = uses_wal(path) and (not path.exists() or os.access(path, os.W_OK))
     # Pooled connections stay open between transactions: closing the last connection to a WAL
     # database checkpoints and removes the log, which cost ~20 ms per stored run. Workers never
     # inherit them (they are forked from a clean server, or run elsewhere).
-    engine = create_engine(f"sqlite:///{path}")
+    # URL.create, not a URL string: a '?', '#' or '%' in the path is part of the file name.
+    engine = create_engine(URL.create("sqlite", database=str(path)))
 
     @event.listens_for(engine, "connect")
     def _connect(dbapi_connection: Any, _record: Any) -> None:
