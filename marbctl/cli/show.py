@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton, AutomatonError
 from marbctl.report.automaton_view import (
     GraphvizError,
@@ -48,11 +49,11 @@ SUFFIX_FORMATS = {
 }
 
 
-class SourceError(ValueError):
+class SourceError(MarbctlError, ValueError):
     """A FILE or RUN ROBOT argument that names no automaton."""
 
 
-class OutputFormatError(ValueError):
+class OutputFormatError(MarbctlError, ValueError):
     """An --out path whose extension gives no format or contradicts --format."""
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 import marbctl.world.sensors as sensor_model
+from marbctl.errors import MarbctlError
 from marbctl.world.sensors import (
     ALL_SENSORS,
     DEG,
@@ -688,7 +689,7 @@ def sensor_model_digest() -> str:
     return hashlib.sha256(Path(sensor_model.__file__).read_bytes()).hexdigest()
 
 
-class StaleKernelError(RuntimeError):
+class StaleKernelError(MarbctlError, RuntimeError):
     """The sensor model's source changed but the kernel's record of it did not."""
 
 

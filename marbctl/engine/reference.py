@@ -27,6 +27,7 @@ import pymunk
 
 from marbctl.engine.settings import Settings
 from marbctl.engine.trajectory import Trajectory
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton, Command
 from marbctl.world.field import Field, Gate
 from marbctl.world.sensors import (
@@ -52,7 +53,7 @@ _ACTIONS = {Command.Move: _MOVE, Command.TurnLeft: _LEFT, Command.TurnRight: _RI
 _MISS = (math.inf, A_WALL)
 
 
-class ReferenceSettingError(ValueError):
+class ReferenceSettingError(MarbctlError, ValueError):
     """A setting the pymunk reference world does not implement."""
 
 

@@ -15,13 +15,14 @@ import numpy as np
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton
 from marbctl.world.field import Field
 
 Engine = Literal["kernel", "pymunk"]
 
 
-class EngineError(ValueError):
+class EngineError(MarbctlError, ValueError):
     """An unknown engine name."""
 
 

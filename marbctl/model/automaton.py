@@ -15,6 +15,7 @@ from enum import StrEnum
 from itertools import accumulate
 from typing import Any, Final, NoReturn
 
+from marbctl.errors import MarbctlError
 from marbctl.model.condition import (
     MAX_NUMBER,
     MIN_NUMBER,
@@ -56,7 +57,7 @@ _new = object.__new__
 _setter = slot_setter
 
 
-class AutomatonError(ValueError):
+class AutomatonError(MarbctlError, ValueError):
     """An invalid automaton: the message names the state (when there is one) and the problem."""
 
     def __init__(self, message: str, state: int | None = None) -> None:

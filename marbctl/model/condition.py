@@ -17,6 +17,8 @@ import operator
 from collections.abc import Callable, Sequence
 from typing import Any, Final, NoReturn
 
+from marbctl.errors import MarbctlError
+
 __all__ = [
     "FALSE",
     "MAX_NUMBER",
@@ -370,7 +372,7 @@ def new_or(left: Condition, right: Condition) -> Or:
 # Parsing ---------------------------------------------------------------------------------------
 
 
-class ConditionSyntaxError(ValueError):
+class ConditionSyntaxError(MarbctlError, ValueError):
     """A condition text that does not follow the grammar of MODEL.md §1."""
 
     def __init__(self, text: str, position: int, expected: str) -> None:

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton, State, Transition
 from marbctl.model.condition import (
     FALSE,
@@ -56,7 +57,7 @@ _VALUES: Final = np.arange(MAX_NUMBER + 1, dtype=np.int16)
 GRAY: Final = "#9e9e9e"
 
 
-class GraphvizError(RuntimeError):
+class GraphvizError(MarbctlError, RuntimeError):
     """Graphviz's ``dot`` failed on a graph."""
 
 

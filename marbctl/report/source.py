@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton
 from marbctl.report.groups import DEFAULT_RULE, Group, GroupRule, classify, window_counts
 from marbctl.report.tables import CellKey, ReportRun
@@ -26,7 +27,7 @@ from marbctl.store.storage import ExperimentRecord, RunRecord, Storage
 FACTORS = ("memory_genome", "task", "recombination", "parents")
 
 
-class ReportSourceError(LookupError):
+class ReportSourceError(MarbctlError, LookupError):
     """An experiment or cell selection that names nothing in the database."""
 
 

@@ -26,6 +26,7 @@ from PIL import Image
 from marbctl.engine.replay import Engine, simulate
 from marbctl.engine.settings import Settings
 from marbctl.engine.trajectory import Trajectory
+from marbctl.errors import MarbctlError
 from marbctl.model.automaton import Automaton
 from marbctl.report.groups import Group, classify_trajectory
 from marbctl.world.field import Field
@@ -41,7 +42,7 @@ _GATE_COLOUR = "#2ca02c"
 MAX_FRAMES = 200
 
 
-class TrajectoryFormatError(ValueError):
+class TrajectoryFormatError(MarbctlError, ValueError):
     """An output path whose suffix is not a picture or animation format."""
 
 

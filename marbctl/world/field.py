@@ -13,13 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
+from marbctl.errors import MarbctlError
+
 WIDTH_MM = 1440.0
 HEIGHT_MM = 980.0
 GATE_X_MM = 720.0
 GATE_OPENING_MM = 190.0
 
 
-class FieldError(ValueError):
+class FieldError(MarbctlError, ValueError):
     """A field name or field file that cannot be used."""
 
 

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from marbctl.errors import MarbctlError
 from marbctl.world.field import Field
 from marbctl.world.sensors import ROBOT_RADIUS_MM
 
@@ -17,7 +18,7 @@ from marbctl.world.sensors import ROBOT_RADIUS_MM
 MAX_DRAWS = 100_000
 
 
-class PlacementError(ValueError):
+class PlacementError(MarbctlError, ValueError):
     """The swarm does not fit into the field's free space."""
 
 
