@@ -130,10 +130,11 @@ class Settings(BaseModel):
 
     # A robot's fitness value when its genome is replaced, and the Memory Genome's reading.
     reproduction_fitness: Literal["keep", "inherit"] = Field(
-        "keep",
+        "inherit",
         description=(
             "Fitness of a robot after reproduction: its own value (keep), or the value of the "
-            "parent whose genome it cloned or whose topology Cross took (inherit)."
+            "parent whose genome it cloned or whose topology Cross took (inherit). The default "
+            "since the study of the fitness at a genome change (docs/model.md)."
         ),
     )
     restore_fitness: Literal["keep", "stored"] = Field(

@@ -231,6 +231,8 @@ MIXED = [AVOIDER if i % 3 == 0 else EMPTY for i in range(12)]
 
 
 def _at_200(**change: object) -> RunResult:
+    """A run that ends at its first reproduction; the robot keeps its value unless told."""
+    change = {"reproduction_fitness": "keep", **change}
     settings = Settings(robots=12, cycles=200, record_interval=100, **change)
     return run_simulation(settings, 3, initial_genomes=MIXED)
 
@@ -241,7 +243,14 @@ def test_final_events_skip_reads_the_population_before_the_last_genome_events() 
     # The last block's genomes are those after cycle 100's mutation: a run of 199 cycles ends
     # with them too, having had no genome event since.
     before = run_simulation(
-        Settings(robots=12, cycles=199, record_interval=100, parents=12, tie="lowest_index"),
+        Settings(
+            robots=12,
+            cycles=199,
+            record_interval=100,
+            parents=12,
+            tie="lowest_index",
+            reproduction_fitness="keep",
+        ),
         3,
         initial_genomes=MIXED,
     )

@@ -1,11 +1,12 @@
 """Runs bit for bit as the committed results made them.
 
 ``golden_runs.json`` holds digests of 16 runs, every task x Memory Genome x recombination
-combination at p = 5 and p = 2, 20,000 cycles, made by the engine that produced the committed
-reports (commit 21e7d47). Any change to the engine, a speed-up or a new setting at its default,
-must leave them as they are; a change that is meant to alter the defaults' results regenerates
-the file (``python -m tests.engine.test_golden_runs > tests/engine/golden_runs.json``) and the
-committed reports with it.
+combination at p = 5 and p = 2, 20,000 cycles, at the first reading of the fitness at a genome
+change (``reproduction_fitness = "keep"``), made by the engine that produced the committed
+reports of that reading (commit 21e7d47). Any change to the engine, a speed-up or a new setting
+at its default, must leave them as they are; a change meant to alter these runs' results
+regenerates the file (``python -m tests.engine.test_golden_runs > tests/engine/golden_runs.json``)
+and the committed reports with it.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ def cases() -> list[tuple[dict[str, Any], int]]:
                         "recombination": rec,
                         "parents": parents,
                         "cycles": 20_000,
+                        "reproduction_fitness": "keep",
                     }
                     out.append((settings, seed))
     return out
