@@ -11,7 +11,7 @@ between the two, so that the load of a shared machine hits both alike. Measured:
    p = 5, 26 robots), with the kernel's robot-steps per CPU second and the genome work's share
    of the run (everything outside the compiled kernel: mutation, reproduction, the Memory
    Genome, compiling new states).
-2. The paper's study (MODEL.md §9) projected from one run of each of the eight sets at p = 1, 5
+2. The paper's study (docs/spec.md §9) projected from one run of each of the eight sets at p = 1, 5
    and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
    simulation with numba's cache warm, as the CPU seconds of the whole process.

@@ -1,8 +1,8 @@
-"""Success rates of evolution from scratch, to compare with MODEL.md §10's reference figures.
+"""Success rates of evolution from scratch, to compare with docs/spec.md §10's reference figures.
 
 Runs Collision Avoidance with the Memory Genome and trivial reproduction (by default p = 5, the
-set MODEL.md §10 measured) over a range of seeds and prints the share of robots with f >= 1 and of
-runs with at least one such robot, with the spread over batches of 16 seeds.
+set docs/spec.md §10 measured) over a range of seeds and prints the share of robots with f >= 1
+and of runs with at least one such robot, with the spread over batches of 16 seeds.
 
     .venv/bin/python benchmarks/success_rates.py --seeds 16 --workers 2
     .venv/bin/python benchmarks/success_rates.py --seeds 32 --parents 1

@@ -1,9 +1,10 @@
-"""One evolutionary run (MODEL.md §3-§8): the kernel between genome events, the events in Python.
+"""One evolutionary run (docs/spec.md §3-§8): the kernel between genome events, events in Python.
 
 The kernel runs each block of cycles up to the next cycle with a genome event or a population
 record; snapshots, the Memory Genome's store and evaporation happen inside it (the genome is
 constant within a block, so the store only needs to know *that* it happened). After the block
-come that cycle's reproduction, Memory Genome restore and mutation (MODEL.md §8), then the record.
+come that cycle's reproduction, Memory Genome restore and mutation (docs/spec.md §8), then the
+record.
 Every random draw comes from one generator seeded with the run's seed, in a fixed order
 (placement, then per event robot by robot), so a run is a pure function of settings and seed.
 """
@@ -27,7 +28,7 @@ from marbctl.world.placement import initial_poses
 
 
 def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
-    """Each robot's parent group: itself, then its p − 1 nearest robots (MODEL.md §6).
+    """Each robot's parent group: itself, then its p − 1 nearest robots (docs/spec.md §6).
 
     Args:
         poses: (robots, 3) x mm, y mm, heading degrees.
@@ -197,7 +198,7 @@ class _Run:
 def run_simulation(
     settings: Settings, seed: int, *, initial_genomes: Sequence[Automaton] | None = None
 ) -> RunResult:
-    """One whole evolutionary run: empty initial genomes, MODEL.md §8's schedule.
+    """One whole evolutionary run: empty initial genomes, docs/spec.md §8's schedule.
 
     Args:
         settings: every parameter and reading of the run.

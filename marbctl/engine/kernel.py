@@ -681,7 +681,7 @@ def run_cycles(
 #: machine code. numba's cache checks only the file that defines a function, so a change of the
 #: sensor model must change this file too: :func:`check_sensor_model` refuses a stale digest,
 #: and updating it here makes numba compile the kernel afresh.
-SENSOR_MODEL_SHA256 = "11c874ea34cb3fbef436822807a51e0b459fc5daf48deaf5230514321a0902f7"
+SENSOR_MODEL_SHA256 = "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86"
 
 
 def sensor_model_digest() -> str:

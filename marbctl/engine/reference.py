@@ -1,4 +1,4 @@
-"""The pymunk reference world: a replay of MODEL.md §3-§4 in a rigid-body library.
+"""The pymunk reference world: a replay of docs/spec.md §3-§4 in a rigid-body library.
 
 An independent implementation of a replay, written to be evidently right rather than fast: walls
 are static pymunk segments, each robot a kinematic body with a 13 mm circle, a sensor's distance
@@ -8,7 +8,7 @@ candidate centre overlapping a wall or another robot, and the automata run throu
 Python ``Automaton.step``. What the two engines
 share is only the definition of what is measured (docs/model.md, "The engine"): the ray offsets
 and ray length of :mod:`marbctl.world.sensors`, the order of floating-point operations that turns
-a heading into directions, and the constants of MODEL.md. Intersections, overlaps, the automaton
+a heading into directions, and the constants of docs/spec.md. Intersections, overlaps, the automaton
 step and the bookkeeping of the cycle are computed here again, so a disagreement with the kernel
 in its ``rays`` mode points at a bug on one side.
 
@@ -40,10 +40,10 @@ from marbctl.world.sensors import (
     ray_angles,
 )
 
-#: Per-cycle motion: 4 mm forward, 10 degrees of turn (MODEL.md §3).
+#: Per-cycle motion: 4 mm forward, 10 degrees of turn (docs/spec.md §3).
 MOVE_STEP_MM = 4
 TURN_STEP_DEG = 10
-#: Fitness snapshot terms (MODEL.md §4).
+#: Fitness snapshot terms (docs/spec.md §4).
 COLLISION_PENALTY = 3
 GATE_REWARD = 10
 
@@ -58,7 +58,7 @@ class ReferenceSettingError(MarbctlError, ValueError):
 
 
 def sensor_value(x: float, a: float, b: float, printed: bool) -> int:
-    """d(x) of MODEL.md §3, clamped to 0..255; 0 for nothing seen (``x`` = inf) or out of range.
+    """d(x) of docs/spec.md §3, clamped to 0..255; 0 for nothing seen (``x`` = inf) or out of range.
 
     Args:
         x: distance from the robot's centre to the closest object, mm.
@@ -195,7 +195,7 @@ def simulate_reference(
 ) -> Trajectory:
     """Replay a swarm with fixed automata in the pymunk world.
 
-    MODEL.md's control loop (§3) with its fitness snapshots and evaporation (§4), without genome
+    docs/spec.md's control loop (§3) with its fitness snapshots and evaporation (§4), without genome
     events, cycle by cycle as docs/model.md ("The engine") states it: all robots read their
     sensors, then each in index order makes one automaton step, starts an action where its state
     changed (at every step under ``action_restart = "every_step"``) and executes one cycle of its
@@ -370,7 +370,7 @@ def _act(
         return False, False, False
 
     s = min(MOVE_STEP_MM, left[i])
-    left[i] -= s  # a blocked step uses up its budget as if driven (MODEL.md §3)
+    left[i] -= s  # a blocked step uses up its budget as if driven (docs/spec.md §3)
     if left[i] == 0:
         kind[i] = _NONE
     x, y = world.x[i], world.y[i]

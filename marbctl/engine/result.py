@@ -64,7 +64,7 @@ class RunResult:
 
     @property
     def successful_robots(self) -> int:
-        """Robots whose final fitness is positive (MODEL.md §4: f >= 1 under int fitness)."""
+        """Robots whose final fitness is positive (docs/spec.md §4: f >= 1 under int fitness)."""
         return int(np.count_nonzero(self.fitness > 0))
 
     @property

@@ -1,9 +1,9 @@
-"""The settings of one evolutionary run: every parameter and every reading of MODEL.md.
+"""The settings of one evolutionary run: every parameter and every reading of docs/spec.md.
 
 One pydantic model holds everything a run depends on besides its seed, so a run is a pure function
-of ``(Settings, seed)``. The defaults are MODEL.md's; each alternative reading of a passage where
-the paper is silent or garbled (MODEL.md §10) is a ``Literal`` field, so an experiment file can vary
-it like any other factor.
+of ``(Settings, seed)``. The defaults are docs/spec.md's (or docs/model.md's, where a study
+changed one); each alternative reading of a passage where the paper is silent or garbled
+(docs/spec.md §10) is a ``Literal`` field, so an experiment file can vary it like any other factor.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class Settings(BaseModel):
         ),
     )
 
-    # Readings of the paper's open passages (MODEL.md §10).
+    # Readings of the paper's open passages (docs/spec.md §10).
     action_restart: Literal["on_change", "every_step"] = Field(
         "on_change", description="Start λ(q) only when the state changes, or at every step."
     )
@@ -166,7 +166,7 @@ class Settings(BaseModel):
         ),
     )
 
-    # Initial placement (MODEL.md §3; the starting density is a candidate of §10).
+    # Initial placement (docs/spec.md §3; the starting density is a candidate of §10).
     start_clearance: float = Field(
         0.0,
         ge=0.0,

@@ -1,4 +1,4 @@
-"""The MARB genome, pure Python: conditions, automata, mutation, reproduction (MODEL.md §1-§6)."""
+"""The genome in pure Python: conditions, automata, mutation, reproduction (docs/spec.md §1-§6)."""
 
 from __future__ import annotations
 

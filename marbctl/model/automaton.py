@@ -1,4 +1,4 @@
-"""The Moore automaton for robot behaviour (MARB, MODEL.md §2): states, transitions, files.
+"""The Moore automaton for robot behaviour (MARB, docs/spec.md §2): states, transitions, files.
 
 Automata are immutable values. A genome change builds a new automaton that shares every state,
 transition and condition it did not touch; an unchanged genome stays the very same object, so
@@ -199,7 +199,7 @@ def targets(s: State) -> tuple[int, ...]:
 def keyed_transitions(s: State) -> dict[int, Transition]:
     """A state's transitions keyed by target id + 256 * k for the k-th one to that target.
 
-    How Cross matches parallel transitions (MODEL.md §6); cached on the state.
+    How Cross matches parallel transitions (docs/spec.md §6); cached on the state.
     """
     keyed = s._keyed
     if keyed is None:
@@ -300,7 +300,7 @@ class Automaton(_Frozen):
         return transition_starts(self)[-1]
 
     def step(self, state_id: int, sensors: Sequence[int]) -> int | None:
-        """One step of the transition function δ (MODEL.md §2).
+        """One step of the transition function δ (docs/spec.md §2).
 
         Args:
             state_id: the current state's id.
@@ -355,7 +355,7 @@ class Automaton(_Frozen):
         return "\n".join(lines)
 
     def to_json(self) -> dict[str, Any]:
-        """The file format of MODEL.md §2 (a dict of JSON types; ``json.dumps`` writes the file)."""
+        """The file format of docs/spec.md §2 (a dict of JSON types; ``json.dumps`` writes it)."""
         return {
             "initial": self.initial,
             "states": [
@@ -371,7 +371,7 @@ class Automaton(_Frozen):
 
     @classmethod
     def from_json(cls, data: str | dict[str, Any]) -> Automaton:
-        """Read an automaton from the file format of MODEL.md §2.
+        """Read an automaton from the file format of docs/spec.md §2.
 
         Args:
             data: the JSON text, or the dict it decodes to.
@@ -591,7 +591,7 @@ def _state_from_dict(raw: object, position: int) -> State:
 
 
 def automaton_json_schema() -> dict[str, Any]:
-    """The JSON Schema (draft 2020-12) of the automaton file format of MODEL.md §2.
+    """The JSON Schema (draft 2020-12) of the automaton file format of docs/spec.md §2.
 
     Checked in as ``schemas/automaton.schema.json``; regenerate it with
     ``python -m marbctl.model.schema``. The schema cannot express that ids are unique, that

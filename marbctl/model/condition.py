@@ -1,4 +1,4 @@
-"""Transition conditions (MODEL.md §1): an immutable tree, its text syntax and its evaluation.
+"""Transition conditions (docs/spec.md §1): an immutable tree, its text syntax and its evaluation.
 
 A condition is ``true``, ``false``, a comparison ``z1 op z2`` of two operands (a number in 1..255
 or a sensor variable h1..h7), or a parenthesised ``(c1 AND c2)`` / ``(c1 OR c2)``. Trees are
@@ -373,7 +373,7 @@ def new_or(left: Condition, right: Condition) -> Or:
 
 
 class ConditionSyntaxError(MarbctlError, ValueError):
-    """A condition text that does not follow the grammar of MODEL.md §1."""
+    """A condition text that does not follow the grammar of docs/spec.md §1."""
 
     def __init__(self, text: str, position: int, expected: str) -> None:
         self.text = text
@@ -493,7 +493,7 @@ class _Parser:
 
 
 def parse_condition(text: str) -> Condition:
-    """Parse a condition from its text syntax (MODEL.md §1).
+    """Parse a condition from its text syntax (docs/spec.md §1).
 
     Accepts any whitespace, the Unicode operators ≈ ≉ ≤ ≥ ≠ and keywords in any letter case;
     ``str()`` of the result is the canonical ASCII text, so ``str(parse_condition(s))`` is a fixed

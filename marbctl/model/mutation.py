@@ -1,4 +1,4 @@
-"""The mutation operator (MODEL.md §5, Table 1): eleven atomic mutations M1..M11.
+"""The mutation operator (docs/spec.md §5, Table 1): eleven atomic mutations M1..M11.
 
 ``mutate(automaton, rng)`` draws one atomic mutation with Table 1's probabilities and applies it;
 an atomic mutation that cannot be applied, or whose random choices leave everything as it was,
@@ -12,8 +12,8 @@ the automaton down to the changed node; every other state, transition and subtre
 
 ``mutate(..., fresh_operands=...)`` chooses how M9 draws the operands of a fresh comparison (a
 ``true``/``false`` that becomes one): ``"balanced"`` (the default, chosen by the reproduction
-study, docs/model.md) or ``"uniform"`` (MODEL.md §5's uniform pair). The choice selects a table of
-operators once per call.
+study, docs/model.md) or ``"uniform"`` (docs/spec.md §5's uniform pair). The choice selects a
+table of operators once per call.
 """
 
 from __future__ import annotations
@@ -564,7 +564,7 @@ def mutate(
     *,
     fresh_operands: FreshOperands = "balanced",
 ) -> tuple[Automaton, MutationKind, bool]:
-    """Apply the mutation operator once (MODEL.md §5).
+    """Apply the mutation operator once (docs/spec.md §5).
 
     Args:
         automaton: the genome; it is never changed.

@@ -1,4 +1,4 @@
-"""Reproduction (MODEL.md §6): trivial reproduction ``clone_best`` and the Cross operator.
+"""Reproduction (docs/spec.md §6): trivial reproduction ``clone_best`` and the Cross operator.
 
 Both return one child for the robot whose parent group is given (``parents[0]`` is the robot
 itself). Neither changes a parent. A child that equals its topology parent is that parent object
@@ -31,7 +31,7 @@ from marbctl.model.automaton import (
 __all__ = ["TieRule", "best_parent", "clone_best", "cross", "cross_parent"]
 
 TieRule = Literal["self", "lowest_index"]
-"""How clone_best breaks ties for the best fitness (MODEL.md §10 setting ``tie``)."""
+"""How clone_best breaks ties for the best fitness (docs/spec.md §10 setting ``tie``)."""
 
 
 def _check_group(parents: Sequence[Automaton], fitness: Sequence[float]) -> None:
@@ -74,7 +74,7 @@ def best_parent(
         fitness: the parents' fitness values, same length.
         rng: breaks ties with ``tie="self"`` when the robot itself is not among the best; only
             then is it used (one 64-bit value of its bit stream).
-        tie: ``"self"`` (MODEL.md's default): a robot tied for the best keeps its own genome,
+        tie: ``"self"`` (docs/spec.md's default): a robot tied for the best keeps its own genome,
             other ties are broken uniformly at random. ``"lowest_index"``: the tied parent with
             the smallest entry in ``indices``.
         indices: the parents' robot indices for ``tie="lowest_index"`` (default: their
@@ -114,7 +114,7 @@ def cross(
 def cross_parent(
     parents: Sequence[Automaton], fitness: Sequence[float], rng: np.random.Generator
 ) -> tuple[Automaton, int]:
-    """The Cross operator (Algorithm 3.3 with MODEL.md §6's decisions): one child and the
+    """The Cross operator (Algorithm 3.3 with docs/spec.md §6's decisions): one child and the
     position in ``parents`` of the parent whose topology it has.
 
     The child's topology is a fitness-proportionally chosen parent's. For each of its states

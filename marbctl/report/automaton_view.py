@@ -7,7 +7,7 @@ As in the paper's Fig. 16, parts that cannot influence behaviour are painted gra
   (an always-true one, or several together) cover every vector that satisfies it;
 - a state is *inactive* when it cannot be reached from q0 along transitions that can fire.
 
-The paper's own reachability (MODEL.md §2, any transition whatever its condition) is
+The paper's own reachability (docs/spec.md §2, any transition whatever its condition) is
 :meth:`Automaton.reachable`; inactive states are a superset of the states it leaves out.
 
 Satisfiability is decided exactly for conditions over at most three distinct sensors by

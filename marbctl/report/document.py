@@ -82,7 +82,7 @@ class Report:
     Attributes:
         name: the experiment's name.
         description: its description.
-        settings: the settings with the same value in every run (the values of MODEL.md's
+        settings: the settings with the same value in every run (the values of docs/spec.md's
             decisions included), none of the grid's.
         grid: the varied settings and their values.
         tables: the success tables.

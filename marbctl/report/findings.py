@@ -1,4 +1,4 @@
-"""The paper's four findings (MODEL.md §9), each put to a statistical test on an experiment's runs.
+"""The paper's four findings (docs/spec.md §9), each put to a statistical test on a study's runs.
 
 1. The Memory Genome is better in every set.
 2. p = 1 stays near zero and far below p >= 2 (the paper: "p = 1 never succeeds", its charts
@@ -130,7 +130,7 @@ class Finding:
     """One of the paper's findings with its verdict on this data.
 
     Attributes:
-        number: 1..4, as listed in MODEL.md §9.
+        number: 1..4, as listed in docs/spec.md §9.
         claim: the paper's claim.
         verdict: how the data bear on it.
         summary: one sentence saying why.
@@ -206,7 +206,7 @@ def holm(p_values: Sequence[float]) -> list[float]:
 
 
 def findings(runs: Iterable[ReportRun]) -> list[Finding]:
-    """The four findings of MODEL.md §9, judged on the runs of one experiment (one variant)."""
+    """The four findings of docs/spec.md §9, judged on the runs of one experiment (one variant)."""
     all_runs = [r for r in runs if r.finished and r.robots > 0]
     return [
         memory_genome_finding(all_runs),

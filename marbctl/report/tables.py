@@ -32,7 +32,7 @@ from scipy import stats
 #: about 0.5 percentage points at the paper's 26 to 234 runs per cell.
 BOOTSTRAP_RESAMPLES = 2000
 
-#: The paper's success rates per set, p = 1 left out (§5; MODEL.md §9): set -> (robots %, runs %).
+#: The paper's success rates per set, p = 1 left out (§5; docs/spec.md §9): set -> (robots, runs %).
 PUBLISHED_SETS: dict[int, tuple[float, float]] = {
     1: (74.0, 93.1),
     2: (87.6, 99.5),

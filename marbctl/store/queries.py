@@ -22,7 +22,7 @@ from marbctl.store.storage import Storage
 class Activity:
     """What some robots did over the last cycles of their runs, summed over robots.
 
-    The guard against exploits of the fitness function (MODEL.md §10): a "successful" population
+    The guard against exploits of the fitness function (docs/spec.md §10): a "successful" population
     that hardly moves (standing in a used-up Move state) or is blocked most of the time (pressing
     against walls) does not avoid collisions.
 

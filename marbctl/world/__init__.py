@@ -1,1 +1,1 @@
-"""The world shared by both engines: fields, robot bodies and the sensor model (MODEL.md §3)."""
+"""The world shared by both engines: fields, robot bodies and the sensor model (docs/spec.md §3)."""

@@ -1,6 +1,6 @@
-"""Initial placement of a swarm (MODEL.md §3): uniform, non-overlapping, clear of every wall.
+"""Initial placement of a swarm (docs/spec.md §3): uniform, non-overlapping, clear of every wall.
 
-Two options vary the start (MODEL.md §10's "robots' starting density"): a clearance every robot
+Two options vary the start (docs/spec.md §10's "robots' starting density"): a clearance every robot
 keeps to walls and robots, and a centred start region smaller than the field.
 """
 

@@ -1,4 +1,4 @@
-"""The sensor model of MODEL.md §3: seven cones, the closest wall or robot in each, d(x).
+"""The sensor model of docs/spec.md §3: seven cones, the closest wall or robot in each, d(x).
 
 The geometry is written once, as numba functions that the compiled kernel calls inside its cycle
 loop and that :func:`sense` calls from Python, so both always give the same readings. The exact
@@ -40,7 +40,7 @@ def _load_numba_without_scipy() -> None:
 _load_numba_without_scipy()
 
 
-#: Radius of a robot's disc body, mm (MODEL.md §3, ``body = "disc"``): the default of the
+#: Radius of a robot's disc body, mm (docs/spec.md §3, ``body = "disc"``): the default of the
 #: ``body_radius`` setting, the disc inscribed in the Jasmine's 26 x 26 mm square.
 ROBOT_RADIUS_MM = 13.0
 #: Distance of the sensors from the robot's centre, the ``r`` of d(x), mm.
@@ -208,7 +208,7 @@ def _rotate_all(ch: float, sh: float, cs: np.ndarray, out: np.ndarray) -> None:
 
 @njit(cache=True)
 def sensor_value(x: float, a: float, b: float, printed: bool) -> int:
-    """d(x) of MODEL.md §3, clamped to 0..255.
+    """d(x) of docs/spec.md §3, clamped to 0..255.
 
     Args:
         x: distance from the robot's centre to the closest point, mm (inf: nothing seen).

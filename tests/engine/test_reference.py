@@ -1,4 +1,4 @@
-"""The pymunk reference world: hand-made cases against MODEL.md, and agreement with the kernel.
+"""The pymunk reference world: hand-made cases against docs/spec.md, and agreement with the kernel.
 
 The hand-made cases run on both engines, so each engine is checked against the specification and
 not only against the other. The agreement tests replay random swarms with random automata in the
@@ -47,7 +47,7 @@ def program(steps: list[tuple[str, int, int]]) -> Automaton:
     """A timed sequence of actions: each (op, par, cycles) starts ``op`` and lets it run.
 
     Every state moves on with ``true``, so every step changes the state; Idle states in between
-    keep the running action going (MODEL.md §3). State 1 is an Idle entry, since a robot's first
+    keep the running action going (docs/spec.md §3). State 1 is an Idle entry, since a robot's first
     step already leaves q0; the last state, Idle, stays for good.
     """
     states: list[dict[str, Any]] = [{"id": 1, "op": "Idle", "par": 1}]
@@ -73,7 +73,7 @@ def run(
 
 
 def d(x: float, a: float, b: float = 1.0) -> int:
-    """MODEL.md's d(x) with the product formula, written out once more for expected values."""
+    """docs/spec.md's d(x) with the product formula, written out once more for expected values."""
     return min(255, max(0, math.floor(255 * 51 ** ((13 - x * a * b) / 150))))
 
 
@@ -166,7 +166,7 @@ def test_dense_rays_approach_the_exact_cones_from_below() -> None:
         assert np.abs(dense).mean() < np.abs(np.concatenate(gaps[9])).mean(), name
 
 
-# Motion, collisions, gate: each engine against MODEL.md.
+# Motion, collisions, gate: each engine against docs/spec.md.
 
 
 @pytest.mark.parametrize("engine", ENGINES)

@@ -1,4 +1,4 @@
-"""Snapshot phases: all robots on the same cycles (MODEL.md's default) or each on its own."""
+"""Snapshot phases: all robots on the same cycles (docs/spec.md's default) or each on its own."""
 
 from __future__ import annotations
 

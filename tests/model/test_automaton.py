@@ -1,4 +1,4 @@
-"""Automata (MODEL.md §2): the file format, δ, reachability, errors, value semantics, schema."""
+"""Automata (docs/spec.md §2): the file format, δ, reachability, errors, value semantics, schema."""
 
 from __future__ import annotations
 
@@ -80,7 +80,7 @@ def test_the_public_api_reexports_the_automaton_names() -> None:
 
 
 def _reference_step(doc: dict[str, Any], q: int, v: list[int]) -> int | None:
-    """δ read directly off the JSON document (MODEL.md §2)."""
+    """δ read directly off the JSON document (docs/spec.md §2)."""
     if not doc["states"]:
         return None
     (state,) = [s for s in doc["states"] if s["id"] == q]

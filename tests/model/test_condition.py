@@ -1,4 +1,4 @@
-"""Conditions (MODEL.md §1): text syntax, canonical form, evaluation, errors, value semantics."""
+"""Conditions (docs/spec.md §1): text syntax, canonical form, evaluation, errors, value semantic."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The mutation operator (MODEL.md §5): every atomic mutation against the same invariants."""
+"""The mutation operator (docs/spec.md §5): every atomic mutation against the same invariants."""
 
 from __future__ import annotations
 

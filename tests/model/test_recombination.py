@@ -1,4 +1,4 @@
-"""Reproduction (MODEL.md §6): clone_best and Cross."""
+"""Reproduction (docs/spec.md §6): clone_best and Cross."""
 
 from __future__ import annotations
 

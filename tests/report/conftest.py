@@ -26,7 +26,7 @@ def paper_like(memory_genome: bool, task: str, recombination: str, parents: int)
 def make_runs(
     rate: Rate, seeds: int = 26, parents: range = range(1, 11), robots: int = 26, seed: int = 1
 ) -> list[ReportRun]:
-    """All-or-nothing runs as in MODEL.md §10: a successful run ends with 10-26 good robots."""
+    """All-or-nothing runs as in docs/spec.md §10: a successful run ends with 10-26 good robots."""
     rng = np.random.default_rng(seed)
     runs = []
     for memory_genome in (False, True):
