@@ -33,6 +33,10 @@ DEFAULT_TIME_PARENTS = 6
 #: With more sets than this (a screening's variants), no fitness-over-time figure is drawn unless
 #: cells are named: a figure per variant of a 64-cell grid would be 20 MB of near-identical plots.
 DEFAULT_TIME_SETS = 8
+#: With more variants than this (a factorial screening's), no per-variant figure (parent counts,
+#: grouped bars) is drawn: a 2^8 screening made 512 files, 37 MB, that its "Per setting" table
+#: says better.
+MAX_FIGURE_VARIANTS = 8
 
 
 def generate_report(
@@ -141,7 +145,8 @@ def _figures(
     def add(caption: str, paths: list[Path]) -> None:
         report.figures[caption] = [prefix / p.name for p in paths]
 
-    for variant in report.variants:
+    variants = report.variants if len(report.variants) <= MAX_FIGURE_VARIANTS else []
+    for variant in variants:
         suffix = f"_{_slug(variant)}" if variant else ""
         where = f" ({variant})" if variant else ""
         cells = [row.cell for row in report.tables.cells if row.cell.variant == variant]

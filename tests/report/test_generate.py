@@ -1,10 +1,13 @@
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
 from typing import Any, cast
 
 import pytest
 
-from marbctl.report.generate import DEFAULT_TIME_SETS, _time_cells
+from marbctl.report.document import build_report
+from marbctl.report.generate import DEFAULT_TIME_SETS, MAX_FIGURE_VARIANTS, _figures, _time_cells
 from marbctl.report.source import ExperimentData, ReportSourceError
 from marbctl.report.tables import ReportRun
 
@@ -31,3 +34,18 @@ def test_a_screening_with_many_sets_draws_none_unless_cells_are_named() -> None:
     assert [(c.variant, c.parents) for c in named] == [("k=3", 8)]
     with pytest.raises(ReportSourceError, match="matches no finished cell"):
         _time_cells(data, ["parents=3"])
+
+
+def test_a_screening_with_many_variants_draws_no_per_variant_figure(tmp_path: Path) -> None:
+    # Within the limit the CLI's report tests draw them; past it, none at all.
+    variants = MAX_FIGURE_VARIANTS + 1
+    runs = [
+        dataclasses.replace(r, memory_genome=m, successful_robots=s)
+        for r in _data(variants).runs
+        for m, s in ((True, 2), (False, 1))
+    ]
+    data = ExperimentData(cast(Any, None), [], runs)
+    report = build_report("screen", "", {}, {"k": list(range(variants))}, runs)
+    assert len(report.variants) == variants
+    _figures(cast(Any, None), data, report, tmp_path, Path("figures"), [])
+    assert list(tmp_path.iterdir()) == [] and report.figures == {}
