@@ -114,15 +114,21 @@ FITNESS = [
 ]
 
 
-def test_positive_records_give_the_first_and_last_cycle_with_a_positive_robot(
-    storage: Storage,
-) -> None:
+def finish_hand_made(storage: Storage) -> int:
+    """A study of one run per FITNESS entry, its records' fitness as given; the rest unrun."""
+
     def make(index: int) -> RunData | None:
         if index >= len(FITNESS):
             return None
         return with_fitness(run_data(records=3, seed=index), FITNESS[index])
 
-    experiment_id = finish_all(storage, make)
+    return finish_all(storage, make)
+
+
+def test_positive_records_give_the_first_and_last_cycle_with_a_positive_robot(
+    storage: Storage,
+) -> None:
+    experiment_id = finish_hand_made(storage)
     run_ids = [r.run_id for r in storage.runs(experiment_id)]
     records = positive_records(storage, experiment_id)
     assert [records[i] for i in run_ids[:4]] == [
@@ -158,12 +164,7 @@ def test_runs_that_never_had_a_positive_robot(tiny_db: Path) -> None:
 def test_the_successful_robots_window_counts_only_robots_with_final_fitness_above_zero(
     storage: Storage,
 ) -> None:
-    def make(index: int) -> RunData | None:
-        if index >= len(FITNESS):
-            return None
-        return with_fitness(run_data(records=3, seed=index), FITNESS[index])
-
-    experiment_id = finish_all(storage, make)
+    experiment_id = finish_hand_made(storage)
     every = window_activity(storage, experiment_id, 1000)
     good = window_activity(storage, experiment_id, 1000, successful_only=True)
     run_ids = [r.run_id for r in storage.runs(experiment_id)]
