@@ -59,8 +59,9 @@ original = kernel.run_cycles
 
 def timed(*args):
     start = time.process_time()
-    original(*args)
+    reached = original(*args)
     inside[0] += time.process_time() - start
+    return reached
 
 kernel.run_cycles = timed
 run_simulation(Settings(cycles=500), 0)

@@ -4,15 +4,20 @@ The kernel runs each block of cycles up to the next cycle with a genome event or
 record; snapshots, the Memory Genome's store and evaporation happen inside it (the genome is
 constant within a block, so the store only needs to know *that* it happened). After the block
 come that cycle's reproduction, Memory Genome restore and mutation (docs/spec.md §8), then the
-record.
+record. Under the paper's clock every robot's timers share one phase, so a genome event is every
+robot's; under ``mating = "encounter"`` each robot's timers have phases of their own and the
+kernel ends a block early where robots meet and mate (docs/model.md, "Mating by encounter").
 Every random draw comes from one generator seeded with the run's seed, in a fixed order
-(placement, then per event robot by robot), so a run is a pure function of settings and seed.
+(placement, the encounter's phases, then per event robot by robot), so a run is a pure function
+of settings and seed.
 """
 
 from __future__ import annotations
 
 import gc
+from bisect import bisect_left
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,9 +25,11 @@ from marbctl.engine.compile import reachable_count, transition_count
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
+from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
 from marbctl.model.mutation import mutate
 from marbctl.model.recombination import best_parent, cross_parent
+from marbctl.model.wire import wire_size
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -45,10 +52,132 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
 
 
+def encounter_groups(
+    poses: np.ndarray, robots: Sequence[int], p: int, mating_range: float
+) -> list[list[int]]:
+    """The parent group of each robot that mates by encounter (docs/model.md).
+
+    Args:
+        poses: (robots, 3) x mm, y mm, heading degrees.
+        robots: the robots that mate.
+        p: the largest group size.
+        mating_range: centre-to-centre distance in mm within which robots mate.
+
+    Returns:
+        Per mating robot: itself, then up to p − 1 robots within range, nearest first (squared
+        centre distance as the kernel computes it, ties by lower index).
+    """
+    x = poses[:, 0]
+    y = poses[:, 1]
+    range2 = mating_range * mating_range
+    groups = []
+    for i in robots:
+        dx = x - x[i]
+        dy = y - y[i]
+        d2 = dx * dx + dy * dy
+        d2[i] = np.inf
+        near = np.flatnonzero(d2 <= range2)
+        order = near[np.argsort(d2[near], kind="stable")][: p - 1]
+        groups.append([i, *order.tolist()])
+    return groups
+
+
+class _Timer:
+    """A periodic event of each robot: robot i's falls on the cycles t >= 1 with
+    t mod interval = phase_i."""
+
+    def __init__(self, interval: int, phases: Sequence[int]) -> None:
+        self.interval = interval
+        self.by_phase: dict[int, list[int]] = {}
+        for robot, phase in enumerate(phases):
+            self.by_phase.setdefault(phase, []).append(robot)
+        self.phases = sorted(self.by_phase)
+
+    def next_at(self, t: int) -> int:
+        """The first cycle >= t at which some robot's event falls."""
+        r = t % self.interval
+        k = bisect_left(self.phases, r)
+        if k < len(self.phases):
+            return t - r + self.phases[k]
+        return t - r + self.interval + self.phases[0]
+
+    def robots_at(self, t: int) -> list[int]:
+        """The robots whose event falls on cycle t, in index order."""
+        return self.by_phase.get(t % self.interval, [])
+
+
+@dataclass(frozen=True)
+class Mating:
+    """One robot's reproduction: it received a child of its parent group.
+
+    Attributes:
+        cycle: the cycle after which it happened.
+        robot: the robot that received the child.
+        parents: its parent group, the robot itself first.
+        source: the parent whose genome (trivial) or topology (Cross) the child carries.
+        received: bytes of genome the robot received (marbctl.model.wire).
+    """
+
+    cycle: int
+    robot: int
+    parents: tuple[int, ...]
+    source: int
+    received: int
+
+
+@dataclass(frozen=True)
+class Watch:
+    """A window of a run's own evolution, recorded cycle by cycle (see :func:`watch_run`).
+
+    Attributes:
+        first: the window's first cycle; row 0 of ``trajectory.poses`` is the pose before it.
+        trajectory: the window: poses, readings and states of every cycle, fitness at its end
+            and the counters over it.
+        matings: every reproduction in the window, in order.
+        result: the whole run, the same as :func:`run_simulation` returns.
+    """
+
+    first: int
+    trajectory: Trajectory
+    matings: tuple[Mating, ...]
+    result: RunResult
+
+
 def _fitness_values(fitness: np.ndarray, integer: bool) -> list[float] | list[int]:
     if integer:
         return [int(f) for f in fitness]
     return [float(f) for f in fitness]
+
+
+class _Window:
+    """The arrays a watched window fills, and the counters at its start."""
+
+    def __init__(self, first: int, cycles: int, robots: int) -> None:
+        self.first = first
+        self.last = first + cycles - 1
+        self.poses = np.empty((cycles + 1, robots, 3))
+        self.sensors = np.empty((cycles, robots, 7), dtype=np.uint8)
+        self.states = np.empty((cycles, robots), dtype=np.int32)
+        self.trajectory: Trajectory | None = None
+
+    def begin(self, swarm: Swarm) -> None:
+        self.poses[0] = swarm.poses
+        self.before = [c.copy() for c in swarm.counters]
+
+    def end(self, swarm: Swarm) -> None:
+        collisions, gate_passes, moving, blocked = (
+            now - before for now, before in zip(swarm.counters, self.before, strict=True)
+        )
+        self.trajectory = Trajectory(
+            poses=self.poses,
+            sensors=self.sensors,
+            states=self.states,
+            fitness=swarm.fitness.copy(),
+            collisions=collisions,
+            gate_passes=gate_passes,
+            moving_cycles=moving,
+            blocked_cycles=blocked,
+        )
 
 
 class _Run:
@@ -68,59 +197,109 @@ class _Run:
             radius=settings.body_radius,
         )
         self.swarm = Swarm(field, poses, settings, genomes)
-        self.memory: list[Automaton | None] = [None] * settings.robots
+        n = settings.robots
+        self.memory: list[Automaton | None] = [None] * n
         self.records: list[np.ndarray] = []
+        self.matings = np.zeros(n, dtype=np.int64)
+        self.genome_bytes = np.zeros(n, dtype=np.int64)
+        self.encounter = settings.mating == "encounter"
+        if self.encounter:
+            # Each robot's own phase of every timer, drawn in this order.
+            swarm = self.swarm
+            swarm.snap_offset[:] = self.rng.integers(settings.t_snap, size=n)
+            swarm.evap_offset[:] = self.rng.integers(settings.t_evap, size=n)
+            mutation = self.rng.integers(settings.mutation_interval, size=n).tolist()
+            memory = self.rng.integers(settings.memory_interval, size=n).tolist()
+            swarm.next_mate[:] = 1 + self.rng.integers(settings.mating_interval, size=n)
+            reproduction = [0] * n
+        else:
+            mutation = memory = reproduction = [0] * n
+        self.mutation = _Timer(settings.mutation_interval, mutation)
+        self.restoring = _Timer(settings.memory_interval, memory)
+        self.reproduction = _Timer(settings.reproduction_interval, reproduction)
+        self.log: list[Mating] | None = None
 
-    def reproduce(self) -> None:
+    def reproduce(self, groups: Sequence[Sequence[int]]) -> None:
+        """Each group's first robot receives a child of the group (docs/spec.md §6), all from
+        the genomes and fitness values as they were before any of them; and counts the mating
+        and the bytes of genome it received (docs/model.md, "Mating by encounter")."""
         s = self.settings
         swarm = self.swarm
-        groups = parent_groups(swarm.poses, s.parents)
         genomes = swarm.genomes
         fitness = _fitness_values(swarm.fitness, s.fitness_arithmetic == "int")
         children = []
+        receivers = []
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
-        for group in groups.tolist():
+        for group in groups:
             parents = [genomes[j] for j in group]
             values = [fitness[j] for j in group]
             if s.recombination == "trivial":
-                chosen = best_parent(parents, values, self.rng, tie=s.tie, indices=group)
-                children.append(parents[chosen])
+                chosen = best_parent(parents, values, self.rng, tie=s.tie, indices=list(group))
+                child = parents[chosen]
+                received = wire_size(child) if chosen else 0
             else:
                 child, chosen = cross_parent(parents, values, self.rng)
-                children.append(child)
+                received = sum(wire_size(a) for a in parents[1:])
+            receiver = group[0]
+            children.append(child)
+            receivers.append(receiver)
             sources.append(group[chosen])
+            self.matings[receiver] += 1
+            self.genome_bytes[receiver] += received
+            if self.log is not None:
+                self.log.append(Mating(self.t, receiver, tuple(group), group[chosen], received))
         if s.reproduction_fitness == "inherit":
-            swarm.fitness[:] = swarm.fitness[sources]
-        for i, child in enumerate(children):
-            swarm.set_genome(i, child)
+            swarm.fitness[receivers] = swarm.fitness[sources]
+        for receiver, child in zip(receivers, children, strict=True):
+            swarm.set_genome(receiver, child)
 
-    def store(self) -> None:
+    def store(self, robots: Sequence[int]) -> None:
         """The Memory Genome's store under ``memory_store = "interval"`` (the kernel stores after
         every snapshot otherwise): the same rule, f > 0 and better than what is stored."""
         swarm = self.swarm
-        better = (swarm.fitness > 0.0) & (~swarm.has_stored | (swarm.fitness > swarm.stored))
-        for i in np.flatnonzero(better).tolist():
-            swarm.stored[i] = swarm.fitness[i]
-            swarm.has_stored[i] = True
-            self.memory[i] = swarm.genomes[i]
+        for i in robots:
+            f = swarm.fitness[i]
+            if f > 0.0 and (not swarm.has_stored[i] or f > swarm.stored[i]):
+                swarm.stored[i] = f
+                swarm.has_stored[i] = True
+                self.memory[i] = swarm.genomes[i]
 
-    def restore(self) -> None:
+    def restore(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
         stored_value = self.settings.restore_fitness == "stored"
-        for i, stored in enumerate(self.memory):
+        for i in robots:
+            stored = self.memory[i]
             if stored is not None and swarm.fitness[i] <= 0.0:
                 swarm.set_genome(i, stored)
                 if stored_value:
                     swarm.fitness[i] = swarm.stored[i]
 
-    def mutate(self) -> None:
+    def mutate(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
         rng = self.rng
         fresh = self.settings.fresh_operands
-        for i in range(swarm.n):
+        for i in robots:
             child, _, applied = mutate(swarm.genomes[i], rng, fresh_operands=fresh)
             if applied:
                 swarm.set_genome(i, child)
+
+    def mating_groups(self, t: int) -> list[list[int]]:
+        """The parent groups of the robots that reproduce after cycle t."""
+        s = self.settings
+        swarm = self.swarm
+        if s.parents == 1:
+            return []
+        if self.encounter:
+            count = int(swarm.n_mates[0])
+            if count == 0:
+                return []
+            swarm.n_mates[0] = 0
+            robots = swarm.mates[:count].tolist()
+            swarm.next_mate[robots] = t + s.mating_interval
+            return encounter_groups(swarm.poses, robots, s.parents, s.mating_range)
+        if not self.reproduction.robots_at(t):
+            return []
+        return parent_groups(swarm.poses, s.parents).tolist()
 
     def record(self, t: int) -> None:
         swarm = self.swarm
@@ -139,44 +318,68 @@ class _Run:
         rows["gate_passes"] = swarm.gate_passes
         rows["moving_cycles"] = swarm.moving
         rows["blocked_cycles"] = swarm.blocked
+        rows["matings"] = self.matings
+        rows["genome_bytes"] = self.genome_bytes
         self.records.append(rows)
 
-    def run(self) -> RunResult:
+    def run(self, window: _Window | None = None) -> RunResult:
+        """The whole run; with a window, its cycles are recorded (see :func:`watch_run`)."""
         s = self.settings
         swarm = self.swarm
-        reproduce = s.parents > 1
         memory = s.memory_genome
-        intervals = [s.mutation_interval, s.record_interval]
-        if reproduce:
-            intervals.append(s.reproduction_interval)
+        record = s.record_interval
+        timers = [self.mutation]
+        if s.parents > 1 and not self.encounter:
+            timers.append(self.reproduction)
         if memory:
-            intervals.append(s.memory_interval)
+            timers.append(self.restoring)
+        first, last = (window.first, window.last) if window is not None else (0, -1)
         t = 1
         while t <= s.cycles:
-            # The block ends at the next cycle where some genome event or record falls.
-            end = min(min((t + iv - 1) // iv * iv for iv in intervals), s.cycles)
-            swarm.run(t, end)
+            # The block ends at the next cycle where some genome event or record falls, or
+            # (under encounter) where robots meet and mate; a recorded window has blocks of its
+            # own.
+            end = min(
+                min(timer.next_at(t) for timer in timers),
+                (t + record - 1) // record * record,
+                s.cycles,
+            )
+            if t < first <= end:
+                end = first - 1
+            elif t <= last < end:
+                end = last
+            if window is not None and first <= t <= last:
+                if t == first:
+                    window.begin(swarm)
+                row = t - first
+                end = swarm.run(
+                    t, end, window.poses[row:], window.sensors[row:], window.states[row:]
+                )
+            else:
+                end = swarm.run(t, end)
+            self.t = end
             if memory and swarm.stored_now.any():
                 for i in np.flatnonzero(swarm.stored_now).tolist():
                     self.memory[i] = swarm.genomes[i]
                 swarm.stored_now[:] = False
-            restore = memory and end % s.memory_interval == 0
-            if restore and s.memory_store == "interval":
-                self.store()
+            restoring = self.restoring.robots_at(end) if memory else []
+            if restoring and s.memory_store == "interval":
+                self.store(restoring)
+            groups = self.mating_groups(end)
             # With final_events = "skip" the final population is what the last snapshot and
             # evaporation left, not what the last cycle's genome events copied into it.
-            events = end < s.cycles or s.final_events == "apply"
-            restore = restore and events
-            if restore and s.memory_restore == "before_reproduction":
-                self.restore()
-            if events and reproduce and end % s.reproduction_interval == 0:
-                self.reproduce()
-            if restore and s.memory_restore == "after_reproduction":
-                self.restore()
-            if events and end % s.mutation_interval == 0:
-                self.mutate()
-            if end % s.record_interval == 0:
+            if end < s.cycles or s.final_events == "apply":
+                if s.memory_restore == "before_reproduction":
+                    self.restore(restoring)
+                if groups:
+                    self.reproduce(groups)
+                if s.memory_restore == "after_reproduction":
+                    self.restore(restoring)
+                self.mutate(self.mutation.robots_at(end))
+            if end % record == 0:
                 self.record(end)
+            if window is not None and end == last:
+                window.end(swarm)
             t = end + 1
         return RunResult(
             settings=s,
@@ -189,6 +392,8 @@ class _Run:
             gate_passes=swarm.gate_passes.copy(),
             moving_cycles=swarm.moving.copy(),
             blocked_cycles=swarm.blocked.copy(),
+            matings=self.matings.copy(),
+            genome_bytes=self.genome_bytes.copy(),
             snapshots=(
                 np.concatenate(self.records) if self.records else np.zeros(0, SNAPSHOT_DTYPE)
             ),
@@ -219,3 +424,39 @@ def run_simulation(
     finally:
         if enabled:
             gc.enable()
+
+
+def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
+    """Run a whole run and record a window of its own evolution cycle by cycle.
+
+    The run is the one :func:`run_simulation` makes of the same settings and seed (recording
+    changes nothing in it), so a stored run can be watched again exactly.
+
+    Args:
+        settings, seed: the run.
+        first: the window's first cycle, 1..settings.cycles.
+        cycles: the window's length; it ends at the run's last cycle at the latest.
+
+    Returns:
+        The window's trajectory and matings, and the whole run's result.
+
+    Raises:
+        ValueError: ``first`` outside the run or ``cycles`` < 1.
+    """
+    if not 1 <= first <= settings.cycles:
+        raise ValueError(f"first: expected a cycle in 1..{settings.cycles}, got {first}")
+    if cycles < 1:
+        raise ValueError(f"cycles: expected a count >= 1, got {cycles}")
+    window = _Window(first, min(cycles, settings.cycles - first + 1), settings.robots)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        run = _Run(settings, seed, None)
+        run.log = []
+        result = run.run(window)
+    finally:
+        if enabled:
+            gc.enable()
+    assert window.trajectory is not None
+    matings = tuple(m for m in run.log if window.first <= m.cycle <= window.last)
+    return Watch(window.first, window.trajectory, matings, result)

@@ -105,6 +105,9 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     "memory_decay": (bool, lambda s, f: s.memory_genome and s.memory_decay == "evaporate"),
     "has_gate": (bool, lambda s, f: f.gate is not None),
     "centre_only": (bool, lambda s, f: s.robot_sensing == "centre"),
+    # Under mating = "encounter" the kernel ends a block at the first cycle where a robot mates.
+    "encounter": (bool, lambda s, f: s.mating == "encounter" and s.parents > 1),
+    "mating_range2": (float, lambda s, f: s.mating_range * s.mating_range),
 }
 
 # The kernel's settings as one immutable record, a field per slot (numba reads its fields by
@@ -164,6 +167,11 @@ class Robots(NamedTuple):
         gate_snap: (robots,) bool, the gate was passed since the last snapshot.
         blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
         snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
+        evap_offset: (robots,) int64 evaporation phase of each robot, 0..t_evap - 1 (cycles).
+        next_mate: (robots,) int64 under Config.encounter, the first cycle a robot may mate.
+        mates: (robots,) int64, the robots that mate at the block's last cycle, in index order:
+            the first ``n_mates[0]`` entries.
+        n_mates: (1,) int64 how many robots mate (the caller resets it to 0).
     """
 
     poses: np.ndarray
@@ -179,6 +187,56 @@ class Robots(NamedTuple):
     gate_snap: np.ndarray
     blocked_prev: np.ndarray
     snap_offset: np.ndarray
+    evap_offset: np.ndarray
+    next_mate: np.ndarray
+    mates: np.ndarray
+    n_mates: np.ndarray
+
+
+class Sensing(NamedTuple):
+    """What the kernel knows of the robots' readings, kept from one block to the next.
+
+    Readings depend on a robot's own pose and the positions of the robots within reach of it,
+    nothing else: a robot that kept its pose while every robot that moved stayed out of reach
+    (before and after its step) reads what it read the cycle before. Genome events between
+    blocks move no robot, so what was read stays valid across them.
+
+    Attributes:
+        sensors: (robots, 7) int64 the latest readings.
+        valid: (robots,) int64 bit set of the sensors whose readings are those of the robot's
+            present surroundings (bit k - 1 for h_k).
+        reach, reach2: (robots,) float64 the distance beyond which no robot changes the valid
+            readings, and the square of it plus the body radius and a millimetre to spare.
+        own_change: (robots,) bool, the pose changed in the last cycle (all, at the start).
+        movers, from_x, from_y: (robots,) the robots that moved in the last cycle and where
+            from, the first ``n_movers[0]`` entries.
+        n_movers: (1,) int64.
+    """
+
+    sensors: np.ndarray
+    valid: np.ndarray
+    reach: np.ndarray
+    reach2: np.ndarray
+    own_change: np.ndarray
+    movers: np.ndarray
+    from_x: np.ndarray
+    from_y: np.ndarray
+    n_movers: np.ndarray
+
+
+def new_sensing(n: int) -> Sensing:
+    """The :class:`Sensing` of ``n`` robots before their first cycle: nothing read yet."""
+    return Sensing(
+        sensors=np.zeros((n, SENSORS), dtype=np.int64),
+        valid=np.zeros(n, dtype=np.int64),
+        reach=np.zeros(n),
+        reach2=np.zeros(n),
+        own_change=np.ones(n, dtype=np.bool_),
+        movers=np.empty(n, dtype=np.int64),
+        from_x=np.empty(n),
+        from_y=np.empty(n),
+        n_movers=np.zeros(1, dtype=np.int64),
+    )
 
 
 class Counters(NamedTuple):
@@ -385,19 +443,27 @@ def run_cycles(
     world: World,
     program: Program,
     robots: Robots,
+    sensing: Sensing,
     counters: Counters,
     record: bool,
     recording: Recording,
-) -> None:
+) -> int:
     """Advance the swarm through cycles ``t_start .. t_end`` (inclusive, numbered from 1).
+
+    Under Config.encounter the block ends early, after the first cycle at which some robot may
+    mate (its ``next_mate`` has come) and another robot's centre is within ``mating_range``;
+    ``robots.mates`` marks every such robot.
 
     Args:
         t_start, t_end: the block's first and last cycle.
         cfg: the :data:`Config` of the run (:func:`kernel_config`).
         world, program: the walls and the automata, unchanged.
-        robots, counters: updated in place.
+        robots, sensing, counters: updated in place.
         record: fill ``recording``'s arrays (and read every sensor each cycle).
         recording: the replay's arrays.
+
+    Returns:
+        The last cycle run: ``t_end``, or the cycle of the first encounter.
     """
     segments = world.segments
     gate = world.gate
@@ -421,6 +487,10 @@ def run_cycles(
     gate_snap = robots.gate_snap
     blocked_prev = robots.blocked_prev
     snap_offset = robots.snap_offset
+    evap_offset = robots.evap_offset
+    next_mate = robots.next_mate
+    mates = robots.mates
+    n_mates = robots.n_mates
     collisions = counters.collisions
     gate_passes = counters.gate_passes
     moving = counters.moving
@@ -446,12 +516,14 @@ def run_cycles(
     has_gate = cfg.has_gate
     centre_only = cfg.centre_only
     memory_decay = cfg.memory_decay
+    encounter = cfg.encounter
+    mating_range2 = cfg.mating_range2
     n_segments = segments.shape[0]
     gx = gate[0]
 
     ch = np.empty(n)
     sh = np.empty(n)
-    sensors = np.zeros((n, SENSORS), dtype=np.int64)
+    sensors = sensing.sensors
     work = np.empty((8, 8))
     ray_work = np.empty((2, SENSORS * rays.shape[1]))
     stack = np.empty(max(code.shape[0], 1), dtype=np.int8)
@@ -461,22 +533,18 @@ def run_cycles(
     # cos/sin of each heading, recomputed only when a robot turns (the same expression as
     # heading_vectors, so the values are those of a fresh computation).
     heading_vectors(poses, ch, sh)
-    # Readings depend on a robot's own pose and the positions of the robots within reach of it,
-    # nothing else: a robot that kept its pose while every robot that moved stayed out of reach
-    # (before and after its step) reads what it read the cycle before. The reach is that of the
-    # readings taken: sense_robot's bound beyond which no robot changes them, plus the body
-    # radius and a millimetre to spare against rounding.
-    own_change = np.ones(n, dtype=np.bool_)  # pose changed last cycle (all, at the start)
-    # Sensing is lazy too: a robot reads only the sensors its current state's conditions read
-    # (none in a state without transitions, none without an automaton); valid holds the
-    # readings of sensors[i] that are still those of its present surroundings, reach their bound.
-    valid = np.zeros(n, dtype=np.int64)
-    reach = np.zeros(n)
-    reach2 = np.zeros(n)
-    movers = np.empty(n, dtype=np.int64)
-    from_x = np.empty(n)
-    from_y = np.empty(n)
-    n_movers = 0
+    # Sensing is lazy (see Sensing): a robot reads only the sensors its current state's
+    # conditions read (none in a state without transitions, none without an automaton) and
+    # that are not still valid; the reach of the readings taken is sense_robot's bound beyond
+    # which no robot changes them.
+    own_change = sensing.own_change
+    valid = sensing.valid
+    reach = sensing.reach
+    reach2 = sensing.reach2
+    movers = sensing.movers
+    from_x = sensing.from_x
+    from_y = sensing.from_y
+    n_movers = sensing.n_movers[0]
     for t in range(t_start, t_end + 1):
         for i in range(n):
             if valid[i] != 0:
@@ -664,8 +732,8 @@ def run_cycles(
                     stored[i] = fitness[i]
                     has_stored[i] = True
                     stored_now[i] = True
-        if t % t_evap == 0:
-            for i in range(n):
+        for i in range(n):
+            if (t + t_evap - evap_offset[i]) % t_evap == 0:
                 f = fitness[i] / evaporation
                 if int_fitness:
                     f = float(np.trunc(f))
@@ -675,6 +743,24 @@ def run_cycles(
                     if int_fitness:
                         f = float(np.trunc(f))
                     stored[i] = f
+        if encounter:
+            met = 0
+            for i in range(n):
+                if t >= next_mate[i]:
+                    for j in range(n):
+                        if j != i:
+                            dx = poses[j, 0] - poses[i, 0]
+                            dy = poses[j, 1] - poses[i, 1]
+                            if dx * dx + dy * dy <= mating_range2:
+                                mates[met] = i
+                                met += 1
+                                break
+            if met > 0:
+                n_mates[0] = met
+                sensing.n_movers[0] = n_movers
+                return t
+    sensing.n_movers[0] = n_movers
+    return t_end
 
 
 #: The SHA-256 of marbctl/world/sensors.py, whose numba functions the kernel compiles into its own

@@ -28,6 +28,8 @@ SNAPSHOT_DTYPE = np.dtype(
         ("gate_passes", np.int64),
         ("moving_cycles", np.int64),
         ("blocked_cycles", np.int64),  # cycles with a blocked step, whatever collision_count says
+        ("matings", np.int64),  # reproductions the robot received a child in
+        ("genome_bytes", np.int64),  # bytes of genome received for them (marbctl.model.wire)
     ]
 )
 
@@ -47,6 +49,10 @@ class RunResult:
         gate_passes: gate passes per robot over the whole run, shape (robots,).
         moving_cycles: cycles per robot in which it actually moved, shape (robots,).
         blocked_cycles: cycles per robot in which its step was blocked, shape (robots,).
+        matings: reproductions per robot in which it received a child, shape (robots,).
+        genome_bytes: bytes of genome per robot received for them in the wire encoding
+            (marbctl.model.wire: the chosen parent's genome under trivial reproduction unless
+            it is the robot's own, every other parent's under Cross), shape (robots,).
         snapshots: recorded population, a structured array of :data:`SNAPSHOT_DTYPE`.
     """
 
@@ -60,6 +66,8 @@ class RunResult:
     gate_passes: np.ndarray
     moving_cycles: np.ndarray
     blocked_cycles: np.ndarray
+    matings: np.ndarray
+    genome_bytes: np.ndarray
     snapshots: np.ndarray
 
     @property

@@ -166,6 +166,31 @@ class Settings(BaseModel):
         ),
     )
 
+    # Reproduction with or without the swarm-wide clock (docs/model.md, "Mating by encounter").
+    mating: Literal["clock", "encounter"] = Field(
+        "clock",
+        description=(
+            "All robots reproduce together every reproduction_interval cycles with their p − 1 "
+            "nearest robots (clock, the paper's), or each robot mates when another is within "
+            "mating_range and mating_interval cycles have passed since its last mating, every "
+            "timer of a robot on its own phase drawn from the seed (encounter)."
+        ),
+    )
+    mating_range: float = Field(
+        125.0,
+        gt=0.0,
+        description=(
+            "Under encounter: the centre-to-centre distance in mm within which robots mate; "
+            "125 mm is where sensors 2-7 stop seeing a robot (112 mm to its body, plus its "
+            "13 mm radius)."
+        ),
+    )
+    mating_interval: int = Field(
+        200,
+        ge=1,
+        description="Under encounter: a robot's refractory cycles after it mated.",
+    )
+
     # Initial placement (docs/spec.md §3; the starting density is a candidate of §10).
     start_clearance: float = Field(
         0.0,
@@ -191,6 +216,11 @@ class Settings(BaseModel):
             raise ValueError(
                 "robot_sensing 'centre' needs sensor_mode 'cone': a ray hits a robot's disc "
                 "wherever it lies"
+            )
+        if self.mating == "encounter" and self.snapshot_phase == "per_robot":
+            raise ValueError(
+                "snapshot_phase 'per_robot' is a reading of the clock: under mating 'encounter' "
+                "every robot's snapshots already keep a phase of its own"
             )
         return self
 

@@ -34,8 +34,12 @@ class Swarm:
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
         collisions, gate_passes, moving, blocked: (robots,) int64 cumulative counters (blocked:
             cycles with a blocked step, whatever the collision_count rule).
-        cfg, world, robots, counters: the kernel's groups (marbctl.engine.kernel); robots and
-            counters hold the very arrays above, so they are updated in place, never rebound.
+        snap_offset, evap_offset: (robots,) int64 each robot's snapshot and evaporation phase.
+        next_mate, mates, n_mates: under mating = "encounter", the first cycle each robot may
+            mate, and the robots the last block ended for (the first n_mates[0] of mates).
+        cfg, world, robots, sensing, counters: the kernel's groups (marbctl.engine.kernel);
+            robots and counters hold the very arrays above, so they are updated in place, never
+            rebound.
     """
 
     def __init__(
@@ -67,6 +71,7 @@ class Swarm:
         self.rmap = np.full((n, 256), -1, dtype=np.int32)
         self.initial = np.zeros(n, dtype=np.int32)
         self._dirty: set[int] = set()
+        self._program: k.Program | None = None
         self.state = np.zeros(n, dtype=np.int32)
         self.fresh = np.ones(n, dtype=np.bool_)
         self.act_kind = np.zeros(n, dtype=np.int64)
@@ -83,6 +88,10 @@ class Swarm:
         self.moving = np.zeros(n, dtype=np.int64)
         self.blocked = np.zeros(n, dtype=np.int64)
         self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
+        self.evap_offset = np.zeros(n, dtype=np.int64)
+        self.next_mate = np.zeros(n, dtype=np.int64)
+        self.mates = np.zeros(n, dtype=np.int64)
+        self.n_mates = np.zeros(1, dtype=np.int64)
         self.genomes: list[Automaton] = [EMPTY] * n
         # The kernel's view of the arrays above: the same objects, grouped.
         self.robots = k.Robots(
@@ -99,7 +108,12 @@ class Swarm:
             gate_snap=self.gate_snap,
             blocked_prev=self.blocked_prev,
             snap_offset=self.snap_offset,
+            evap_offset=self.evap_offset,
+            next_mate=self.next_mate,
+            mates=self.mates,
+            n_mates=self.n_mates,
         )
+        self.sensing = k.new_sensing(n)
         self.counters = k.Counters(
             collisions=self.collisions,
             gate_passes=self.gate_passes,
@@ -147,8 +161,6 @@ class Swarm:
     def _load_maps(self) -> None:
         # The robots whose genome changed get their id -> pool index rows rewritten, all in one
         # compiled call rather than a few numpy operations per genome change.
-        if not self._dirty:
-            return
         robots = sorted(self._dirty)
         self._dirty.clear()
         ids = array("q")
@@ -175,22 +187,37 @@ class Swarm:
         rec_poses: np.ndarray | None = None,
         rec_sensors: np.ndarray | None = None,
         rec_states: np.ndarray | None = None,
-    ) -> None:
-        """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles)."""
+    ) -> int:
+        """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles).
+
+        Returns:
+            The last cycle run: ``t_end``, or under mating = "encounter" the first cycle at
+            which a robot mates (``mates`` marks them).
+        """
         pool = self.pool
-        self._load_maps()  # compiles the new genomes' states, so before the flush
-        pool.flush()
+        if self._dirty:
+            self._load_maps()  # compiles the new genomes' states, so before the flush
+            pool.flush()
         recording = self._no_recording
         if rec_poses is not None and rec_sensors is not None and rec_states is not None:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
-        program = k.Program(pool.states, pool.transitions, pool.code, self.rmap, self.initial)
-        k.run_cycles(
+        program = self._program
+        if (
+            program is None
+            or program.states is not pool.states
+            or program.transitions is not pool.transitions
+            or program.code is not pool.code
+        ):
+            program = k.Program(pool.states, pool.transitions, pool.code, self.rmap, self.initial)
+            self._program = program
+        return k.run_cycles(
             t_start,
             t_end,
             self.cfg,
             self.world,
             program,
             self.robots,
+            self.sensing,
             self.counters,
             recording is not self._no_recording,
             recording,

@@ -209,7 +209,7 @@ def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
     run.swarm.set_genome(0, other)
     run.swarm.set_genome(1, other)
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
-    run.restore()
+    run.restore(range(3))
     assert run.swarm.genomes == [AVOIDER, EMPTY, EMPTY]
 
 
@@ -220,7 +220,7 @@ def test_restore_with_stored_fitness_brings_the_stored_value_back() -> None:
     run.swarm.has_stored[:] = [True, True, False]
     run.swarm.set_genome(0, EMPTY)
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
-    run.restore()
+    run.restore(range(3))
     assert run.swarm.genomes == [AVOIDER, AVOIDER, AVOIDER]
     np.testing.assert_array_equal(run.swarm.fitness, [7.0, 2.0, -5.0])
 

@@ -19,12 +19,32 @@ from typing import Any
 
 import numpy as np
 import pytest
+from numpy.lib.recfunctions import repack_fields
 
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.result import RunResult
 from marbctl.engine.settings import Settings
 
 GOLDEN = Path(__file__).with_name("golden_runs.json")
+
+#: The snapshot columns the golden engine recorded; later columns (the mating counts) are new
+#: quantities, checked by their own tests, and leave what the golden runs did unchanged.
+GOLDEN_COLUMNS = [
+    "cycle",
+    "robot",
+    "fitness",
+    "stored_fitness",
+    "states",
+    "transitions",
+    "reachable",
+    "x",
+    "y",
+    "heading",
+    "collisions",
+    "gate_passes",
+    "moving_cycles",
+    "blocked_cycles",
+]
 
 
 def run_digest(r: RunResult) -> str:
@@ -39,7 +59,7 @@ def run_digest(r: RunResult) -> str:
         r.blocked_cycles,
     ):
         h.update(np.ascontiguousarray(a).tobytes())
-    h.update(r.snapshots.tobytes())
+    h.update(repack_fields(r.snapshots[GOLDEN_COLUMNS]).tobytes())
     h.update(json.dumps([g.to_json() for g in r.genomes], sort_keys=True).encode())
     memory = [None if g is None else g.to_json() for g in r.memory_genomes]
     h.update(json.dumps(memory, sort_keys=True).encode())
