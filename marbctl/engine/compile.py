@@ -27,6 +27,7 @@ import numpy as np
 from marbctl.engine import kernel as k
 from marbctl.model.automaton import Automaton, Command, State
 from marbctl.model.condition import And, Compare, Condition, Const, Sensor
+from marbctl.model.wire import state_size
 
 _COMMANDS = {
     Command.Move: k.MOVE,
@@ -81,6 +82,7 @@ class Pool:
         self.code = np.zeros((0, 3), dtype=np.int32)
         # The rows, flat (5, 3 and 3 numbers per row), as the arrays will hold them.
         self._states = array("i")
+        self._wire = array("i")  # each state's size in the wire encoding (marbctl.model.wire)
         self._transitions = array("i")
         self._words = array("i")
         self._flushed = (0, 0, 0)
@@ -175,6 +177,7 @@ class Pool:
                 rows.extend((t.to, known[1], known[2]))
         index = len(self._states) // 5
         self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions), 0))
+        self._wire.append(state_size(s))
         self._by_state[id(s)] = index
         self._alive.append(s)
         return index
@@ -198,6 +201,16 @@ class Pool:
             self._by_automaton.clear()
         self._by_automaton[id(a)] = (a, entry)
         return entry
+
+    def wire_size(self, a: Automaton) -> int:
+        """marbctl.model.wire.wire_size of an automaton, from its compiled states' sizes (kept on
+        the automaton like wire_size's own)."""
+        derived = a.derived
+        size: int | None = derived.get("wire_size")
+        if size is None:
+            size = 2 + sum(map(self._wire.__getitem__, self.automaton(a).indices))
+            derived["wire_size"] = size
+        return size
 
     def flush(self) -> None:
         """Bring the arrays up to date with everything compiled so far."""

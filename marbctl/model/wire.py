@@ -16,7 +16,8 @@ robots; the engine counts the bytes of genome each robot receives in this encodi
 
 So a comparison costs 3 bytes, a constant or an AND/OR 1, a transition 1 plus its condition and
 a state 4 plus its transitions: :func:`wire_size` counts that without building the bytes (from
-the counts every condition carries) and keeps it on the automaton.
+the counts every condition carries) and keeps it on the automaton. (The engine counts the same
+from its pool of compiled states, each state once: marbctl.engine.compile.Pool.wire_size.)
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def _condition_size(c: Condition) -> int:
     return c.size + c.n_numbers + c.n_sensors
 
 
-def _state_size(s: State) -> int:
+def state_size(s: State) -> int:
+    """The bytes of one state and its transitions in :func:`encode`'s output."""
     return (
         3
         + _varint_size(len(s.transitions))
@@ -76,7 +78,7 @@ def wire_size(a: Automaton) -> int:
     derived = a.derived
     size = derived.get("wire_size")
     if size is None:
-        size = 2 + sum(_state_size(s) for s in a.states)
+        size = 2 + sum(state_size(s) for s in a.states)
         derived["wire_size"] = size
     return size
 
