@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import gc
 from bisect import bisect_left
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,6 @@ from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
 from marbctl.model.mutation import mutate
 from marbctl.model.recombination import best_parent, cross_parent
-from marbctl.model.wire import wire_size
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -50,36 +50,6 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     d2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
     np.fill_diagonal(d2, -1.0)
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
-
-
-def encounter_groups(
-    poses: np.ndarray, robots: Sequence[int], p: int, mating_range: float
-) -> list[list[int]]:
-    """The parent group of each robot that mates by encounter (docs/model.md).
-
-    Args:
-        poses: (robots, 3) x mm, y mm, heading degrees.
-        robots: the robots that mate.
-        p: the largest group size.
-        mating_range: centre-to-centre distance in mm within which robots mate.
-
-    Returns:
-        Per mating robot: itself, then up to p − 1 robots within range, nearest first (squared
-        centre distance as the kernel computes it, ties by lower index).
-    """
-    x = poses[:, 0]
-    y = poses[:, 1]
-    range2 = mating_range * mating_range
-    groups = []
-    for i in robots:
-        dx = x - x[i]
-        dy = y - y[i]
-        d2 = dx * dx + dy * dy
-        d2[i] = np.inf
-        near = np.flatnonzero(d2 <= range2)
-        order = near[np.argsort(d2[near], kind="stable")][: p - 1]
-        groups.append([i, *order.tolist()])
-    return groups
 
 
 class _Timer:
@@ -104,6 +74,23 @@ class _Timer:
     def robots_at(self, t: int) -> list[int]:
         """The robots whose event falls on cycle t, in index order."""
         return self.by_phase.get(t % self.interval, [])
+
+    def between(self, t: int, end: int) -> list[tuple[int, int]]:
+        """(cycle, robot) of each event in cycles t..end, end < t + interval, by cycle and
+        robot."""
+        phases = self.phases
+        base = t - t % self.interval
+        k = bisect_left(phases, t % self.interval)
+        out: list[tuple[int, int]] = []
+        while True:
+            if k == len(phases):
+                k = 0
+                base += self.interval
+            cycle = base + phases[k]
+            if cycle > end:
+                return out
+            out.extend((cycle, robot) for robot in self.by_phase[phases[k]])
+            k += 1
 
 
 @dataclass(frozen=True)
@@ -180,10 +167,42 @@ class _Window:
         )
 
 
-class _Run:
-    """The state of one run between kernel blocks."""
+@dataclass(frozen=True, slots=True)
+class _Scheduled:
+    """A robot's mutation drawn ahead of its cycle (mating by encounter).
 
-    def __init__(self, settings: Settings, seed: int, genomes: Sequence[Automaton] | None) -> None:
+    Attributes:
+        cycle: the cycle after which it falls.
+        base: the genome it mutated; the draw is void if the genome changes before then.
+        child: the mutated genome, None if the mutation changed nothing.
+        stream: the robot's generator state before the draw, to take it back.
+    """
+
+    cycle: int
+    base: Automaton
+    child: Automaton | None
+    stream: Mapping[str, Any]
+
+
+class _Run:
+    """The state of one run between kernel blocks.
+
+    Under the clock every draw comes from one generator. Under encounter each robot draws from a
+    stream of its own (its mutations and its matings), spawned from the run's generator; so a
+    robot's mutation can be drawn ahead, when its block begins, and switched in by the kernel at
+    its cycle (:meth:`Swarm.schedule`), with the very draws the robot would make at that cycle:
+    a draw made void by an earlier change of the robot's genome is taken back (its stream's
+    state restored) and made again then. ``ahead = False`` ends a block at every mutation
+    instead, the plain reading that the tests compare the scheduled one with.
+    """
+
+    def __init__(
+        self,
+        settings: Settings,
+        seed: int,
+        genomes: Sequence[Automaton] | None,
+        ahead: bool = True,
+    ) -> None:
         self.settings = settings
         self.seed = seed
         self.rng = np.random.default_rng(seed)
@@ -210,10 +229,17 @@ class _Run:
             swarm.evap_offset[:] = self.rng.integers(settings.t_evap, size=n)
             mutation = self.rng.integers(settings.mutation_interval, size=n).tolist()
             memory = self.rng.integers(settings.memory_interval, size=n).tolist()
+            swarm.memory_offset[:] = memory
             swarm.next_mate[:] = 1 + self.rng.integers(settings.mating_interval, size=n)
             reproduction = [0] * n
+            self.streams = self.rng.spawn(n)
         else:
             mutation = memory = reproduction = [0] * n
+        self.ahead = ahead and self.encounter
+        self.scheduled: dict[int, _Scheduled] = {}
+        self.mutation_phases = mutation
+        self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
+        self.redraw: set[int] = set()  # robots whose draw was taken back, drawn again when due
         self.mutation = _Timer(settings.mutation_interval, mutation)
         self.restoring = _Timer(settings.memory_interval, memory)
         self.reproduction = _Timer(settings.reproduction_interval, reproduction)
@@ -227,19 +253,21 @@ class _Run:
         swarm = self.swarm
         genomes = swarm.genomes
         fitness = _fitness_values(swarm.fitness, s.fitness_arithmetic == "int")
+        size = swarm.pool.wire_size
         children = []
         receivers = []
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
         for group in groups:
             parents = [genomes[j] for j in group]
             values = [fitness[j] for j in group]
+            rng = self.streams[group[0]] if self.encounter else self.rng
             if s.recombination == "trivial":
-                chosen = best_parent(parents, values, self.rng, tie=s.tie, indices=list(group))
+                chosen = best_parent(parents, values, rng, tie=s.tie, indices=list(group))
                 child = parents[chosen]
-                received = wire_size(child) if chosen else 0
+                received = size(child) if chosen else 0
             else:
-                child, chosen = cross_parent(parents, values, self.rng)
-                received = sum(wire_size(a) for a in parents[1:])
+                child, chosen = cross_parent(parents, values, rng)
+                received = sum(map(size, parents[1:]))
             receiver = group[0]
             children.append(child)
             receivers.append(receiver)
@@ -276,12 +304,67 @@ class _Run:
 
     def mutate(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
-        rng = self.rng
         fresh = self.settings.fresh_operands
         for i in robots:
+            ahead = self.scheduled.pop(i, None)
+            if ahead is not None:
+                swarm.cancel(i)
+                if ahead.child is not None:
+                    swarm.set_genome(i, ahead.child)
+                continue
+            self.redraw.discard(i)
+            rng = self.streams[i] if self.encounter else self.rng
             child, _, applied = mutate(swarm.genomes[i], rng, fresh_operands=fresh)
             if applied:
                 swarm.set_genome(i, child)
+
+    def draw_ahead(self, t: int, end: int) -> None:
+        """Draw the mutations that fall in cycles t..end of robots that have none drawn, and
+        schedule the changes for the kernel."""
+        swarm = self.swarm
+        fresh = self.settings.fresh_operands
+        interval = self.settings.mutation_interval
+        # The cycles up to drawn_to are drawn already, but for the draws taken back.
+        due = [(t + (self.mutation_phases[i] - t) % interval, i) for i in self.redraw]
+        due = [(cycle, i) for cycle, i in due if cycle <= end]
+        if end > self.drawn_to:
+            due += self.mutation.between(max(t, self.drawn_to + 1), end)
+            self.drawn_to = end
+        for cycle, i in due:
+            self.redraw.discard(i)
+            stream = self.streams[i]
+            state = stream.bit_generator.state
+            base = swarm.genomes[i]
+            child, _, applied = mutate(base, stream, fresh_operands=fresh)
+            self.scheduled[i] = _Scheduled(cycle, base, child if applied else None, state)
+            if applied:
+                swarm.schedule(i, child, cycle)
+
+    def take_back(self, robots: Sequence[int]) -> None:
+        """Void the mutations drawn ahead for these robots: their streams go back."""
+        for i in robots:
+            ahead = self.scheduled.pop(i, None)
+            if ahead is not None:
+                self.streams[i].bit_generator.state = ahead.stream
+                self.swarm.cancel(i)
+                self.redraw.add(i)
+
+    def after_block(self, end: int) -> None:
+        """What a block that ran to cycle ``end`` did to the mutations drawn ahead: those before
+        ``end`` happened (the kernel switched them in); stores name the genome they stored."""
+        swarm = self.swarm
+        done = [i for i, ahead in self.scheduled.items() if ahead.cycle < end]
+        if self.settings.memory_genome:
+            for i in np.flatnonzero(swarm.stored_now).tolist():
+                ahead = self.scheduled.get(i)
+                if swarm.stored_now[i] == 1 and ahead is not None and ahead.cycle < end:
+                    self.memory[i] = ahead.base  # stored before the kernel switched it
+                else:
+                    self.memory[i] = swarm.genomes[i]
+            swarm.stored_now[:] = 0
+        for i in done:
+            del self.scheduled[i]
+        swarm.switched[:] = False
 
     def mating_groups(self, t: int) -> list[list[int]]:
         """The parent groups of the robots that reproduce after cycle t."""
@@ -296,7 +379,9 @@ class _Run:
             swarm.n_mates[0] = 0
             robots = swarm.mates[:count].tolist()
             swarm.next_mate[robots] = t + s.mating_interval
-            return encounter_groups(swarm.poses, robots, s.parents, s.mating_range)
+            sizes = swarm.n_partners[:count].tolist()
+            partners = swarm.partners[:count].tolist()
+            return [[r, *row[:size]] for r, row, size in zip(robots, partners, sizes, strict=True)]
         if not self.reproduction.robots_at(t):
             return []
         return parent_groups(swarm.poses, s.parents).tolist()
@@ -328,11 +413,15 @@ class _Run:
         swarm = self.swarm
         memory = s.memory_genome
         record = s.record_interval
-        timers = [self.mutation]
+        # Drawn ahead, a robot's mutation needs no block of its own; a block then spans at most
+        # one mutation of each robot.
+        timers = [] if self.ahead else [self.mutation]
         if s.parents > 1 and not self.encounter:
             timers.append(self.reproduction)
-        if memory:
+        if memory and not (self.ahead and swarm.cfg.restore_check):
+            # (Otherwise the kernel ends a block where a restore changes a genome.)
             timers.append(self.restoring)
+        span = s.mutation_interval - 1 if self.ahead else s.cycles
         first, last = (window.first, window.last) if window is not None else (0, -1)
         t = 1
         while t <= s.cycles:
@@ -340,14 +429,17 @@ class _Run:
             # (under encounter) where robots meet and mate; a recorded window has blocks of its
             # own.
             end = min(
-                min(timer.next_at(t) for timer in timers),
+                min((timer.next_at(t) for timer in timers), default=s.cycles),
                 (t + record - 1) // record * record,
+                t + span,
                 s.cycles,
             )
             if t < first <= end:
                 end = first - 1
             elif t <= last < end:
                 end = last
+            if self.ahead:
+                self.draw_ahead(t, end)
             if window is not None and first <= t <= last:
                 if t == first:
                     window.begin(swarm)
@@ -358,10 +450,12 @@ class _Run:
             else:
                 end = swarm.run(t, end)
             self.t = end
-            if memory and swarm.stored_now.any():
+            if self.ahead:
+                self.after_block(end)
+            elif memory and swarm.stored_now.any():
                 for i in np.flatnonzero(swarm.stored_now).tolist():
                     self.memory[i] = swarm.genomes[i]
-                swarm.stored_now[:] = False
+                swarm.stored_now[:] = 0
             restoring = self.restoring.robots_at(end) if memory else []
             if restoring and s.memory_store == "interval":
                 self.store(restoring)
@@ -372,9 +466,15 @@ class _Run:
                 if s.memory_restore == "before_reproduction":
                     self.restore(restoring)
                 if groups:
+                    # A mating robot draws from its stream before its next mutation does.
+                    self.take_back([group[0] for group in groups])
                     self.reproduce(groups)
                 if s.memory_restore == "after_reproduction":
                     self.restore(restoring)
+                if self.scheduled:
+                    self.take_back(
+                        [i for i, a in self.scheduled.items() if swarm.genomes[i] is not a.base]
+                    )
                 self.mutate(self.mutation.robots_at(end))
             if end % record == 0:
                 self.record(end)

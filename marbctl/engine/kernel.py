@@ -108,6 +108,14 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     # Under mating = "encounter" the kernel ends a block at the first cycle where a robot mates.
     "encounter": (bool, lambda s, f: s.mating == "encounter" and s.parents > 1),
     "mating_range2": (float, lambda s, f: s.mating_range * s.mating_range),
+    "parents": (int, lambda s, f: s.parents),
+    # Under encounter the kernel ends a block at a robot's Memory Genome restore only if the
+    # restore would change its genome (a stored genome, fitness <= 0).
+    "restore_check": (
+        bool,
+        lambda s, f: s.mating == "encounter" and s.memory_genome and s.memory_store == "snapshot",
+    ),
+    "memory_interval": (int, lambda s, f: s.memory_interval),
 }
 
 # The kernel's settings as one immutable record, a field per slot (numba reads its fields by
@@ -143,6 +151,7 @@ class Program(NamedTuple):
         states, transitions, code: (S, 5), (T, 3), (W, 3) int32, the pool.
         rmap: (robots, 256) int32 pool index of each robot's state id, -1 where it has none.
         initial: (robots,) int32 id of each q0, 0 for an empty automaton.
+        next_rmap, next_initial: the same of each robot's scheduled genome (Robots.switch_at).
     """
 
     states: np.ndarray
@@ -150,6 +159,8 @@ class Program(NamedTuple):
     code: np.ndarray
     rmap: np.ndarray
     initial: np.ndarray
+    next_rmap: np.ndarray
+    next_initial: np.ndarray
 
 
 class Robots(NamedTuple):
@@ -162,16 +173,27 @@ class Robots(NamedTuple):
         act_kind, act_left: (robots,) int64 running action (ACT_*) and its remaining budget.
         fitness: (robots,) float64.
         stored, has_stored: (robots,) float64 and bool, the Memory Genome's fitness.
-        stored_now: (robots,) bool, set where a store happened (the caller clears it).
+        stored_now: (robots,) int8, where a store happened (the caller clears it): 1 with the
+            genome the robot had when the block began, 2 with its scheduled one (switch_at).
         coll_snap: (robots,) int64 collisions counted since the last snapshot.
         gate_snap: (robots,) bool, the gate was passed since the last snapshot.
         blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
         snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
         evap_offset: (robots,) int64 evaporation phase of each robot, 0..t_evap - 1 (cycles).
+        memory_offset: (robots,) int64 Memory Genome restore phase of each robot (cycles).
         next_mate: (robots,) int64 under Config.encounter, the first cycle a robot may mate.
         mates: (robots,) int64, the robots that mate at the block's last cycle, in index order:
             the first ``n_mates[0]`` entries.
         n_mates: (1,) int64 how many robots mate (the caller resets it to 0).
+        partners, n_partners: (robots, robots - 1) and (robots,) int64: row k holds the
+            partners of robot mates[k], the first n_partners[k] entries: up to parents - 1
+            robots within mating_range, nearest first (squared centre distance, ties by lower
+            index).
+        switch_at: (robots,) int64 a cycle after which the robot's genome becomes its scheduled
+            one (Program.next_rmap), if the block goes on; 0 for none, and once done.
+        switched: (robots,) int64 the robots whose genome the kernel switched, the first
+            n_switched[0] entries (the caller resets n_switched).
+        n_switched: (1,) int64.
     """
 
     poses: np.ndarray
@@ -188,9 +210,15 @@ class Robots(NamedTuple):
     blocked_prev: np.ndarray
     snap_offset: np.ndarray
     evap_offset: np.ndarray
+    memory_offset: np.ndarray
     next_mate: np.ndarray
     mates: np.ndarray
     n_mates: np.ndarray
+    partners: np.ndarray
+    n_partners: np.ndarray
+    switch_at: np.ndarray
+    switched: np.ndarray
+    n_switched: np.ndarray
 
 
 class Sensing(NamedTuple):
@@ -488,9 +516,17 @@ def run_cycles(
     blocked_prev = robots.blocked_prev
     snap_offset = robots.snap_offset
     evap_offset = robots.evap_offset
+    memory_offset = robots.memory_offset
     next_mate = robots.next_mate
     mates = robots.mates
     n_mates = robots.n_mates
+    partners = robots.partners
+    n_partners = robots.n_partners
+    switch_at = robots.switch_at
+    switched = robots.switched
+    n_switched = robots.n_switched
+    next_rmap = program.next_rmap
+    next_initial = program.next_initial
     collisions = counters.collisions
     gate_passes = counters.gate_passes
     moving = counters.moving
@@ -518,6 +554,10 @@ def run_cycles(
     memory_decay = cfg.memory_decay
     encounter = cfg.encounter
     mating_range2 = cfg.mating_range2
+    mating_range = math.sqrt(mating_range2)
+    group_size = cfg.parents - 1
+    restore_check = cfg.restore_check
+    memory_interval = cfg.memory_interval
     n_segments = segments.shape[0]
     gx = gate[0]
 
@@ -528,6 +568,8 @@ def run_cycles(
     ray_work = np.empty((2, SENSORS * rays.shape[1]))
     stack = np.empty(max(code.shape[0], 1), dtype=np.int8)
     tried = np.zeros(n, dtype=np.bool_)
+    near_d2 = np.empty(n)
+    has_switched = np.zeros(n, dtype=np.bool_)
     moved = np.zeros(n, dtype=np.bool_)
 
     # cos/sin of each heading, recomputed only when a robot turns (the same expression as
@@ -714,8 +756,10 @@ def run_cycles(
                     rec_sensors[row, i, k] = sensors[i, k]
                 rec_states[row, i] = state[i]
 
+        # Phases lie in 0..interval - 1: robot i's event falls where t mod interval is its phase.
+        snap_phase = t % t_snap
         for i in range(n):
-            if (t + t_snap - snap_offset[i]) % t_snap == 0:
+            if snap_offset[i] == snap_phase:
                 if move_state:
                     credit = state[i] > 0 and states[rmap[i, state[i]], 0] == MOVE
                 else:
@@ -731,9 +775,10 @@ def run_cycles(
                 if memory and fitness[i] > 0.0 and (not has_stored[i] or fitness[i] > stored[i]):
                     stored[i] = fitness[i]
                     has_stored[i] = True
-                    stored_now[i] = True
+                    stored_now[i] = 2 if has_switched[i] else 1
+        evap_phase = t % t_evap
         for i in range(n):
-            if (t + t_evap - evap_offset[i]) % t_evap == 0:
+            if evap_offset[i] == evap_phase:
                 f = fitness[i] / evaporation
                 if int_fitness:
                     f = float(np.trunc(f))
@@ -747,18 +792,64 @@ def run_cycles(
             met = 0
             for i in range(n):
                 if t >= next_mate[i]:
+                    # The robots within range, kept sorted (nearest first, ties by lower index)
+                    # and cut at the group size.
+                    found = 0
+                    xi = poses[i, 0]
+                    yi = poses[i, 1]
                     for j in range(n):
-                        if j != i:
-                            dx = poses[j, 0] - poses[i, 0]
-                            dy = poses[j, 1] - poses[i, 1]
-                            if dx * dx + dy * dy <= mating_range2:
-                                mates[met] = i
-                                met += 1
-                                break
+                        dx = poses[j, 0] - xi
+                        # Most robots are far: one coordinate tells (a millimetre to spare).
+                        if j != i and abs(dx) <= mating_range + 1.0:
+                            dy = poses[j, 1] - yi
+                            d2 = dx * dx + dy * dy
+                            if d2 <= mating_range2:
+                                at = found
+                                while at > 0 and near_d2[at - 1] > d2:
+                                    at -= 1
+                                if at < group_size:
+                                    last = min(found, group_size - 1)
+                                    for m in range(last, at, -1):
+                                        near_d2[m] = near_d2[m - 1]
+                                        partners[met, m] = partners[met, m - 1]
+                                    near_d2[at] = d2
+                                    partners[met, at] = j
+                                    found = min(found + 1, group_size)
+                    if found > 0:
+                        mates[met] = i
+                        n_partners[met] = found
+                        met += 1
             if met > 0:
                 n_mates[0] = met
                 sensing.n_movers[0] = n_movers
                 return t
+        if restore_check:
+            memory_phase = t % memory_interval
+            for i in range(n):
+                if memory_offset[i] == memory_phase and has_stored[i] and fitness[i] <= 0.0:
+                    sensing.n_movers[0] = n_movers
+                    return t
+        if t < t_end:
+            # Scheduled genome changes (a robot's own mutation on its own phase): the rule of
+            # marbctl.engine.swarm.Swarm.set_genome.
+            for i in range(n):
+                if switch_at[i] == t:
+                    switch_at[i] = 0
+                    has_switched[i] = True
+                    switched[n_switched[0]] = i
+                    n_switched[0] += 1
+                    for q in range(256):
+                        rmap[i, q] = next_rmap[i, q]
+                    q0 = next_initial[i]
+                    initial[i] = q0
+                    if q0 == 0:
+                        state[i] = 0
+                        fresh[i] = True
+                        act_kind[i] = ACT_NONE
+                        act_left[i] = 0
+                    elif state[i] == 0 or rmap[i, state[i]] < 0:
+                        state[i] = q0
+                        fresh[i] = True
     sensing.n_movers[0] = n_movers
     return t_end
 

@@ -35,8 +35,9 @@ class Swarm:
         collisions, gate_passes, moving, blocked: (robots,) int64 cumulative counters (blocked:
             cycles with a blocked step, whatever the collision_count rule).
         snap_offset, evap_offset: (robots,) int64 each robot's snapshot and evaporation phase.
-        next_mate, mates, n_mates: under mating = "encounter", the first cycle each robot may
-            mate, and the robots the last block ended for (the first n_mates[0] of mates).
+        next_mate, mates, n_mates, partners, n_partners: under mating = "encounter", the first
+            cycle each robot may mate, and the robots the last block ended for with their
+            partners (see kernel.Robots).
         cfg, world, robots, sensing, counters: the kernel's groups (marbctl.engine.kernel);
             robots and counters hold the very arrays above, so they are updated in place, never
             rebound.
@@ -67,8 +68,7 @@ class Swarm:
             rays=rays,
         )
         self.pool = Pool()
-        # Pool index of each robot's state ids (-1: no such state), q0's id (0: empty).
-        self.rmap = np.full((n, 256), -1, dtype=np.int32)
+        # q0's id (0: empty); the map from state ids to pool entries, rmap, is set below.
         self.initial = np.zeros(n, dtype=np.int32)
         self._dirty: set[int] = set()
         self._program: k.Program | None = None
@@ -79,7 +79,7 @@ class Swarm:
         self.fitness = np.zeros(n)
         self.stored = np.zeros(n)
         self.has_stored = np.zeros(n, dtype=np.bool_)
-        self.stored_now = np.zeros(n, dtype=np.bool_)
+        self.stored_now = np.zeros(n, dtype=np.int8)
         self.coll_snap = np.zeros(n, dtype=np.int64)
         self.gate_snap = np.zeros(n, dtype=np.bool_)
         self.blocked_prev = np.zeros(n, dtype=np.bool_)
@@ -89,9 +89,23 @@ class Swarm:
         self.blocked = np.zeros(n, dtype=np.int64)
         self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
         self.evap_offset = np.zeros(n, dtype=np.int64)
+        self.memory_offset = np.zeros(n, dtype=np.int64)
         self.next_mate = np.zeros(n, dtype=np.int64)
         self.mates = np.zeros(n, dtype=np.int64)
         self.n_mates = np.zeros(1, dtype=np.int64)
+        self.partners = np.zeros((n, max(n - 1, 1)), dtype=np.int64)
+        self.n_partners = np.zeros(n, dtype=np.int64)
+        self.switch_at = np.zeros(n, dtype=np.int64)
+        self.switched = np.zeros(n, dtype=np.int64)
+        self.n_switched = np.zeros(1, dtype=np.int64)
+        # Scheduled genomes (see schedule): each robot's map row and q0, and the automata. The
+        # map rows of the genomes and of the scheduled ones are one array, written in one call.
+        self._maps = np.full((2 * n, 256), -1, dtype=np.int32)
+        self.rmap = self._maps[:n]
+        self.next_rmap = self._maps[n:]
+        self.next_initial = np.zeros(n, dtype=np.int32)
+        self.scheduled: dict[int, Automaton] = {}
+        self._scheduled_dirty: set[int] = set()
         self.genomes: list[Automaton] = [EMPTY] * n
         # The kernel's view of the arrays above: the same objects, grouped.
         self.robots = k.Robots(
@@ -109,9 +123,15 @@ class Swarm:
             blocked_prev=self.blocked_prev,
             snap_offset=self.snap_offset,
             evap_offset=self.evap_offset,
+            memory_offset=self.memory_offset,
             next_mate=self.next_mate,
             mates=self.mates,
             n_mates=self.n_mates,
+            partners=self.partners,
+            n_partners=self.n_partners,
+            switch_at=self.switch_at,
+            switched=self.switched,
+            n_switched=self.n_switched,
         )
         self.sensing = k.new_sensing(n)
         self.counters = k.Counters(
@@ -158,23 +178,50 @@ class Swarm:
             self.state[robot] = initial
             self.fresh[robot] = True
 
+    def schedule(self, robot: int, a: Automaton, cycle: int) -> None:
+        """Give a robot genome ``a`` after cycle ``cycle`` of the next kernel call, if that call
+        runs past it; otherwise it stays scheduled (see :meth:`cancel`).
+
+        The change follows :meth:`set_genome`'s rule, inside the kernel, so that a robot's own
+        mutation on its own phase needs no return to Python. ``a`` must differ from the current
+        genome.
+        """
+        self.scheduled[robot] = a
+        self._scheduled_dirty.add(robot)
+        self.switch_at[robot] = cycle
+
+    def cancel(self, robot: int) -> None:
+        """Drop a robot's scheduled genome (no-op if it has none)."""
+        if self.scheduled.pop(robot, None) is not None:
+            self._scheduled_dirty.discard(robot)
+            self.switch_at[robot] = 0
+
     def _load_maps(self) -> None:
-        # The robots whose genome changed get their id -> pool index rows rewritten, all in one
-        # compiled call rather than a few numpy operations per genome change.
-        robots = sorted(self._dirty)
+        # The robots whose genome (or scheduled genome) changed get their id -> pool index rows
+        # rewritten, all in one compiled call rather than a few numpy operations per change.
+        rows = sorted(self._dirty)
+        genomes = [self.genomes[r] for r in rows]
         self._dirty.clear()
+        if self._scheduled_dirty:
+            scheduled = sorted(self._scheduled_dirty)
+            self._scheduled_dirty.clear()
+            for r in scheduled:
+                a = self.scheduled[r]
+                rows.append(self.n + r)
+                genomes.append(a)
+                self.next_initial[r] = a.initial or 0
         ids = array("q")
         indices = array("q")
         counts = array("q")
         automaton = self.pool.automaton
-        for r in robots:
-            e = automaton(self.genomes[r])
+        for a in genomes:
+            e = automaton(a)
             ids.extend(e.ids)
             indices.extend(e.indices)
             counts.append(len(e.ids))
         k.load_maps(
-            self.rmap,
-            np.array(robots, dtype=np.int64),
+            self._maps,
+            np.array(rows, dtype=np.int64),
             np.frombuffer(counts, dtype=np.int64),
             np.frombuffer(ids, dtype=np.int64),
             np.frombuffer(indices, dtype=np.int64),
@@ -195,7 +242,7 @@ class Swarm:
             which a robot mates (``mates`` marks them).
         """
         pool = self.pool
-        if self._dirty:
+        if self._dirty or self._scheduled_dirty:
             self._load_maps()  # compiles the new genomes' states, so before the flush
             pool.flush()
         recording = self._no_recording
@@ -208,9 +255,17 @@ class Swarm:
             or program.transitions is not pool.transitions
             or program.code is not pool.code
         ):
-            program = k.Program(pool.states, pool.transitions, pool.code, self.rmap, self.initial)
+            program = k.Program(
+                pool.states,
+                pool.transitions,
+                pool.code,
+                self.rmap,
+                self.initial,
+                self.next_rmap,
+                self.next_initial,
+            )
             self._program = program
-        return k.run_cycles(
+        reached: int = k.run_cycles(
             t_start,
             t_end,
             self.cfg,
@@ -222,3 +277,9 @@ class Swarm:
             recording is not self._no_recording,
             recording,
         )
+        switched = int(self.n_switched[0])
+        if switched:
+            self.n_switched[0] = 0
+            for r in self.switched[:switched].tolist():
+                self.genomes[r] = self.scheduled.pop(r)
+        return reached

@@ -1,0 +1,158 @@
+"""Mating by encounter: the rule, the timers' own phases, the counts, and the scheduled mutations
+that agree bit for bit with mutating at every robot's own cycle."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from marbctl.engine.evolution import _Run, run_simulation, watch_run
+from marbctl.engine.result import RunResult
+from marbctl.engine.settings import Settings
+from marbctl.model.wire import wire_size
+from marbctl.world.sensors import A_ROBOT, ROBOT_RADIUS_MM, SENSOR_OFFSET_MM
+from tests.engine.test_golden_runs import run_digest
+
+# A dense start, so that robots meet from the first cycles on.
+ENCOUNTER = Settings(
+    robots=12, cycles=4000, record_interval=500, mating="encounter", start_region=0.4
+)
+
+
+def test_the_default_range_is_where_the_side_sensors_stop_seeing_a_robot() -> None:
+    # d(x) = 255 * 51 ** ((13 - 2x) / 150) falls below 1 at x = (13 + 150 log_51 255) / 2 from
+    # the robot's centre to the other's body; the range counts centre to centre.
+    body = (SENSOR_OFFSET_MM + 150 * np.log(255) / np.log(51)) / A_ROBOT
+    assert Settings().mating_range == pytest.approx(body + ROBOT_RADIUS_MM, abs=0.5)
+
+
+def test_encounter_refuses_the_clocks_per_robot_snapshot_reading() -> None:
+    with pytest.raises(ValueError, match="per_robot"):
+        Settings(mating="encounter", snapshot_phase="per_robot")
+
+
+def test_each_robot_keeps_timers_of_its_own_phase() -> None:
+    run = _Run(ENCOUNTER, 3, None)
+    swarm = run.swarm
+    for phases in (swarm.snap_offset, swarm.evap_offset, swarm.memory_offset):
+        assert len(set(phases.tolist())) > 1
+    assert len(run.mutation.phases) > 1
+    assert swarm.next_mate.min() >= 1
+    assert swarm.next_mate.max() <= ENCOUNTER.mating_interval
+    clock = _Run(ENCOUNTER.model_copy(update={"mating": "clock"}), 3, None).swarm
+    assert not clock.snap_offset.any() and not clock.evap_offset.any()
+
+
+CASES: list[dict[str, Any]] = [
+    {},
+    {"recombination": "cross"},
+    {"parents": 2, "task": "gate_passing"},
+    {"parents": 8, "recombination": "cross", "memory_genome": False},
+    {"mating_range": 40.0},
+    {"memory_restore": "before_reproduction", "restore_fitness": "stored"},
+    {"memory_store": "interval", "reproduction_fitness": "keep"},
+    {"final_events": "skip", "cycles": 3000},
+    {"parents": 1},
+    {"mating_interval": 37, "mutation_interval": 30, "memory_interval": 70},
+]
+
+
+@pytest.mark.parametrize("change", CASES, ids=lambda c: "-".join(map(str, c.values())) or "default")
+def test_mutations_drawn_ahead_are_those_of_each_robots_own_cycle(change: dict[str, Any]) -> None:
+    settings = ENCOUNTER.model_copy(update=change)
+    ahead = _Run(settings, 7, None).run()
+    plain = _Run(settings, 7, None, ahead=False).run()
+    assert run_digest(ahead) == run_digest(plain)
+    np.testing.assert_array_equal(ahead.matings, plain.matings)
+    np.testing.assert_array_equal(ahead.genome_bytes, plain.genome_bytes)
+
+
+def test_a_run_is_a_function_of_its_seed() -> None:
+    a = run_simulation(ENCOUNTER, 5)
+    b = run_simulation(ENCOUNTER, 5)
+    c = run_simulation(ENCOUNTER, 6)
+    assert run_digest(a) == run_digest(b)
+    assert run_digest(a) != run_digest(c)
+
+
+def _watched(settings: Settings, seed: int = 2) -> tuple[Any, RunResult]:
+    watch = watch_run(settings, seed, 1, settings.cycles)
+    return watch, watch.result
+
+
+def test_robots_mate_with_the_nearest_robots_in_range_after_their_refractory_time() -> None:
+    settings = ENCOUNTER.model_copy(update={"parents": 4, "cycles": 3000})
+    watch, result = _watched(settings)
+    assert watch.matings
+    poses = watch.trajectory.poses
+    last: dict[int, int] = {}
+    range2 = settings.mating_range**2
+    for m in watch.matings:
+        xy = poses[m.cycle, :, :2]  # row c: the poses after cycle c
+        d2 = ((xy - xy[m.robot]) ** 2).sum(axis=1)
+        d2[m.robot] = np.inf
+        within = [j for j in np.argsort(d2, kind="stable").tolist() if d2[j] <= range2]
+        assert m.parents[0] == m.robot
+        assert list(m.parents[1:]) == within[: settings.parents - 1]
+        assert m.source in m.parents
+        if m.robot in last:
+            assert m.cycle - last[m.robot] >= settings.mating_interval
+        last[m.robot] = m.cycle
+    counts = np.bincount([m.robot for m in watch.matings], minlength=settings.robots)
+    np.testing.assert_array_equal(counts, result.matings)
+
+
+def test_two_robots_that_meet_each_mate_with_the_others_genome_as_it_was() -> None:
+    settings = ENCOUNTER.model_copy(update={"parents": 2, "cycles": 3000})
+    watch, _ = _watched(settings, seed=4)
+    by_cycle: dict[int, dict[int, tuple[int, ...]]] = {}
+    for m in watch.matings:
+        by_cycle.setdefault(m.cycle, {})[m.robot] = m.parents
+    pairs = [
+        (a, b)
+        for group in by_cycle.values()
+        for a, parents in group.items()
+        for b in parents[1:]
+        if b in group and group[b][1:] == (a,)
+    ]
+    assert pairs, "no two robots met each other in one cycle"
+
+
+def test_genome_bytes_are_what_each_mating_received() -> None:
+    for recombination in ("trivial", "cross"):
+        settings = ENCOUNTER.model_copy(update={"recombination": recombination})
+        watch, result = _watched(settings)
+        received = np.zeros(settings.robots, dtype=np.int64)
+        for m in watch.matings:
+            received[m.robot] += m.received
+            if recombination == "trivial" and m.source == m.robot:
+                assert m.received == 0
+        np.testing.assert_array_equal(received, result.genome_bytes)
+        assert result.genome_bytes.sum() > 0
+        last = result.snapshots[result.snapshots["cycle"] == settings.cycles]
+        np.testing.assert_array_equal(last["matings"], result.matings)
+        np.testing.assert_array_equal(last["genome_bytes"], result.genome_bytes)
+
+
+def test_under_the_clock_every_robot_mates_at_every_reproduction() -> None:
+    settings = ENCOUNTER.model_copy(update={"mating": "clock", "recombination": "cross"})
+    watch, result = _watched(settings)
+    assert (result.matings == settings.cycles // settings.reproduction_interval).all()
+    first = [m for m in watch.matings if m.cycle == settings.reproduction_interval]
+    assert [m.robot for m in first] == list(range(settings.robots))
+    assert all(len(m.parents) == settings.parents for m in first)
+    assert sum(m.received for m in watch.matings) == result.genome_bytes.sum()
+
+
+def test_cross_sends_every_partners_genome() -> None:
+    settings = ENCOUNTER.model_copy(update={"recombination": "cross", "cycles": 2000})
+    run = _Run(settings, 9, None)
+    run.log = []
+    run.run()
+    assert run.log
+    # Genomes are only empty before a robot's first mutation: every later mating receives bytes.
+    late = [m for m in run.log if m.cycle > 1000]
+    assert all(m.received >= 2 * (len(m.parents) - 1) for m in late)
+    assert wire_size(run.swarm.genomes[0]) >= 2
