@@ -1,0 +1,103 @@
+"""What mating by encounter costs beside the clock: the same cells and seeds, side by side.
+
+Run: ``.venv/bin/python benchmarks/bench_mating.py [--seeds N] [--quick] [--parents P]``
+
+One process runs every cell of the paper's eight sets (Memory Genome x task x recombination) at
+p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range), seed after seed,
+the two modes alternating which goes first, so that the load of a shared machine hits both
+alike. Per mode it prints CPU seconds per 80,000-cycle run, the kernel's share, its calls per
+run and its CPU time per robot-step, and the ratio of encounter to clock.
+
+The two modes evolve different swarms (a robot that drives costs the kernel more than one that
+stands still), so the ratio of whole runs mixes what the encounters cost with what evolves; the
+kernel's time per robot-step and the time outside it (per kernel call) separate the two.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from statistics import mean
+from typing import Any
+
+from marbctl.engine import kernel
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.settings import Settings
+
+CYCLES = 80_000
+MODES = ("clock", "encounter")
+
+inside = [0.0, 0]
+original = kernel.run_cycles
+
+
+def timed(*args: Any) -> int:
+    start = time.process_time()
+    reached: int = original(*args)
+    inside[0] += time.process_time() - start
+    inside[1] += 1
+    return reached
+
+
+def run(settings: Settings, seed: int) -> dict[str, float]:
+    """CPU seconds of a run, of its kernel, and its kernel calls."""
+    inside[0] = 0.0
+    inside[1] = 0
+    start = time.process_time()
+    run_simulation(settings, seed)
+    return {"cpu": time.process_time() - start, "kernel": inside[0], "calls": inside[1]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=2, help="seeds per cell (default: 2)")
+    parser.add_argument("--parents", type=int, default=5, help="parent group size (default 5)")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
+    args = parser.parse_args()
+    cycles = 20_000 if args.quick else CYCLES
+    kernel.run_cycles = timed
+    run_simulation(Settings(cycles=500, mating="encounter"), 0)
+    print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
+    results: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
+    round_ = 0
+    for memory in (False, True):
+        for task in ("collision_avoidance", "gate_passing"):
+            for recombination in ("trivial", "cross"):
+                for seed in range(1, args.seeds + 1):
+                    for mode in MODES if round_ % 2 == 0 else MODES[::-1]:
+                        settings = Settings(
+                            memory_genome=memory,
+                            task=task,
+                            recombination=recombination,
+                            parents=args.parents,
+                            cycles=cycles,
+                            mating=mode,
+                        )
+                        results[mode].append(run(settings, seed))
+                    round_ += 1
+    steps = 26 * cycles
+    print(
+        f"\n{len(results['clock'])} runs per mode of {cycles:,} cycles, p = {args.parents} "
+        "(8 sets x seeds):"
+    )
+    print(
+        f"  {'mode':<10}{'CPU-s/run':>10}{'kernel':>8}{'calls/run':>11}"
+        f"{'kernel ns/robot-step':>22}{'outside, us/call':>18}"
+    )
+    cpu = {}
+    for mode in MODES:
+        runs = results[mode]
+        cpu[mode] = mean(r["cpu"] for r in runs)
+        kernel_cpu = mean(r["kernel"] for r in runs)
+        calls = mean(r["calls"] for r in runs)
+        print(
+            f"  {mode:<10}{cpu[mode]:>10.2f}{100 * kernel_cpu / cpu[mode]:>7.0f}%{calls:>11.0f}"
+            f"{1e9 * kernel_cpu / steps:>22.1f}{1e6 * (cpu[mode] - kernel_cpu) / calls:>18.1f}"
+        )
+    print(f"  encounter / clock: {cpu['encounter'] / cpu['clock']:.2f}x per run")
+    print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
