@@ -109,6 +109,20 @@ def test_seed_derivation_is_pinned() -> None:
     assert derive_seed(7, {"task": "gate_passing", "parents": 5}, 2) == 3379546074097041096
 
 
+def test_fingerprints_and_seeds_of_registered_studies_are_pinned() -> None:
+    # Databases hold these values: a change would refuse or re-seed every registered study.
+    small = parse_experiment(SMALL)
+    assert small.fingerprint() == (
+        "86862e2c64f5768df53a20e4b1a72f3ee2d690349db2db2be701a82a0659f4d9"
+    )
+    assert [r.seed for r in small.runs()[:2]] == [8309241591769761039, 4386861328959098428]
+    paper = load_experiment(EXPERIMENTS / "paper2010.toml").experiment
+    assert paper.fingerprint() == (
+        "0433cca1770013ea2f53b6bc2984bcdae1c0447d01e3348d3610399007dc008b"
+    )
+    assert paper.runs()[-1].seed == 5727913498530357395
+
+
 def test_adding_a_cell_leaves_other_seeds_alone() -> None:
     before = {
         (tuple(r.cell.varied.items()), r.replicate): r.seed for r in parse_experiment(SMALL).runs()
