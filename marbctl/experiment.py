@@ -485,7 +485,7 @@ def _size_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int])
             )
         )
     table = _where(experiment, "cycles")
-    values = experiment.varied.get("cycles", [experiment.base_settings.cycles])
+    values = experiment.varied.get("cycles", [experiment.settings.model_dump()["cycles"]])
     for i, cycles in enumerate(values):
         if cycles > MAX_CYCLES:
             key = f"grid.cycles[{i}]" if table == "grid" else "settings.cycles"

@@ -263,6 +263,17 @@ def test_a_record_interval_beyond_the_cycles_is_refused() -> None:
     )
 
 
+def test_inconsistent_fixed_settings_are_refused_without_a_traceback() -> None:
+    # The run-size check built the fixed settings before the cells' check could name them.
+    text = SMALL.replace("cycles = 2000", 'cycles = 2000\nrobot_sensing = "centre"')
+    (problem,) = error_of(text.replace("[grid]", '[grid]\nsensor_mode = ["rays"]')).problems
+    assert problem.key == "settings"
+    assert "a cell's settings are inconsistent" in problem.message
+    assert "robot_sensing 'centre' needs sensor_mode 'cone'" in problem.message
+    fixed = text.replace("robot_sensing", 'sensor_mode = "rays"\nrobot_sensing')
+    assert "robot_sensing 'centre' needs" in str(error_of(fixed))
+
+
 def test_a_study_beyond_the_run_limit_is_refused_before_it_is_expanded() -> None:
     # Expanding either of these took gigabytes; counting them takes nothing.
     seeds = error_of(
