@@ -1,4 +1,4 @@
-"""Experiment files: a declarative factorial study, validated and expanded into runs.
+"""Experiment files: a declarative study, validated and expanded into runs.
 
 An experiment file is TOML::
 
@@ -14,22 +14,37 @@ An experiment file is TOML::
     memory_genome = [true, false]
     parents = [1, 2, 3]
 
+    [[variants]]        # optional: bundles of settings that need not form a product
+    snapshot_phase = "global"
+
+    [[variants]]
+    snapshot_phase = "per_robot"
+    t_snap = 25
+
 Values are checked against the settings model's types and bounds, strictly (``"5"`` is not an
 integer). ``load_experiment`` also loads every field the study names and places each swarm once
 (:func:`check_worlds`), so that a missing field file or a swarm without room is refused before
 anything is stored; a field file is read relative to the working directory.
 
 The cells are the cartesian product of the ``[grid]`` lists (in the order of the settings model's
-fields, whatever the order in the file); the runs are the cells times the replicates, listed
-replicate by replicate so that a partly done study covers every cell.
+fields, whatever the order in the file) times the variants: for each combination of the grid's
+values, each variant in file order. A variant is a table of settings checked like ``[settings]``;
+a key it leaves out that another variant sets takes the base value (the fixed setting or the
+default), so every cell has a value of every variant key. A variant key may be neither fixed nor
+varied in the grid; among several variants none may be empty, and no two may resolve to the same
+settings. Without ``[[variants]]`` the cells are the grid's alone. The runs are the cells times
+the replicates, listed replicate by replicate so that a partly done study covers every cell.
 
-Seeds: run ``(cell, replicate)`` gets ``derive_seed(base_seed, varied, replicate)``, the first
+Seeds: run ``(cell, replicate)`` gets ``derive_seed(base_seed, grid, replicate)``, the first
 8 bytes of the SHA-256 of the canonical JSON text of
 ``{"base_seed": base_seed, "cell": {grid key: value, ...}, "replicate": replicate}`` (keys sorted,
 no spaces, values as the settings model dumps them to JSON), read big-endian and shifted right by
 one bit so the seed fits a signed 64-bit SQLite integer. A seed depends only on its own cell's
-values, so adding a value to a grid list or a cell to the study leaves every other run's seed as
-it was; adding a new key to ``[grid]`` changes the cells, and so the seeds, of every run.
+values of the ``[grid]`` keys, so adding a value to a grid list or a cell to the study leaves
+every other run's seed as it was; adding a new key to ``[grid]`` changes the cells, and so the
+seeds, of every run. The variant is not part of it: the variants of one grid combination run on
+the same seeds, replicate by replicate, so a comparison of variants is paired by construction,
+and adding or changing a variant leaves every seed as it was.
 """
 
 from __future__ import annotations
@@ -42,7 +57,7 @@ import math
 import re
 import sys
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -127,7 +142,7 @@ def _settings_table() -> type[BaseModel]:
     return create_model(
         "SettingsTable",
         __config__=ConfigDict(extra="forbid", frozen=True, strict=True),
-        __doc__="Fixed settings: any setting of the engine, the same for every run.",
+        __doc__="Settings: any setting of the engine (fixed for every run, or one variant's).",
         **fields,
     )
 
@@ -160,19 +175,19 @@ else:
     GridTable = _grid_table()
 
 
-def derive_seed(base_seed: int, varied: Mapping[str, Any], replicate: int) -> int:
+def derive_seed(base_seed: int, grid: Mapping[str, Any], replicate: int) -> int:
     """The seed of one run, stable under changes to other cells (see the module docstring).
 
     Args:
         base_seed: the experiment's ``base_seed``.
-        varied: the cell's values of the ``[grid]`` keys, as JSON values.
+        grid: the cell's values of the ``[grid]`` keys, as JSON values (never a variant's).
         replicate: the replicate index, 0-based.
 
     Returns:
         An integer in [0, 2**63).
     """
     text = json.dumps(
-        {"base_seed": base_seed, "cell": dict(varied), "replicate": replicate},
+        {"base_seed": base_seed, "cell": dict(grid), "replicate": replicate},
         sort_keys=True,
         separators=(",", ":"),
     )
@@ -181,17 +196,23 @@ def derive_seed(base_seed: int, varied: Mapping[str, Any], replicate: int) -> in
 
 @dataclass(frozen=True)
 class Cell:
-    """One combination of the grid's values.
+    """One combination of the grid's values, with one of the variants where the file has them.
 
     Attributes:
-        index: position in the cartesian product, 0-based.
-        varied: the cell's value of each ``[grid]`` key, as JSON values, in settings order.
+        index: position among the study's cells (see :meth:`Experiment.iter_cells`), 0-based.
+        varied: the cell's value of each varied setting, the ``[grid]`` keys and the keys of
+            any variant, as JSON values, in settings order: what the store and the report see.
         settings: the fully resolved settings of the cell's runs.
+        grid: the cell's value of each ``[grid]`` key, as JSON values: what its seeds derive
+            from, the same for every variant.
+        variant: the position of the cell's variant in ``[[variants]]``; None without variants.
     """
 
     index: int
     varied: Mapping[str, Any]
     settings: Settings
+    grid: Mapping[str, Any]
+    variant: int | None
 
 
 @dataclass(frozen=True)
@@ -209,7 +230,7 @@ class RunSpec:
 
 
 class Experiment(BaseModel):
-    """A factorial study: fixed settings, a grid of varied settings and replicates per cell."""
+    """A study: fixed settings, a grid of varied settings, variants, and replicates per cell."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
@@ -227,10 +248,17 @@ class Experiment(BaseModel):
     grid: GridTable = Field(
         default_factory=GridTable, description="Varied settings; cells are their product."
     )
+    variants: list[SettingsTable] = Field(
+        default_factory=list,
+        description=(
+            "Bundles of settings, each a table like [settings]: every combination of the grid "
+            "runs once per variant, every variant on the same seeds."
+        ),
+    )
 
     @model_validator(mode="after")
     def _check_tables(self) -> Experiment:
-        problems = _table_problems(self.fixed_keys, self.varied)
+        problems = _table_problems(self.fixed, self.grid_values, self.variant_tables)
         if problems:
             raise ValueError("; ".join(f"{p.key}: {p.message}" for p in problems))
         return self
@@ -241,9 +269,22 @@ class Experiment(BaseModel):
         return set(self.settings.model_fields_set)
 
     @property
-    def varied_keys(self) -> tuple[str, ...]:
+    def grid_keys(self) -> tuple[str, ...]:
         """Settings given in ``[grid]``, in the settings model's field order."""
         given = self.grid.model_fields_set
+        return tuple(name for name in Settings.model_fields if name in given)
+
+    @property
+    def variant_keys(self) -> tuple[str, ...]:
+        """Settings given in any ``[[variants]]`` table, in the settings model's field order."""
+        given = {key for table in self.variants for key in table.model_fields_set}
+        return tuple(name for name in Settings.model_fields if name in given)
+
+    @property
+    def varied_keys(self) -> tuple[str, ...]:
+        """Settings that differ between cells: the grid's and the variants' keys, in the settings
+        model's field order."""
+        given = {*self.grid_keys, *self.variant_keys}
         return tuple(name for name in Settings.model_fields if name in given)
 
     @property
@@ -252,10 +293,38 @@ class Experiment(BaseModel):
         return self.settings.model_dump(mode="json", include=self.fixed_keys)
 
     @property
-    def varied(self) -> dict[str, list[Any]]:
+    def grid_values(self) -> dict[str, list[Any]]:
         """The grid as JSON values, in the settings model's field order."""
         dumped = self.grid.model_dump(mode="json")
-        return {key: dumped[key] for key in self.varied_keys}
+        return {key: dumped[key] for key in self.grid_keys}
+
+    @property
+    def variant_tables(self) -> list[dict[str, Any]]:
+        """Each variant's settings as written, as JSON values."""
+        return [
+            table.model_dump(mode="json", include=table.model_fields_set) for table in self.variants
+        ]
+
+    @property
+    def variant_values(self) -> list[dict[str, Any]]:
+        """Each variant's value of every variant key, as JSON values in the settings model's field
+        order: its own value, else the base value (the fixed setting or the default)."""
+        keys = self.variant_keys
+        base = self.settings.model_dump(mode="json", include=set(keys))
+        return [{key: table.get(key, base[key]) for key in keys} for table in self.variant_tables]
+
+    @property
+    def varied(self) -> dict[str, list[Any]]:
+        """Each varied setting's values as JSON values, in the settings model's field order: the
+        grid's lists, and each variant key's distinct values over the variants."""
+        values = dict(self.grid_values)
+        for key in self.variant_keys:
+            distinct: list[Any] = []
+            for variant in self.variant_values:
+                if variant[key] not in distinct:
+                    distinct.append(variant[key])
+            values[key] = distinct
+        return {key: values[key] for key in self.varied_keys}
 
     @property
     def base_settings(self) -> Settings:
@@ -263,24 +332,44 @@ class Experiment(BaseModel):
         return Settings(**self.settings.model_dump(include=self.fixed_keys))
 
     def cell_count(self) -> int:
-        """How many cells the grid has, counted without expanding it."""
-        return math.prod(len(values) for values in self.varied.values())
+        """How many cells the study has (grid combinations x variants), counted without
+        expanding the grid."""
+        combinations = math.prod(len(values) for values in self.grid_values.values())
+        return combinations * max(1, len(self.variants))
 
     def run_count(self) -> int:
         """How many runs the study has: cells times seeds."""
         return self.cell_count() * self.seeds
 
     def iter_cells(self) -> Iterator[Cell]:
-        """The cartesian product of the grid, one cell at a time; without a grid, one cell."""
-        keys = self.varied_keys
+        """The cells, one at a time: for each combination of the grid's values (their cartesian
+        product; without a grid, one), each variant in file order (without variants, one cell).
+        """
+        keys = self.grid_keys
         native = {key: list(getattr(self.grid, key)) for key in keys}
-        dumped = self.varied
+        dumped = self.grid_values
         fixed = self.settings.model_dump(include=self.fixed_keys)
+        variants = self._variant_parts()
+        order = self.varied_keys
         positions = itertools.product(*(range(len(native[key])) for key in keys))
-        for index, position in enumerate(positions):
+        index = itertools.count()
+        for position in positions:
             values = {key: native[key][i] for key, i in zip(keys, position, strict=True)}
-            varied = {key: dumped[key][i] for key, i in zip(keys, position, strict=True)}
-            yield Cell(index, varied, Settings(**fixed, **values))
+            grid = {key: dumped[key][i] for key, i in zip(keys, position, strict=True)}
+            for number, written, own in variants:
+                merged = grid | own
+                varied = {key: merged[key] for key in order}
+                yield Cell(
+                    next(index), varied, Settings(**fixed, **values, **written), grid, number
+                )
+
+    def _variant_parts(self) -> list[tuple[int | None, dict[str, Any], dict[str, Any]]]:
+        """Each variant's position, its settings as written, and its value of every variant key
+        (see :attr:`variant_values`); without variants, one part that changes nothing."""
+        if not self.variants:
+            return [(None, {}, {})]
+        written = [table.model_dump(include=table.model_fields_set) for table in self.variants]
+        return list(zip(range(len(written)), written, self.variant_values, strict=True))
 
     def cells(self) -> tuple[Cell, ...]:
         """Every cell (see :meth:`iter_cells`)."""
@@ -289,12 +378,14 @@ class Experiment(BaseModel):
     def iter_runs(self, first_replicate: int = 0) -> Iterator[RunSpec]:
         """Every run, replicate-major: replicate 0 of every cell first, then replicate 1, ...
 
+        The variants of a grid combination share its seeds (see :func:`derive_seed`).
+
         Args:
             first_replicate: start at this replicate (the runs a grown study adds).
         """
         for replicate in range(first_replicate, self.seeds):
             for cell in self.iter_cells():
-                yield RunSpec(cell, replicate, derive_seed(self.base_seed, cell.varied, replicate))
+                yield RunSpec(cell, replicate, derive_seed(self.base_seed, cell.grid, replicate))
 
     def runs(self) -> tuple[RunSpec, ...]:
         """Every run (see :meth:`iter_runs`)."""
@@ -303,28 +394,37 @@ class Experiment(BaseModel):
     def robot_steps(self) -> int:
         """Total simulated robot-cycles of the study: sum over runs of robots x cycles.
 
-        Summed over the grid's lists rather than its cells, so a large grid is not expanded.
+        Summed over the grid's lists and the variants rather than the cells, so a large grid is
+        not expanded.
         """
         base = self.base_settings
-        robots = self.varied.get("robots", [base.robots])
-        cycles = self.varied.get("cycles", [base.cycles])
+        grid = self.grid_values
         others = math.prod(
-            len(values) for key, values in self.varied.items() if key not in ("robots", "cycles")
+            len(values) for key, values in grid.items() if key not in ("robots", "cycles")
         )
-        return sum(robots) * sum(cycles) * others * self.seeds
+        total = 0
+        for variant in self.variant_values or [{}]:
+            robots = grid.get("robots", [variant.get("robots", base.robots)])
+            cycles = grid.get("cycles", [variant.get("cycles", base.cycles)])
+            total += sum(robots) * sum(cycles)
+        return total * others * self.seeds
 
     def definition(self) -> dict[str, Any]:
-        """What makes two files the same study: seeds, base seed, fixed settings and grid.
+        """What makes two files the same study: seeds, base seed, fixed settings, grid and, where
+        the file has them, the variants as written.
 
         The name, the description, comments and layout are not part of it, nor are the settings
         left at their defaults.
         """
-        return {
+        definition = {
             "seeds": self.seeds,
             "base_seed": self.base_seed,
             "settings": dict(sorted(self.fixed.items())),
-            "grid": self.varied,
+            "grid": self.grid_values,
         }
+        if self.variants:
+            definition["variants"] = self.variant_tables
+        return definition
 
     def fingerprint(self) -> str:
         """SHA-256 hex digest of :meth:`definition` as canonical JSON."""
@@ -341,8 +441,17 @@ class Experiment(BaseModel):
         return self.seeds > seeds and same
 
 
-def _table_problems(fixed: set[str], grid: Mapping[str, list[Any]]) -> list[Problem]:
-    """Settings both fixed and varied, and grid lists with a repeated value."""
+def _table_problems(
+    fixed: Mapping[str, Any], grid: Mapping[str, list[Any]], variants: Sequence[Mapping[str, Any]]
+) -> list[Problem]:
+    """Settings in two tables, grid lists with a repeated value, and variants that are empty
+    or the same as another.
+
+    Args:
+        fixed: the fixed settings, by key.
+        grid: the grid's lists, by key.
+        variants: each variant's settings as written.
+    """
     problems = []
     for key in grid:
         if key in fixed:
@@ -365,6 +474,47 @@ def _table_problems(fixed: set[str], grid: Mapping[str, list[Any]]) -> list[Prob
                     f"({json.dumps(repeated[0], sort_keys=True)} is repeated)",
                 )
             )
+    return problems + _variant_problems(fixed, grid, variants)
+
+
+def _variant_problems(
+    fixed: Mapping[str, Any], grid: Mapping[str, list[Any]], variants: Sequence[Mapping[str, Any]]
+) -> list[Problem]:
+    """Variant keys also fixed or varied, empty variants among several, and variants that
+    resolve to the settings of an earlier one (see :func:`_table_problems`)."""
+    problems = []
+    for i, variant in enumerate(variants):
+        if not variant and len(variants) > 1:
+            problems.append(
+                Problem(
+                    f"variants[{i}]",
+                    "empty variant: each of several variants needs a setting of its own; to "
+                    "compare with the base settings, write out the base value of a key that "
+                    "another variant sets",
+                )
+            )
+        for key in variant:
+            if key in fixed or key in grid:
+                table = "fixed in [settings]" if key in fixed else "varied in [grid]"
+                problems.append(
+                    Problem(
+                        f"variants[{i}].{key}",
+                        f"{key!r} is both {table} and set in [[variants]]; "
+                        "keep each setting in one table",
+                    )
+                )
+    keys = {key for variant in variants for key in variant}
+    base = {key: fixed.get(key, Settings.model_fields[key].default) for key in keys}
+    resolved = [base | dict(variant) for variant in variants]
+    for i, values in enumerate(resolved):
+        if variants[i] and values in resolved[:i]:
+            problems.append(
+                Problem(
+                    f"variants[{i}]",
+                    f"expected distinct variants, got the settings of "
+                    f"variants[{resolved.index(values)}] again",
+                )
+            )
     return problems
 
 
@@ -383,18 +533,26 @@ class ExperimentFile:
 
 
 _TABLE_RE = re.compile(r"^\s*\[\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\s*(#.*)?$")
+_ARRAY_TABLE_RE = re.compile(r"^\s*\[\[\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]\]\s*(#.*)?$")
 _KEY_RE = re.compile(r"^\s*[\"']?([A-Za-z0-9_\-]+)[\"']?\s*=")
 
 
 def _key_lines(text: str) -> dict[tuple[str, str], int]:
-    """Line of each ``key =`` of the file, by (table, key); the top level is table ''."""
+    """Line of each ``key =`` and table header of the file, by (table, key); the top level is
+    table '', and the i-th table of an array ``[[name]]`` is table ``name[i]``."""
     lines: dict[tuple[str, str], int] = {}
+    counts: dict[str, int] = {}
     table = ""
     for number, line in enumerate(text.splitlines(), start=1):
-        header = _TABLE_RE.match(line)
+        array = _ARRAY_TABLE_RE.match(line)
+        header = array or _TABLE_RE.match(line)
         if header:
             table = header.group(1).strip().strip("\"'")
             lines.setdefault(("", table), number)
+            if array:
+                counts[table] = counts.get(table, 0) + 1
+                table = f"{table}[{counts[table] - 1}]"
+                lines[("", table)] = number
             continue
         key = _KEY_RE.match(line)
         if key:
@@ -402,19 +560,27 @@ def _key_lines(text: str) -> dict[tuple[str, str], int]:
     return lines
 
 
+def _dotted(loc: Sequence[int | str]) -> str:
+    """A location in the file as a dotted key: ``grid.parents[2]``, ``variants[1].t_snap``."""
+    text = ""
+    for part in loc:
+        text += f"[{part}]" if isinstance(part, int) else f".{part}" if text else part
+    return text
+
+
+def _line_of(key: str, lines: Mapping[tuple[str, str], int]) -> int | None:
+    """The line of a dotted key, else of its table (``[[variants]]``, then ``variants =``)."""
+    table, _, name = key.partition(".")
+    places = [(table, name.partition("[")[0]), ("", table), ("", table.partition("[")[0])]
+    return next((lines[place] for place in places if place in lines), None)
+
+
 def _problem(error: Mapping[str, Any], lines: Mapping[tuple[str, str], int]) -> Problem:
-    loc = [str(part) for part in error["loc"]]
-    if loc and loc[0] in ("settings", "grid") and len(loc) > 1:
-        table, key = loc[0], loc[1]
-        line = lines.get((table, key), lines.get(("", table)))
-    elif loc:
-        table, key = "", loc[0]
-        line = lines.get(("", key))
-    else:
-        table, key, line = "", "", None
-    dotted = ".".join(loc[:2]) + "".join(f"[{part}]" for part in loc[2:])
+    loc = error["loc"]
+    dotted = _dotted(loc)
     if error["type"] == "extra_forbidden":
-        if table:
+        key = str(loc[-1])
+        if len(loc) > 1:
             close = difflib.get_close_matches(key, list(Settings.model_fields), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             message = f"unknown setting {key!r}: expected a field of the settings model{hint}"
@@ -427,7 +593,7 @@ def _problem(error: Mapping[str, Any], lines: Mapping[tuple[str, str], int]) -> 
         message = "missing: this key is required"
     else:
         message = f"{error['msg']} (got {error['input']!r})"
-    return Problem(dotted, message, line)
+    return Problem(dotted, message, _line_of(dotted, lines))
 
 
 def parse_experiment(text: str, source: str = "<experiment>") -> Experiment:
@@ -453,10 +619,9 @@ def parse_experiment(text: str, source: str = "<experiment>") -> Experiment:
         problems = [_problem(detail, lines) for detail in error.errors() if detail["loc"]]
         if len(problems) < len(error.errors()):
             # The whole-model check failed: redo it on the raw tables to name keys and lines.
-            settings, grid = data.get("settings", {}), data.get("grid", {})
-            for problem in _table_problems(set(settings), grid):
-                table, key = problem.key.split(".", 1)
-                problems.append(Problem(problem.key, problem.message, lines.get((table, key))))
+            tables = data.get("settings", {}), data.get("grid", {}), data.get("variants", [])
+            for problem in _table_problems(*tables):
+                problems.append(Problem(problem.key, problem.message, _line_of(problem.key, lines)))
         if not problems:
             problems = [Problem("", str(detail["msg"])) for detail in error.errors()]
         raise ExperimentFileError(source, problems) from None
@@ -464,11 +629,6 @@ def parse_experiment(text: str, source: str = "<experiment>") -> Experiment:
     if problems:
         raise ExperimentFileError(source, problems)
     return experiment
-
-
-def _where(experiment: Experiment, key: str) -> str:
-    """The table a setting is given in: ``grid``, else ``settings``."""
-    return "grid" if key in experiment.varied else "settings"
 
 
 def _size_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int]) -> list[Problem]:
@@ -484,11 +644,8 @@ def _size_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int])
                 lines.get(("", "grid"), lines.get(("", "seeds"))),
             )
         )
-    table = _where(experiment, "cycles")
-    values = experiment.varied.get("cycles", [experiment.settings.model_dump()["cycles"]])
-    for i, cycles in enumerate(values):
+    for table, key, cycles in _cycles_given(experiment):
         if cycles > MAX_CYCLES:
-            key = f"grid.cycles[{i}]" if table == "grid" else "settings.cycles"
             problems.append(
                 Problem(
                     key,
@@ -499,13 +656,39 @@ def _size_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int])
     return problems
 
 
+def _cycles_given(experiment: Experiment) -> list[tuple[str, str, int]]:
+    """Each cycles value of the study as (table, dotted key, value): the grid's list, else the
+    variants that set it, else the fixed or default value."""
+    if "cycles" in experiment.grid_values:
+        return [
+            ("grid", f"grid.cycles[{i}]", cycles)
+            for i, cycles in enumerate(experiment.grid_values["cycles"])
+        ]
+    variants = [
+        (f"variants[{i}]", f"variants[{i}].cycles", table["cycles"])
+        for i, table in enumerate(experiment.variant_tables)
+        if "cycles" in table
+    ]
+    return variants or [("settings", "settings.cycles", experiment.settings.model_dump()["cycles"])]
+
+
+def _table_of(experiment: Experiment, cell: Cell, key: str) -> str:
+    """The table that gives a cell its value of a setting: ``grid``, its variant (e.g.
+    ``variants[1]``), else ``settings`` (also for a default)."""
+    if key in experiment.grid_values:
+        return "grid"
+    if cell.variant is not None and key in experiment.variants[cell.variant].model_fields_set:
+        return f"variants[{cell.variant}]"
+    return "settings"
+
+
 def _cell_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int]) -> list[Problem]:
     """The first cell whose settings are inconsistent or record nothing, one cell at a time."""
     try:
         for cell in experiment.iter_cells():
             settings = cell.settings
             if settings.record_interval > settings.cycles:
-                table = _where(experiment, "record_interval")
+                table = _table_of(experiment, cell, "record_interval")
                 return [
                     Problem(
                         f"{table}.record_interval",
@@ -516,11 +699,45 @@ def _cell_problems(experiment: Experiment, lines: Mapping[tuple[str, str], int])
                     )
                 ]
     except ValidationError as error:
-        return [
-            Problem("settings", f"a cell's settings are inconsistent: {detail['msg']}")
-            for detail in error.errors()
-        ]
+        return _inconsistency_problems(experiment, error, lines)
     return []
+
+
+def _inconsistency_problems(
+    experiment: Experiment, error: ValidationError, lines: Mapping[tuple[str, str], int]
+) -> list[Problem]:
+    """A cell's settings that the settings model refuses, blamed on the first variant that makes
+    them so, or on the fixed settings and the grid where they do so without a variant.
+
+    Args:
+        experiment: the study.
+        error: the refusal of the first inconsistent cell.
+        lines: the file's lines by (table, key), see :func:`_key_lines`.
+    """
+    if _first_refusal(experiment.model_copy(update={"variants": []})) is None:
+        for i, variant in enumerate(experiment.variants):
+            alone = _first_refusal(experiment.model_copy(update={"variants": [variant]}))
+            if alone is not None:
+                key = f"variants[{i}]"
+                line = _line_of(key, lines)
+                return [
+                    Problem(key, f"the variant's settings are inconsistent: {detail['msg']}", line)
+                    for detail in alone.errors()
+                ]
+    return [
+        Problem("settings", f"a cell's settings are inconsistent: {detail['msg']}")
+        for detail in error.errors()
+    ]
+
+
+def _first_refusal(experiment: Experiment) -> ValidationError | None:
+    """The settings model's refusal of the first inconsistent cell of a study, or None."""
+    try:
+        for _cell in experiment.iter_cells():
+            pass
+    except ValidationError as error:
+        return error
+    return None
 
 
 def _cell_text(cell: Cell) -> str:
@@ -551,7 +768,7 @@ def check_worlds(experiment: Experiment) -> list[str]:
             continue
         try:
             field = load_field(s.field_name)
-            seed = derive_seed(experiment.base_seed, cell.varied, 0)
+            seed = derive_seed(experiment.base_seed, cell.grid, 0)
             initial_poses(
                 field,
                 s.robots,

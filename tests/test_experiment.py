@@ -369,3 +369,210 @@ def test_a_study_grows_only_by_more_seeds() -> None:
     assert not other.grows(small.fingerprint(), small.seeds)
     kept = {(r.cell.index, r.replicate): r.seed for r in small.runs()}
     assert kept == {(r.cell.index, r.replicate): r.seed for r in more.runs() if r.replicate < 3}
+
+
+VARIANTS = """\
+name = "variants"
+seeds = 2
+base_seed = 7
+
+[settings]
+robots = 4
+cycles = 2000
+
+[grid]
+memory_genome = [true, false]
+parents = [2, 5]
+
+[[variants]]
+snapshot_phase = "global"
+
+[[variants]]
+snapshot_phase = "per_robot"
+t_snap = 25
+"""
+
+
+def test_cells_are_each_grid_combination_times_the_variants_in_file_order() -> None:
+    experiment = parse_experiment(VARIANTS)
+    assert experiment.cell_count() == 8 and experiment.run_count() == 16
+    cells = experiment.cells()
+    assert [(dict(c.grid), c.variant) for c in cells[:3]] == [
+        ({"memory_genome": True, "parents": 2}, 0),
+        ({"memory_genome": True, "parents": 2}, 1),
+        ({"memory_genome": True, "parents": 5}, 0),
+    ]
+    # The omitted t_snap takes the base value (the default, 50) in the cells and their settings.
+    assert [dict(c.varied) for c in cells[:2]] == [
+        {"memory_genome": True, "parents": 2, "t_snap": 50, "snapshot_phase": "global"},
+        {"memory_genome": True, "parents": 2, "t_snap": 25, "snapshot_phase": "per_robot"},
+    ]
+    assert cells[7].settings == Settings(
+        robots=4, cycles=2000, memory_genome=False, parents=5, snapshot_phase="per_robot", t_snap=25
+    )
+    assert experiment.varied_keys == ("memory_genome", "parents", "t_snap", "snapshot_phase")
+    assert experiment.varied == {
+        "memory_genome": [True, False],
+        "parents": [2, 5],
+        "t_snap": [50, 25],
+        "snapshot_phase": ["global", "per_robot"],
+    }
+    assert [r.cell.index for r in experiment.runs()] == list(range(8)) * 2
+    assert experiment.robot_steps() == 16 * 4 * 2000
+
+
+def test_variants_alone_make_one_cell_each() -> None:
+    text = VARIANTS.replace("[grid]\nmemory_genome = [true, false]\nparents = [2, 5]\n", "")
+    cells = parse_experiment(text).cells()
+    assert [(dict(c.grid), c.variant, c.settings.t_snap) for c in cells] == [
+        ({}, 0, 50),
+        ({}, 1, 25),
+    ]
+
+
+def test_variants_of_a_grid_combination_share_its_seeds() -> None:
+    experiment = parse_experiment(VARIANTS)
+    seeds: dict[tuple[int, int], list[int]] = {}
+    for run in experiment.runs():
+        seeds.setdefault((run.cell.index // 2, run.replicate), []).append(run.seed)
+        grid = dict(run.cell.grid)
+        assert run.seed == derive_seed(7, grid, run.replicate)
+    assert all(len(pair) == 2 and pair[0] == pair[1] for pair in seeds.values())
+    distinct = {pair[0] for pair in seeds.values()}
+    assert len(distinct) == 8  # 4 grid combinations x 2 replicates
+    # Without the variants, each grid combination runs on the same seeds as its variants do.
+    plain = parse_experiment(VARIANTS[: VARIANTS.index("[[variants]]")])
+    assert [r.seed for r in plain.runs()] == [r.seed for r in experiment.runs()][::2]
+
+
+def test_variants_count_robots_and_cycles_of_their_own() -> None:
+    text = VARIANTS.replace("robots = 4\ncycles = 2000\n", "").replace(
+        "t_snap = 25", "t_snap = 25\nrobots = 6\ncycles = 3000"
+    )
+    experiment = parse_experiment(text)
+    assert experiment.robot_steps() == 2 * 4 * (26 * 80_000 + 6 * 3000)
+    assert sum(r.settings.robots * r.settings.cycles for r in experiment.runs()) == (
+        experiment.robot_steps()
+    )
+
+
+def test_the_fingerprint_includes_variants_only_where_the_file_has_them() -> None:
+    experiment = parse_experiment(VARIANTS)
+    assert experiment.definition()["variants"] == [
+        {"snapshot_phase": "global"},
+        {"snapshot_phase": "per_robot", "t_snap": 25},
+    ]
+    plain = parse_experiment(VARIANTS[: VARIANTS.index("[[variants]]")])
+    assert "variants" not in plain.definition()
+    assert plain.fingerprint() != experiment.fingerprint()
+    changed = parse_experiment(VARIANTS.replace("t_snap = 25", "t_snap = 30"))
+    assert changed.fingerprint() != experiment.fingerprint()
+    grown = parse_experiment(VARIANTS.replace("seeds = 2", "seeds = 3"))
+    assert grown.grows(experiment.fingerprint(), experiment.seeds)
+    assert not changed.model_copy(update={"seeds": 3}).grows(experiment.fingerprint(), 2)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "expected"),
+    [
+        (
+            "t_snap = 25",
+            "t_snap = 25\nrobots = 5",
+            "study.toml:19: variants[1].robots: 'robots' is both fixed in [settings] and set in "
+            "[[variants]]; keep each setting in one table",
+        ),
+        (
+            "t_snap = 25",
+            "t_snap = 25\nparents = 3",
+            "study.toml:19: variants[1].parents: 'parents' is both varied in [grid] and set in "
+            "[[variants]]; keep each setting in one table",
+        ),
+        (
+            'snapshot_phase = "global"\n',
+            "",
+            "study.toml:13: variants[0]: empty variant: each of several variants needs a setting "
+            "of its own; to compare with the base settings, write out the base value of a key "
+            "that another variant sets",
+        ),
+        (
+            'snapshot_phase = "per_robot"\nt_snap = 25',
+            'snapshot_phase = "global"\nt_snap = 50',  # the default: variants[0]'s settings
+            "study.toml:16: variants[1]: expected distinct variants, got the settings of "
+            "variants[0] again",
+        ),
+        (
+            "t_snap = 25",
+            "t_snp = 25",
+            "study.toml:18: variants[1].t_snp: unknown setting 't_snp': expected a field of the "
+            "settings model; did you mean 't_snap'?",
+        ),
+        (
+            "t_snap = 25",
+            't_snap = "25"',
+            "study.toml:18: variants[1].t_snap: Input should be a valid integer (got '25')",
+        ),
+        (
+            "t_snap = 25",
+            "t_snap = 0",
+            "study.toml:18: variants[1].t_snap: Input should be greater than or equal to 1 (got 0)",
+        ),
+        (
+            "t_snap = 25",
+            't_snap = 25\nrobot_sensing = "centre"\nsensor_mode = "rays"',
+            "study.toml:16: variants[1]: the variant's settings are inconsistent: Value error, "
+            "robot_sensing 'centre' needs sensor_mode 'cone': a ray hits a robot's disc "
+            "wherever it lies",
+        ),
+    ],
+    ids=["fixed", "varied", "empty", "same", "unknown", "type", "bound", "inconsistent"],
+)
+def test_bad_variants_are_refused_with_file_line_and_key(old: str, new: str, expected: str) -> None:
+    assert old in VARIANTS
+    assert str(error_of(VARIANTS.replace(old, new))) == expected
+
+
+def test_a_variant_inconsistent_with_a_grid_value_is_named() -> None:
+    text = VARIANTS.replace("parents = [2, 5]", 'sensor_mode = ["cone", "rays"]')
+    (problem,) = error_of(text.replace("t_snap = 25", 'robot_sensing = "centre"')).problems
+    assert (problem.key, problem.line) == ("variants[1]", 16)
+    # Fixed settings inconsistent with the grid are blamed on them, not on the first variant.
+    fixed = text.replace("cycles = 2000", 'cycles = 2000\nrobot_sensing = "centre"')
+    (problem,) = error_of(fixed).problems
+    assert problem.key == "settings" and "a cell's settings are inconsistent" in problem.message
+
+
+def test_one_empty_variant_and_inline_variants() -> None:
+    # A single empty variant is the base settings: the grid's cells on the grid's seeds.
+    plain = parse_experiment(VARIANTS[: VARIANTS.index("[[variants]]")])
+    one = parse_experiment(VARIANTS[: VARIANTS.index("[[variants]]")] + "[[variants]]\n")
+    assert [r.seed for r in one.runs()] == [r.seed for r in plain.runs()]
+    assert [c.settings for c in one.cells()] == [c.settings for c in plain.cells()]
+    inline = VARIANTS[: VARIANTS.index("[[variants]]")].replace(
+        "[settings]", "variants = [{t_snap = 25}, {t_snap = 25.0}]\n\n[settings]"
+    )
+    assert str(error_of(inline)) == (
+        "study.toml:5: variants[1].t_snap: Input should be a valid integer (got 25.0)"
+    )
+    same = inline.replace("25.0", "25")
+    assert str(error_of(same)) == (
+        "study.toml:5: variants[1]: expected distinct variants, got the settings of "
+        "variants[0] again"
+    )
+
+
+def test_limits_name_the_variant_that_exceeds_them() -> None:
+    text = VARIANTS.replace("cycles = 2000\n", "")
+    cycles = error_of(text.replace("t_snap = 25", f"cycles = {MAX_CYCLES + 1}"))
+    assert [(p.key, p.line) for p in cycles.problems] == [("variants[1].cycles", 17)]
+    record = error_of(text.replace("t_snap = 25", "cycles = 500"))
+    (problem,) = record.problems
+    assert (problem.key, problem.line) == ("settings.record_interval", None)  # the default
+    assert "in cell 1 (memory_genome = true, parents = 2, cycles = 500" in problem.message
+    own = error_of(text.replace("t_snap = 25", "record_interval = 90000"))
+    assert [(p.key, p.line) for p in own.problems] == [("variants[1].record_interval", 17)]
+
+
+def test_schema_describes_variants_as_settings_tables() -> None:
+    variants = json.loads(schema_text())["properties"]["variants"]
+    assert variants["type"] == "array"
+    assert variants["items"] == {"$ref": "#/$defs/SettingsTable"}
