@@ -28,7 +28,7 @@ def validate(
         typer.Option("--workers", min=1, help="Workers for the estimate; default one per core."),
     ] = None,
 ) -> None:
-    """Check an experiment file; print its grid, runs, robot-steps and an estimated duration.
+    """Check an experiment file; print its grid, variants, runs, robot-steps and a duration.
 
     Checks the settings of every cell, loads every field the study names and places each swarm
     once, as ``marbctl run`` does before it stores anything.
@@ -42,14 +42,28 @@ def validate(
         typer.echo(f"description  {experiment.description}")
     for key, value in sorted(experiment.fixed.items()):
         typer.echo(f"fixed        {key} = {json.dumps(value)}")
-    if not experiment.varied:
-        typer.echo("grid         (none: one cell)")
-    for index, (key, values) in enumerate(experiment.varied.items()):
+    if not experiment.grid_values:
+        typer.echo(f"grid         (none: one {'combination' if experiment.variants else 'cell'})")
+    for index, (key, values) in enumerate(experiment.grid_values.items()):
         label = "grid" if index == 0 else ""
         shown = ", ".join(json.dumps(value) for value in values)
         typer.echo(f"{label:<12} {key}: {shown} ({len(values)})")
-    typer.echo(f"cells        {experiment.cell_count()}")
-    typer.echo(f"seeds        {experiment.seeds} per cell (base_seed {experiment.base_seed})")
+    for index, variant in enumerate(experiment.variant_values):
+        label = "variants" if index == 0 else ""
+        shown = ", ".join(f"{key} = {json.dumps(value)}" for key, value in variant.items())
+        typer.echo(f"{label:<12} [{index}] {shown}")
+    cells, variants = experiment.cell_count(), len(experiment.variants)
+    if variants:
+        typer.echo(
+            f"cells        {cells} ({cells // variants} grid combinations x {variants} variants)"
+        )
+        shared = "; the variants of a grid combination share its seeds"
+    else:
+        typer.echo(f"cells        {cells}")
+        shared = ""
+    typer.echo(
+        f"seeds        {experiment.seeds} per cell (base_seed {experiment.base_seed}{shared})"
+    )
     typer.echo(f"runs         {experiment.run_count()}")
     typer.echo(f"robot-steps  {steps:,} (robots x cycles, summed over runs)")
     typer.echo(
