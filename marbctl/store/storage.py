@@ -14,6 +14,7 @@ import json
 import os
 import socket
 import sqlite3
+import tomllib
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -283,6 +284,15 @@ class RunData:
     provenance: Provenance
 
 
+def _has_variants(file_text: str) -> bool:
+    """Whether a registered experiment file has ``[[variants]]`` (False for text that is not
+    TOML, which registering refuses)."""
+    try:
+        return bool(tomllib.loads(file_text).get("variants"))
+    except tomllib.TOMLDecodeError:
+        return False
+
+
 def _experiment_record(row: ExperimentModel) -> ExperimentRecord:
     return ExperimentRecord(
         experiment_id=row.experiment_id,
@@ -499,10 +509,12 @@ class Storage:
             changed.append(f"seeds {old[2]} -> {new.seeds}")
         if old[3] != new.base_seed:
             changed.append(f"base_seed {old[3]} -> {new.base_seed}")
+        # The variants' keys are among the stored varied settings, but not the variants.
+        variants = " or [[variants]]" if new.variants or _has_variants(row.file_text) else ""
         if old[1] != new.varied:
-            changed.append("[grid]")
+            changed.append(f"[grid]{variants}")
         if not changed:
-            changed.append("[settings]")
+            changed.append(f"[settings]{variants}")
         return (
             f"experiment {row.name!r} in {self.path} was registered from {row.file_path} with a "
             f"different definition ({', '.join(changed)} changed in {file.path}); its runs would "
