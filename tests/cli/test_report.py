@@ -241,3 +241,64 @@ def test_text_report_fits_the_terminal_width_from_columns(tiny_db: Path) -> None
     lines = result.output.splitlines()
     assert any(line.startswith("┏") for line in lines)  # the tables are there
     assert max(cell_len(line) for line in lines) <= 80
+
+
+VARIANTS_STUDY = """\
+name = "variants"
+seeds = 2
+base_seed = 8
+
+[settings]
+robots = 4
+cycles = 1000
+record_interval = 500
+
+[grid]
+parents = [1, 2]
+
+[[variants]]
+snapshot_phase = "global"
+
+[[variants]]
+snapshot_phase = "per_robot"
+t_snap = 25
+"""
+
+
+def test_a_variants_study_runs_on_paired_seeds_and_reports_its_variants(tmp_path: Path) -> None:
+    study, db = tmp_path / "variants.toml", tmp_path / "variants.db"
+    study.write_text(VARIANTS_STUDY)
+    run = runner.invoke(app, ["run", str(study), "--db", str(db), "--workers", "1"])
+    assert run.exit_code == 0, run.output
+    assert "8 runs finished and 0 failed now; 8 of 8 finished" in run.output
+    with sqlite3.connect(db) as connection:
+        rows = connection.execute(
+            "SELECT cell, replicate, seed, cell_json, settings_json FROM runs ORDER BY run_id"
+        ).fetchall()
+    # Cells 0 and 1 are parents = 1 under each variant, 2 and 3 parents = 2: pairs share seeds.
+    seeds = {(cell, replicate): seed for cell, replicate, seed, _, _ in rows}
+    assert all(seeds[(c, r)] == seeds[(c + 1, r)] for c in (0, 2) for r in (0, 1))
+    assert len(set(seeds.values())) == 4
+    cells = {cell: json.loads(text) for cell, _, _, text, _ in rows}
+    assert cells[2] == {"parents": 2, "t_snap": 50, "snapshot_phase": "global"}
+    assert cells[3] == {"parents": 2, "t_snap": 25, "snapshot_phase": "per_robot"}
+    assert [json.loads(s)["t_snap"] for c, _, _, _, s in rows[:4]] == [50, 25, 50, 25]
+
+    out = tmp_path / "report"
+    report = runner.invoke(
+        app, ["report", "--db", str(db), "--format", "markdown", "--out", str(out)]
+    )
+    assert report.exit_code == 0, report.output
+    markdown = (out / "report.md").read_text()
+    shared = markdown[markdown.index("Shared by every run:") : markdown.index("Varied:")]
+    varied = markdown[markdown.index("Varied:") :]
+    assert "| parents | 1, 2 |" in varied
+    assert "| t_snap | 50, 25 |" in varied
+    assert "| snapshot_phase | global, per_robot |" in varied
+    assert "| t_snap |" not in shared and "| snapshot_phase |" not in shared
+    assert "### Variant snapshot_phase=per_robot, t_snap=25" in markdown
+    data = json.loads(runner.invoke(app, ["report", "--db", str(db), "--format", "json"]).output)
+    assert {cell["variant"] for cell in data["cells"]} == {
+        "snapshot_phase=global, t_snap=50",
+        "snapshot_phase=per_robot, t_snap=25",
+    }

@@ -69,6 +69,53 @@ def test_validate_reports_errors_with_file_and_line(cli: CliRunner, tmp_path: Pa
     assert "Traceback" not in result.output
 
 
+VARIANTS = """\
+[[variants]]
+contact = "block"
+
+[[variants]]
+contact = "slide"
+fresh_operands = "uniform"
+"""
+
+
+def test_validate_prints_the_variants_and_their_cells(cli: CliRunner, study: Path) -> None:
+    study.write_text(STUDY + "\n" + VARIANTS)
+    result = cli.invoke(app, ["validate", str(study), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    start = lines.index("grid         parents: 1, 2 (2)")
+    assert lines[start + 1 : start + 5] == [
+        'variants     [0] contact = "block", fresh_operands = "balanced"',
+        '             [1] contact = "slide", fresh_operands = "uniform"',
+        "cells        4 (2 grid combinations x 2 variants)",
+        "seeds        2 per cell (base_seed 4; the variants of a grid combination share its seeds)",
+    ]
+    assert "runs         8" in result.output and "robot-steps  24,000" in result.output
+
+
+def test_a_changed_variant_is_refused(cli: CliRunner, study: Path, tmp_path: Path) -> None:
+    db = tmp_path / "marb.db"
+    study.write_text(STUDY + "\n" + VARIANTS)
+    assert cli.invoke(app, ["run", str(study), "--db", str(db), "--workers", "1"]).exit_code == 0
+    study.write_text(STUDY + "\n" + VARIANTS.replace('"uniform"', '"balanced"\nt_snap = 25'))
+    result = cli.invoke(app, ["run", str(study), "--db", str(db)])
+    assert result.exit_code == 1, result.output
+    assert "([grid] or [[variants]] changed in" in result.output
+    # The same cells and varied values, with a default written out: the variants changed.
+    written = VARIANTS.replace(
+        'contact = "block"', 'contact = "block"\nfresh_operands = "balanced"'
+    )
+    study.write_text(STUDY + "\n" + written)
+    result = cli.invoke(app, ["run", str(study), "--db", str(db)])
+    assert result.exit_code == 1, result.output
+    assert "([settings] or [[variants]] changed in" in result.output
+    # The variants dropped: the registered file had them, the new one has not.
+    study.write_text(STUDY)
+    result = cli.invoke(app, ["run", str(study), "--db", str(db)])
+    assert result.exit_code == 1 and "([grid] or [[variants]] changed in" in result.output
+
+
 def test_run_then_status_then_a_no_op(cli: CliRunner, study: Path, tmp_path: Path) -> None:
     db = tmp_path / "marb.db"
     first = cli.invoke(app, ["run", str(study), "--db", str(db), "--workers", "1"])
