@@ -318,9 +318,10 @@ class Experiment(BaseModel):
         """Each varied setting's values as JSON values, in the settings model's field order: the
         grid's lists, and each variant key's distinct values over the variants."""
         values = dict(self.grid_values)
+        variants = self.variant_values
         for key in self.variant_keys:
             distinct: list[Any] = []
-            for variant in self.variant_values:
+            for variant in variants:
                 if variant[key] not in distinct:
                     distinct.append(variant[key])
             values[key] = distinct
@@ -343,8 +344,8 @@ class Experiment(BaseModel):
 
     def iter_cells(self) -> Iterator[Cell]:
         """The cells, one at a time: for each combination of the grid's values (their cartesian
-        product; without a grid, one), each variant in file order (without variants, one cell).
-        """
+        product; without a grid, one), each variant in file order (without variants, the
+        combination alone)."""
         keys = self.grid_keys
         native = {key: list(getattr(self.grid, key)) for key in keys}
         dumped = self.grid_values
@@ -414,7 +415,7 @@ class Experiment(BaseModel):
         the file has them, the variants as written.
 
         The name, the description, comments and layout are not part of it, nor are the settings
-        left at their defaults.
+        left at their defaults, nor a single empty variant (its cells are the grid's alone).
         """
         definition = {
             "seeds": self.seeds,
@@ -422,7 +423,7 @@ class Experiment(BaseModel):
             "settings": dict(sorted(self.fixed.items())),
             "grid": self.grid_values,
         }
-        if self.variants:
+        if any(self.variant_tables):
             definition["variants"] = self.variant_tables
         return definition
 
@@ -552,7 +553,7 @@ def _key_lines(text: str) -> dict[tuple[str, str], int]:
             if array:
                 counts[table] = counts.get(table, 0) + 1
                 table = f"{table}[{counts[table] - 1}]"
-                lines[("", table)] = number
+                lines.setdefault(("", table), number)
             continue
         key = _KEY_RE.match(line)
         if key:

@@ -547,6 +547,7 @@ def test_one_empty_variant_and_inline_variants() -> None:
     one = parse_experiment(VARIANTS[: VARIANTS.index("[[variants]]")] + "[[variants]]\n")
     assert [r.seed for r in one.runs()] == [r.seed for r in plain.runs()]
     assert [c.settings for c in one.cells()] == [c.settings for c in plain.cells()]
+    assert one.fingerprint() == plain.fingerprint()
     inline = VARIANTS[: VARIANTS.index("[[variants]]")].replace(
         "[settings]", "variants = [{t_snap = 25}, {t_snap = 25.0}]\n\n[settings]"
     )
