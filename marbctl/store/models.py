@@ -120,6 +120,11 @@ class RunModel(StoreBase):
     robots: Mapped[int | None] = mapped_column(Integer, nullable=True)
     mean_fitness: Mapped[float | None] = mapped_column(Float, nullable=True)
     successful: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    # Genome traffic over the whole run, summed over the robots (and over the successful ones);
+    # NULL for runs stored before schema revision 0005.
+    matings: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    genome_bytes: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    successful_genome_bytes: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class SnapshotModel(StoreBase):
@@ -148,6 +153,10 @@ class SnapshotModel(StoreBase):
     # Cycles with a blocked step, whatever the collision_count rule; NULL for runs stored before
     # schema revision 0004.
     blocked_cycles: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # Matings and bytes of genome received (marbctl.model.wire), cumulative; NULL for runs stored
+    # before schema revision 0005.
+    matings: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    genome_bytes: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class AutomatonModel(StoreBase):

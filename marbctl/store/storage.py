@@ -192,7 +192,12 @@ class Provenance:
 
 @dataclass(frozen=True)
 class RunRecord:
-    """One run's row: identity, factors, status and (when finished) its results."""
+    """One run's row: identity, factors, status and (when finished) its results.
+
+    The genome traffic (``matings``, ``genome_bytes``, ``successful_genome_bytes``: see
+    :class:`RunData`) is None until the run is finished, and in runs stored before schema
+    revision 0005.
+    """
 
     run_id: int
     experiment_id: int
@@ -216,6 +221,9 @@ class RunRecord:
     robots: int | None
     mean_fitness: float | None
     successful: bool | None
+    matings: int | None
+    genome_bytes: int | None
+    successful_genome_bytes: int | None
 
 
 @dataclass(frozen=True)
@@ -266,6 +274,9 @@ class RunData:
         robots: swarm size.
         mean_fitness: mean final fitness, negatives counted as 0.
         successful: at least one successful robot.
+        matings: reproductions in which a robot received a child, summed over the robots.
+        genome_bytes: bytes of genome the robots received for them (marbctl.model.wire).
+        successful_genome_bytes: the bytes the successful robots received, summed over them.
         snapshots: structured array of the engine's ``SNAPSHOT_DTYPE``, shape (records,).
         automata: (robot, kind, automaton JSON text, fitness, behaviour group or None) per
             stored automaton.
@@ -277,6 +288,9 @@ class RunData:
     robots: int
     mean_fitness: float
     successful: bool
+    matings: int
+    genome_bytes: int
+    successful_genome_bytes: int
     snapshots: np.ndarray
     automata: tuple[tuple[int, str, str, float, str | None], ...]
     duration_s: float
@@ -323,6 +337,9 @@ def _run_record(row: RunModel) -> RunRecord:
         robots=row.robots,
         mean_fitness=row.mean_fitness,
         successful=row.successful,
+        matings=row.matings,
+        genome_bytes=row.genome_bytes,
+        successful_genome_bytes=row.successful_genome_bytes,
     )
 
 
@@ -719,6 +736,9 @@ class Storage:
                     robots=data.robots,
                     mean_fitness=data.mean_fitness,
                     successful=data.successful,
+                    matings=data.matings,
+                    genome_bytes=data.genome_bytes,
+                    successful_genome_bytes=data.successful_genome_bytes,
                     **_provenance_values(provenance),
                 ),
             )
@@ -803,7 +823,8 @@ class Storage:
     def snapshots(self, run_id: int) -> np.ndarray:
         """A run's snapshots as a structured array of ``SNAPSHOT_DTYPE``, by cycle then robot.
 
-        ``blocked_cycles`` is -1 in runs stored before schema revision 0004 (not recorded).
+        ``blocked_cycles`` is -1 in runs stored before schema revision 0004 (not recorded),
+        ``matings`` and ``genome_bytes`` are -1 in runs stored before revision 0005.
         """
         from marbctl.engine.result import SNAPSHOT_DTYPE
 
@@ -820,9 +841,11 @@ class Storage:
             )
         stored = names.index("stored_fitness")
         # SQLite stores NaN as NULL; the engine's "nothing stored" is NaN. Runs stored before
-        # revision 0004 have no blocked-cycles count: -1 there.
-        blocked = names.index("blocked_cycles")
-        missing = {stored: np.nan, blocked: -1}
+        # revision 0004 have no blocked-cycles count, before 0005 no genome traffic: -1 there.
+        missing: dict[int, float] = {stored: np.nan}
+        missing.update(
+            (names.index(name), -1) for name in ("blocked_cycles", "matings", "genome_bytes")
+        )
         fixed = [
             tuple(
                 missing[i] if value is None and i in missing else value for i, value in enumerate(r)

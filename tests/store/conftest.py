@@ -55,7 +55,13 @@ def run_data(robots: int = 3, records: int = 2, seed: int = 0) -> RunData:
     snapshots["gate_passes"] = rng.integers(0, 3, robots * records)
     snapshots["moving_cycles"] = rng.integers(0, 2000, robots * records)
     snapshots["blocked_cycles"] = rng.integers(0, 500, robots * records)
-    final = snapshots[-robots:]["fitness"]
+    # Cumulative per robot: each record adds up to 5 matings of up to 120 bytes each.
+    matings = rng.integers(0, 6, (records, robots))
+    received = matings * rng.integers(0, 121, (records, robots))
+    snapshots["matings"] = matings.cumsum(axis=0).ravel()
+    snapshots["genome_bytes"] = received.cumsum(axis=0).ravel()
+    last = snapshots[-robots:]
+    final = last["fitness"]
     genome = json.dumps({"initial": None, "states": []})
     automata: list[tuple[int, str, str, float, str | None]] = [
         (robot, "final", genome, float(final[robot]), "trivial") for robot in range(robots)
@@ -67,6 +73,9 @@ def run_data(robots: int = 3, records: int = 2, seed: int = 0) -> RunData:
         robots=robots,
         mean_fitness=float(np.mean(np.maximum(final, 0))),
         successful=positive > 0,
+        matings=int(last["matings"].sum()),
+        genome_bytes=int(last["genome_bytes"].sum()),
+        successful_genome_bytes=int(last["genome_bytes"][final > 0].sum()),
         snapshots=snapshots,
         automata=tuple(automata),
         duration_s=0.25,

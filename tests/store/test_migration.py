@@ -26,6 +26,7 @@ from marbctl.store.migration import (
 from marbctl.store.models import StoreBase
 from marbctl.store.queries import window_activity
 from marbctl.store.storage import Storage
+from tests.store.conftest import run_data
 
 REVISIONS = Path(__file__).resolve().parent / "revisions"
 TABLES = ("experiments", "coordinators", "runs", "snapshots", "automata")
@@ -116,8 +117,12 @@ def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_
         finished = storage.runs(storage.get_experiment(progress.name).experiment_id, "finished")
         snapshots = storage.snapshots(finished[0].run_id)
         assert len(snapshots) > 0
-        # Revision 0004 added the blocked-cycles count; older runs read as not recorded.
-        assert (snapshots["blocked_cycles"] == -1).all()
+        # Revision 0004 added the blocked-cycles count, 0005 the genome traffic; older runs
+        # read as not recorded.
+        assert ((snapshots["blocked_cycles"] == -1) == (source.stem < "0004")).all()
+        assert (snapshots["matings"] == -1).all() and (snapshots["genome_bytes"] == -1).all()
+        assert finished[0].matings is None and finished[0].genome_bytes is None
+        assert finished[0].successful_genome_bytes is None
     with sqlite3.connect(path) as connection:
         assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0
 
@@ -134,6 +139,41 @@ def test_runs_stored_before_0004_have_no_blocked_share_in_the_report(tmp_path: P
     for active in activity.values():
         assert active.blocked_cycles is None and math.isnan(active.blocked_share)
         assert active.moving_share >= 0
+
+
+def test_a_0004_database_upgraded_keeps_null_traffic_and_stores_new_runs_with_theirs(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "0004.db"
+    shutil.copy(REVISIONS / "0004.db", path)
+    upgrade(path)
+    data = run_data(seed=9)
+    with Storage(path) as storage:
+        (progress,) = storage.progress()
+        experiment_id = storage.get_experiment(progress.name).experiment_id
+        coordinator = storage.add_coordinator("local")
+        (claimed,) = storage.claim_runs(experiment_id, coordinator, 1)
+        assert storage.finish_run(claimed.run_id, coordinator, data)
+    with sqlite3.connect(path) as connection:
+        runs = connection.execute(
+            "SELECT run_id, matings, genome_bytes, successful_genome_bytes FROM runs "
+            "WHERE status = 'finished' ORDER BY run_id"
+        ).fetchall()
+        snapshots = dict(
+            connection.execute(
+                "SELECT run_id, COUNT(matings) + COUNT(genome_bytes) FROM snapshots GROUP BY run_id"
+            ).fetchall()
+        )
+    *old, new = runs
+    assert len(old) == 2 and all(row[1:] == (None, None, None) for row in old)
+    assert all(snapshots[row[0]] == 0 for row in old)
+    assert new == (
+        claimed.run_id,
+        data.matings,
+        data.genome_bytes,
+        data.successful_genome_bytes,
+    )
+    assert snapshots[claimed.run_id] == 2 * len(data.snapshots)
 
 
 def test_the_migrations_give_each_table_the_models_rowid_choice(db_path: Path) -> None:

@@ -19,6 +19,8 @@ from sqlalchemy import event as sqlalchemy_event
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError
 
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.settings import Settings
 from marbctl.store import connection as connection_module
 from marbctl.store import storage as storage_module
 from marbctl.store.migration import NotAStoreError
@@ -31,6 +33,7 @@ from marbctl.store.storage import (
     Storage,
     utcnow,
 )
+from marbctl.worker import run_data_from_result
 from tests.store.conftest import PROVENANCE, SMALL_TEXT, experiment_file, run_data
 
 
@@ -158,12 +161,46 @@ def test_a_finished_run_round_trips(storage: Storage) -> None:
     for name in data.snapshots.dtype.names or ():
         np.testing.assert_array_equal(back[name], data.snapshots[name])  # NaN == NaN here
     assert np.isnan(back["stored_fitness"][0])
+    assert (stored.matings, stored.genome_bytes, stored.successful_genome_bytes) == (
+        data.matings,
+        data.genome_bytes,
+        data.successful_genome_bytes,
+    )
     automata = storage.automata(run.run_id)
     assert len(automata) == 4
     assert [(a.robot, a.kind) for a in automata][:2] == [(0, "final"), (0, "memory")]
     assert automata[0].automaton().states == ()
     assert (automata[0].behaviour_group, automata[1].behaviour_group) == ("trivial", None)
     assert [a.robot for a in storage.automata(run.run_id, "memory")] == [0]
+
+
+@pytest.mark.parametrize("mating", ["clock", "encounter"])
+def test_an_engine_runs_genome_traffic_round_trips(storage: Storage, mating: str) -> None:
+    settings = Settings(
+        robots=6,
+        cycles=1500,
+        record_interval=500,
+        parents=3,
+        recombination="cross",
+        mating=mating,
+        mating_range=400.0,
+    )
+    result = run_simulation(settings, 4)
+    assert result.matings.sum() > 0 and result.genome_bytes.sum() > 0
+    record, _ = storage.register_experiment(experiment_file())
+    me = storage.add_coordinator("local")
+    run = storage.claim_runs(record.experiment_id, me, 1)[0]
+    assert storage.finish_run(run.run_id, me, run_data_from_result(result, 1.0, PROVENANCE))
+    back = storage.snapshots(run.run_id)
+    for name in ("matings", "genome_bytes"):
+        np.testing.assert_array_equal(back[name], result.snapshots[name])
+    # The last record is at the last cycle, so it holds the run's totals.
+    np.testing.assert_array_equal(back["matings"][-6:], result.matings)
+    np.testing.assert_array_equal(back["genome_bytes"][-6:], result.genome_bytes)
+    stored = storage.get_run(run.run_id)
+    assert stored.matings == result.matings.sum()
+    assert stored.genome_bytes == result.genome_bytes.sum()
+    assert stored.successful_genome_bytes == result.genome_bytes[result.fitness > 0].sum()
 
 
 def test_finish_and_fail_need_the_run_to_be_held(storage: Storage) -> None:
