@@ -30,6 +30,7 @@ from marbctl.report.tables import (
     SetKey,
     SuccessTables,
     Summary,
+    Traffic,
     published_positive_share,
     success_tables,
 )
@@ -72,6 +73,10 @@ CELL_COLUMNS = (
     "discovery_median",
     "discovery_q3",
     "never_positive_pct",
+    "matings_per_robot",
+    "matings_per_1000_cycles",
+    "genome_kb_per_robot",
+    "genome_kb_per_successful_robot",
 )
 
 
@@ -179,6 +184,20 @@ def _num(value: float, digits: int = 2) -> float | None:
     return None if math.isnan(value) else round(value, digits)
 
 
+def _known(value: float | None, digits: int) -> float | None:
+    """A figure that may be unrecorded (None) or undefined (NaN), both None in JSON."""
+    return None if value is None else _num(value, digits)
+
+
+def _traffic_dict(t: Traffic) -> dict[str, Any]:
+    return {
+        "matings_per_robot": _known(t.matings_per_robot, 2),
+        "matings_per_1000_cycles": _known(t.matings_per_1000, 3),
+        "genome_kb_per_robot": _known(t.kb_per_robot, 3),
+        "genome_kb_per_successful_robot": _known(t.kb_per_successful_robot, 3),
+    }
+
+
 def _pct(p: Proportion) -> tuple[float | None, float | None, float | None]:
     return (_num(100 * p.estimate), _num(100 * p.low), _num(100 * p.high))
 
@@ -240,6 +259,7 @@ def cell_rows(report: Report) -> list[dict[str, Any]]:
                     )
                 ),
                 "never_positive_pct": _num(100 * d.never.estimate, 1),
+                **_traffic_dict(s.traffic),
             }
         )
     return rows
@@ -261,6 +281,7 @@ def _summary_dict(s: Summary) -> dict[str, Any]:
         "failed_lost_positive": s.discovery.failed_lost,
         "discovery_cycles": list(s.discovery.quartiles),
         "never_positive_pct": _pct(s.discovery.never),
+        **_traffic_dict(s.traffic),
     }
 
 
@@ -713,6 +734,65 @@ def _inside_cell_cells(report: Report) -> list[list[str]]:
     return rows
 
 
+TRAFFIC_HEADER = [
+    "set",
+    LABEL,
+    "successful robots %",
+    "matings / robot",
+    "matings / robot / 1000 cycles",
+    "genome kB / robot",
+    "genome kB / successful robot",
+]
+
+CELL_TRAFFIC_HEADER = ["set", "p", *TRAFFIC_HEADER[2:]]
+
+TRAFFIC_NOTE = (
+    "Reproduction and genome traffic over the whole run, pooled over the robots of the finished "
+    "runs: a robot mates when it receives the child of its parent group (every "
+    "reproduction_interval cycles under mating = clock, on meeting another robot under "
+    "encounter, never at p = 1), and receives the parents' genomes in the compact wire encoding "
+    "(under trivial reproduction the chosen parent's unless it is its own, under Cross every "
+    "other parent's; 1 kB = 1,000 bytes). The last column is over the successful robots alone "
+    "(final fitness > 0). n/a: runs stored before schema revision 0005, which did not record it."
+)
+
+
+def _traffic_value(value: float | None, digits: int) -> str:
+    """A traffic figure: "n/a" where not recorded, "-" where there is no robot."""
+    if value is None:
+        return "n/a"
+    return "-" if math.isnan(value) else f"{value:,.{digits}f}"
+
+
+def _traffic_cells(s: Summary) -> list[str]:
+    """Success beside the traffic: successful robots %, matings per robot and per 1,000 cycles,
+    kB received per robot and per successful robot."""
+    t = s.traffic
+    per_successful = t.kb_per_successful_robot
+    return [
+        s.robot_rate.percent(),
+        _traffic_value(t.matings_per_robot, 1),
+        _traffic_value(t.matings_per_1000, 2),
+        _traffic_value(t.kb_per_robot, 2),
+        (
+            "no successful robot"
+            if per_successful is not None and t.robots and not t.successful_robots
+            else _traffic_value(per_successful, 2)
+        ),
+    ]
+
+
+def _traffic_set_cells(report: Report) -> list[list[str]]:
+    return [[n, label, *_traffic_cells(s)] for n, label, s, _ in _set_rows(report)]
+
+
+def _traffic_cell_cells(report: Report) -> list[list[str]]:
+    return [
+        [row.cell.set_key.label, str(row.cell.parents), *_traffic_cells(row.summary)]
+        for row in report.tables.cells
+    ]
+
+
 def _set_sections(report: Report) -> list[tuple[str, list[str], list[list[str]], str]]:
     """The per-set tables beyond success: (title, header, rows, note) each."""
     return [
@@ -729,6 +809,12 @@ def _set_sections(report: Report) -> list[tuple[str, list[str], list[list[str]],
             DISCOVERY_NOTE,
         ),
         ("Exploit guard per set (p >= 2)", GUARD_HEADER, _guard_set_cells(report), GUARD_NOTE),
+        (
+            "Reproduction and genome traffic per set (p >= 2)",
+            TRAFFIC_HEADER,
+            _traffic_set_cells(report),
+            TRAFFIC_NOTE,
+        ),
     ]
 
 
@@ -829,6 +915,9 @@ def to_markdown(report: Report) -> str:
     lines += ["## Per cell: inside the runs", ""]
     lines += _markdown_table(CELL_INSIDE_HEADER, _inside_cell_cells(report))
     lines += ["", INSIDE_NOTE, DISCOVERY_NOTE, ""]
+    lines += ["## Per cell: reproduction and genome traffic", ""]
+    lines += _markdown_table(CELL_TRAFFIC_HEADER, _traffic_cell_cells(report))
+    lines += ["", TRAFFIC_NOTE, ""]
     if report.figures:
         lines += ["## Figures", ""]
         for caption, paths in report.figures.items():
@@ -893,6 +982,14 @@ def print_report(report: Report, console: Console) -> None:
         _rich_table("Per cell: inside the runs", CELL_INSIDE_HEADER, _inside_cell_cells(report))
     )
     console.print(f"{INSIDE_NOTE} {DISCOVERY_NOTE}", style="dim")
+    console.print(
+        _rich_table(
+            "Per cell: reproduction and genome traffic",
+            CELL_TRAFFIC_HEADER,
+            _traffic_cell_cells(report),
+        )
+    )
+    console.print(TRAFFIC_NOTE, style="dim")
     for caption, paths in report.figures.items():
         console.print(f"{caption}: {', '.join(str(p) for p in paths)}")
 

@@ -117,6 +117,10 @@ def outcome_of(run: RunRecord, records: PositiveRecords | None = None) -> Report
         first_positive=records.first if records else None,
         last_positive=records.last if records else None,
         last_record=records.last_record if records else None,
+        cycles=run.settings["cycles"],
+        matings=run.matings,
+        genome_bytes=run.genome_bytes,
+        successful_genome_bytes=run.successful_genome_bytes,
     )
 
 

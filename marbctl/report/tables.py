@@ -14,7 +14,8 @@ Intervals (docs/report.md):
 
 Inside the runs, every summary also gives the share of robots positive in the successful runs
 (beside the paper's robots % over its runs %) and the :class:`Discovery` of its runs: when their
-records first show a positive robot, and whether the failed runs never had one or lost it.
+records first show a positive robot, and whether the failed runs never had one or lost it; and
+its :class:`Traffic`: how often the robots mated and how many bytes of genome they received.
 """
 
 from __future__ import annotations
@@ -81,6 +82,12 @@ class ReportRun:
         last_positive: the last such recorded cycle; None likewise.
         last_record: the run's last recorded cycle; None where its records are not known (an
             unfinished run).
+        cycles: the run's length in cycles.
+        matings: matings over the run, summed over its robots (reproductions in which a robot
+            received a child); None where not recorded (a run stored before schema revision
+            0005, or an unfinished one).
+        genome_bytes: bytes of genome its robots received for them; None likewise.
+        successful_genome_bytes: the bytes its successful robots received; None likewise.
     """
 
     memory_genome: bool
@@ -97,6 +104,10 @@ class ReportRun:
     first_positive: int | None = None
     last_positive: int | None = None
     last_record: int | None = None
+    cycles: int = 0
+    matings: int | None = None
+    genome_bytes: int | None = None
+    successful_genome_bytes: int | None = None
 
     @property
     def variant(self) -> str:
@@ -230,6 +241,7 @@ class Summary:
         positive_in_successful: share of successful robots among the robots of the successful
             runs (bootstrap over those runs); NaN without a successful run.
         discovery: when the runs first had a positive robot, and how the failed ones failed.
+        traffic: how often the robots of the finished runs mated and what they received.
     """
 
     runs_total: int
@@ -242,6 +254,7 @@ class Summary:
     robot_rate: Proportion
     positive_in_successful: Proportion
     discovery: Discovery
+    traffic: Traffic
 
 
 #: The shares of runs at which :class:`Discovery` gives the discovery time.
@@ -271,6 +284,79 @@ class Discovery:
     failed: int
     failed_never: int
     failed_lost: int
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """The genome traffic of a group of finished runs, pooled over their robots.
+
+    Attributes:
+        robots: robots over the runs.
+        robot_cycles: robots x cycles over the runs.
+        successful_robots: robots with final fitness > 0 over the runs.
+        matings: matings over the runs (a robot receiving a child); None if some run did not
+            record them (stored before schema revision 0005).
+        genome_bytes: bytes of genome received for them (marbctl.model.wire); None likewise.
+        successful_genome_bytes: the bytes the successful robots received; None likewise.
+    """
+
+    robots: int = 0
+    robot_cycles: int = 0
+    successful_robots: int = 0
+    matings: int | None = 0
+    genome_bytes: int | None = 0
+    successful_genome_bytes: int | None = 0
+
+    @property
+    def matings_per_robot(self) -> float | None:
+        """Matings per robot over a run; None if not recorded, NaN without robots."""
+        return None if self.matings is None else _ratio(self.matings, self.robots)
+
+    @property
+    def matings_per_1000(self) -> float | None:
+        """The reproduction rate: matings per robot and 1,000 cycles; None if not recorded."""
+        return None if self.matings is None else _ratio(1000 * self.matings, self.robot_cycles)
+
+    @property
+    def kb_per_robot(self) -> float | None:
+        """Kilobytes (1,000 bytes) of genome received per robot over a run; None if not
+        recorded."""
+        return None if self.genome_bytes is None else _ratio(self.genome_bytes, 1000 * self.robots)
+
+    @property
+    def kb_per_successful_robot(self) -> float | None:
+        """Kilobytes of genome received per successful robot, over them alone; None if not
+        recorded, NaN without a successful robot."""
+        if self.successful_genome_bytes is None:
+            return None
+        return _ratio(self.successful_genome_bytes, 1000 * self.successful_robots)
+
+
+def _ratio(numerator: int, denominator: int) -> float:
+    return numerator / denominator if denominator else math.nan
+
+
+def _sum_recorded(values: Iterable[int | None]) -> int | None:
+    """The sum, or None if any value is None (not recorded)."""
+    total = 0
+    for value in values:
+        if value is None:
+            return None
+        total += value
+    return total
+
+
+def traffic_of(runs: Iterable[ReportRun]) -> Traffic:
+    """The genome traffic of the finished runs among ``runs``, pooled over their robots."""
+    done = [r for r in runs if r.finished and r.robots > 0]
+    return Traffic(
+        robots=sum(r.robots for r in done),
+        robot_cycles=sum(r.robots * r.cycles for r in done),
+        successful_robots=sum(r.successful_robots for r in done),
+        matings=_sum_recorded(r.matings for r in done),
+        genome_bytes=_sum_recorded(r.genome_bytes for r in done),
+        successful_genome_bytes=_sum_recorded(r.successful_genome_bytes for r in done),
+    )
 
 
 @dataclass(frozen=True)
@@ -455,6 +541,7 @@ def summarize(runs: Iterable[ReportRun]) -> Summary:
             else wilson(0, 0)
         ),
         discovery=discovery_of(done),
+        traffic=traffic_of(done),
     )
 
 

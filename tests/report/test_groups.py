@@ -103,6 +103,8 @@ def _snapshots(
                 int(passes * c),
                 int(moving * c),
                 int(collisions * c),
+                c // 200,
+                2 * (c // 200),
             )
             k += 1
     return rows
