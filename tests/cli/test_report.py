@@ -3,6 +3,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 import sqlite3
 from pathlib import Path
 
@@ -15,8 +16,9 @@ from marbctl.experiment import ExperimentFile, parse_experiment
 from marbctl.report.document import CELL_COLUMNS
 from marbctl.report.groups import GroupRule
 from marbctl.report.source import run_groups
+from marbctl.store.migration import upgrade
 from marbctl.store.storage import Storage
-from tests.cli.tiny_study import TINY, tiny_database
+from tests.cli.tiny_study import TINY, tiny_database, traffic_database
 
 runner = CliRunner()
 
@@ -24,6 +26,11 @@ runner = CliRunner()
 @pytest.fixture(scope="session")
 def tiny_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_database(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def traffic_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return traffic_database(tmp_path_factory)
 
 
 def test_text_report(tiny_db: Path) -> None:
@@ -241,3 +248,84 @@ def test_text_report_fits_the_terminal_width_from_columns(tiny_db: Path) -> None
     lines = result.output.splitlines()
     assert any(line.startswith("┏") for line in lines)  # the tables are there
     assert max(cell_len(line) for line in lines) <= 80
+
+
+def _traffic_by_hand(db: Path) -> dict[str, tuple[float, float, float, float | None]]:
+    """Per variant, from the stored rows: matings per robot, per robot and 1,000 cycles, kB per
+    robot and kB per successful robot (None without one), each robot's counters read off the
+    run's last record and its success off its final automaton."""
+    with sqlite3.connect(db) as connection:
+        rows = connection.execute(
+            "SELECT r.run_id, json_extract(r.cell_json, '$.mating'), "
+            "  json_extract(r.settings_json, '$.cycles'), s.matings, s.genome_bytes, a.fitness "
+            "FROM runs AS r JOIN snapshots AS s ON s.run_id = r.run_id "
+            "  AND s.cycle = (SELECT MAX(cycle) FROM snapshots WHERE run_id = r.run_id) "
+            "JOIN automata AS a ON a.run_id = s.run_id AND a.robot = s.robot AND a.kind = 'final'"
+        ).fetchall()
+    by_variant: dict[str, list[tuple[int, int, int, float]]] = {}
+    for _, mating, cycles, matings, received, fitness in rows:
+        by_variant.setdefault(f"mating={mating}", []).append((cycles, matings, received, fitness))
+    expected = {}
+    for variant, robots in by_variant.items():
+        matings = sum(m for _, m, _, _ in robots)
+        received = sum(b for _, _, b, _ in robots)
+        good = [b for _, _, b, f in robots if f > 0]
+        expected[variant] = (
+            matings / len(robots),
+            1000 * matings / sum(c for c, _, _, _ in robots),
+            received / 1000 / len(robots),
+            sum(good) / 1000 / len(good) if good else None,
+        )
+    return expected
+
+
+def test_the_traffic_tables_match_the_stored_records(traffic_db: Path, tmp_path: Path) -> None:
+    expected = _traffic_by_hand(traffic_db)
+    assert set(expected) == {"mating=clock", "mating=encounter"}
+    result = runner.invoke(app, ["report", "--db", str(traffic_db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    for rows in (data["cells"], data["sets"]):
+        assert sorted(row["variant"] for row in rows) == sorted(expected)
+        for row in rows:
+            per_robot, rate, kb, kb_good = expected[row["variant"]]
+            assert per_robot > 0 and kb > 0
+            assert row["matings_per_robot"] == round(per_robot, 2)
+            assert row["matings_per_1000_cycles"] == round(rate, 3)
+            assert row["genome_kb_per_robot"] == round(kb, 3)
+            assert row["genome_kb_per_successful_robot"] == (
+                None if kb_good is None else round(kb_good, 3)
+            )
+    # Every robot mates every reproduction_interval = 200 cycles under the clock.
+    assert expected["mating=clock"][:2] == (10.0, 5.0)
+    out = tmp_path / "rep"
+    result = runner.invoke(
+        app, ["report", "--db", str(traffic_db), "--format", "markdown", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    lines = (out / "report.md").read_text().splitlines()
+    table = lines.index("## Per cell: reproduction and genome traffic")
+    for variant, (per_robot, rate, kb, kb_good) in expected.items():
+        row = next(line for line in lines[table:] if line.startswith("| ") and variant in line)
+        good = "no successful robot" if kb_good is None else f"{kb_good:,.2f}"
+        assert row.endswith(f"| {per_robot:,.1f} | {rate:,.2f} | {kb:,.2f} | {good} |")
+
+
+def test_runs_stored_before_the_traffic_was_recorded_show_not_available(tmp_path: Path) -> None:
+    db = tmp_path / "0004.db"
+    shutil.copy(Path(__file__).parents[1] / "store" / "revisions" / "0004.db", db)
+    upgrade(db)
+    result = runner.invoke(app, ["report", "--db", str(db), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    finished = [cell for cell in json.loads(result.output)["cells"] if cell["runs"]]
+    assert len(finished) == 2
+    for cell in finished:
+        assert cell["matings_per_robot"] is None and cell["genome_kb_per_robot"] is None
+        assert cell["matings_per_1000_cycles"] is None
+        assert cell["genome_kb_per_successful_robot"] is None
+    result = runner.invoke(app, ["report", "--db", str(db)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    table = lines[lines.index(next(x for x in lines if "reproduction and genome traffic" in x)) :]
+    rows = [line for line in table if line.startswith("│") and "n/a" in line]
+    assert len(rows) == 2 and all(row.count("n/a") == 4 for row in rows)

@@ -28,19 +28,48 @@ task = ["collision_avoidance", "gate_passing"]
 parents = [1, 3]
 """
 
+# 4 runs of 5 robots x 2,000 cycles under Cross with p = 3: genome traffic under both matings.
+TRAFFIC = """\
+name = "tiny-traffic"
+description = "Five robots mating by the clock or by encounter."
+seeds = 2
+base_seed = 8
+
+[settings]
+robots = 5
+cycles = 2000
+record_interval = 500
+recombination = "cross"
+parents = 3
+mating_range = 400.0
+
+[grid]
+mating = ["clock", "encounter"]
+"""
+
 _DATABASES: dict[str, Path] = {}
+
+
+def _database(factory: pytest.TempPathFactory, name: str, text: str, runs: int) -> Path:
+    """The path of a database holding one finished experiment (made once per session)."""
+    if name not in _DATABASES:
+        db = factory.mktemp(name) / "marb.db"
+        with Storage(db) as storage:
+            summary = run_experiment(
+                ExperimentFile(Path(f"{name}.toml"), text, parse_experiment(text)),
+                storage,
+                RunnerOptions(workers=1),
+            )
+        assert summary.counts["finished"] == runs, summary
+        _DATABASES[name] = db
+    return _DATABASES[name]
 
 
 def tiny_database(factory: pytest.TempPathFactory) -> Path:
     """The path of a database holding the finished tiny experiment (made once per session)."""
-    if "tiny" not in _DATABASES:
-        db = factory.mktemp("tiny") / "marb.db"
-        with Storage(db) as storage:
-            summary = run_experiment(
-                ExperimentFile(Path("tiny-report.toml"), TINY, parse_experiment(TINY)),
-                storage,
-                RunnerOptions(workers=1),
-            )
-        assert summary.counts["finished"] == 16, summary
-        _DATABASES["tiny"] = db
-    return _DATABASES["tiny"]
+    return _database(factory, "tiny-report", TINY, 16)
+
+
+def traffic_database(factory: pytest.TempPathFactory) -> Path:
+    """The path of a database holding the finished tiny traffic experiment."""
+    return _database(factory, "tiny-traffic", TRAFFIC, 4)

@@ -202,3 +202,66 @@ def test_inside_the_runs_in_every_format() -> None:
     print_report(report, console)
     out = console.file.getvalue()  # type: ignore[attr-defined]
     assert "Discovery per set" in out and "Per cell: inside the runs" in out and "40,000" in out
+
+
+def _traffic_report(recorded: bool) -> Report:
+    def run(p: int, seed: int, good: int) -> ReportRun:
+        return ReportRun(
+            True,
+            "gate_passing",
+            "cross",
+            p,
+            seed,
+            robots=10,
+            successful_robots=good,
+            cycles=5000,
+            matings=25 * (p - 1) * 10 if recorded else None,
+            genome_bytes=3_000 * (p - 1) * 10 if recorded else None,
+            successful_genome_bytes=3_500 * good if recorded else None,
+        )
+
+    runs = [run(1, 0, 0), run(1, 1, 0), run(4, 0, 5), run(4, 1, 0)]
+    return build_report("traffic", "", {}, {"parents": [1, 4]}, runs)
+
+
+def test_genome_traffic_in_every_format() -> None:
+    report = _traffic_report(recorded=True)
+    text = to_markdown(report)
+    assert "## Reproduction and genome traffic per set (p >= 2)" in text
+    assert "## Per cell: reproduction and genome traffic" in text
+    rows = [line for line in text.splitlines() if line.startswith("| MG, Gate Passing, cross |")]
+    # p = 1: no matings, no successful robot; p = 4: 75 matings a robot over 5,000 cycles (15
+    # per 1,000), 9 kB received a robot and 3.5 kB by each of its 5 successful robots.
+    assert "| 1 | 0.0 [0.0, 0.0] | 0.0 | 0.00 | 0.00 | no successful robot |" in rows[-2]
+    assert rows[-1].endswith("| 4 | 25.0 [0.0, 50.0] | 75.0 | 15.00 | 9.00 | 3.50 |")
+    cell_1, cell_4 = to_json(report)["cells"]
+    assert (cell_4["matings_per_robot"], cell_4["matings_per_1000_cycles"]) == (75.0, 15.0)
+    assert (cell_4["genome_kb_per_robot"], cell_4["genome_kb_per_successful_robot"]) == (9.0, 3.5)
+    assert cell_1["matings_per_robot"] == 0.0 and cell_1["genome_kb_per_successful_robot"] is None
+    (overall_set,) = to_json(report)["sets"]
+    assert overall_set["genome_kb_per_successful_robot"] == 3.5
+    rows_csv = list(csv.DictReader(io.StringIO(to_csv(report))))
+    assert rows_csv[1]["genome_kb_per_robot"] == "9.0" and rows_csv[0]["matings_per_robot"] == "0.0"
+    console = Console(file=io.StringIO(), width=250)
+    print_report(report, console)
+    out = console.file.getvalue()  # type: ignore[attr-defined]
+    assert "Per cell: reproduction and genome traffic" in out and "no successful robot" in out
+
+
+def test_runs_without_recorded_traffic_show_not_available_never_zero() -> None:
+    report = _traffic_report(recorded=False)
+    text = to_markdown(report)
+    rows = [line for line in text.splitlines() if line.startswith("| MG, Gate Passing, cross |")]
+    assert rows[-1].endswith("| n/a | n/a | n/a | n/a |")
+    assert rows[-2].endswith("| n/a | n/a | n/a | n/a |")
+    data = to_json(report)
+    keys = (
+        "matings_per_robot",
+        "matings_per_1000_cycles",
+        "genome_kb_per_robot",
+        "genome_kb_per_successful_robot",
+    )
+    for row in [*data["cells"], *data["sets"], data["overall"]]:
+        assert all(row[key] is None for key in keys)
+    for row in csv.DictReader(io.StringIO(to_csv(report))):
+        assert all(row[key] == "" for key in keys)

@@ -20,6 +20,7 @@ from marbctl.report.tables import (
     setting_effects,
     success_tables,
     summarize,
+    traffic_of,
     wilson,
 )
 
@@ -315,3 +316,49 @@ def test_runs_without_known_records_have_no_discovery() -> None:
     pending = ReportRun(True, "collision_avoidance", "trivial", 5, 1, status="pending")
     d = discovery_of([unknown, pending])
     assert d.runs == 0 and d.quartiles == (None, None, None) and d.failed == 0
+
+
+def _traffic_run(
+    seed: int, good: int, matings: int | None, received: int | None, received_good: int | None
+) -> ReportRun:
+    return ReportRun(
+        True,
+        "gate_passing",
+        "cross",
+        4,
+        seed,
+        robots=10,
+        successful_robots=good,
+        cycles=5000,
+        matings=matings,
+        genome_bytes=received,
+        successful_genome_bytes=received_good,
+    )
+
+
+def test_traffic_pools_the_robots_of_the_finished_runs() -> None:
+    runs = [
+        _traffic_run(0, 4, 250, 90_000, 40_000),
+        _traffic_run(1, 0, 150, 30_000, 0),
+        ReportRun(True, "gate_passing", "cross", 4, 2, status="pending", cycles=5000),
+    ]
+    t = traffic_of(runs)
+    assert (t.robots, t.robot_cycles, t.successful_robots) == (20, 100_000, 4)
+    assert t.matings_per_robot == 400 / 20
+    assert t.matings_per_1000 == 1000 * 400 / 100_000
+    assert t.kb_per_robot == 120_000 / 1000 / 20
+    assert t.kb_per_successful_robot == 40_000 / 1000 / 4
+    assert summarize(runs).traffic == t
+
+
+def test_traffic_is_not_recorded_if_one_run_did_not_record_it() -> None:
+    t = traffic_of([_traffic_run(0, 4, 250, 90_000, 40_000), _traffic_run(1, 3, None, None, None)])
+    assert t.matings is None and t.genome_bytes is None and t.successful_genome_bytes is None
+    assert t.matings_per_robot is None and t.matings_per_1000 is None
+    assert t.kb_per_robot is None and t.kb_per_successful_robot is None
+
+
+def test_traffic_per_successful_robot_is_undefined_without_one() -> None:
+    t = traffic_of([_traffic_run(0, 0, 250, 90_000, 0)])
+    assert t.kb_per_robot == 9.0 and math.isnan(t.kb_per_successful_robot or 0.0)
+    assert math.isnan(traffic_of([]).matings_per_robot or 0.0)
