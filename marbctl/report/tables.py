@@ -300,12 +300,12 @@ class Traffic:
         successful_genome_bytes: the bytes the successful robots received; None likewise.
     """
 
-    robots: int = 0
-    robot_cycles: int = 0
-    successful_robots: int = 0
-    matings: int | None = 0
-    genome_bytes: int | None = 0
-    successful_genome_bytes: int | None = 0
+    robots: int
+    robot_cycles: int
+    successful_robots: int
+    matings: int | None
+    genome_bytes: int | None
+    successful_genome_bytes: int | None
 
     @property
     def matings_per_robot(self) -> float | None:
