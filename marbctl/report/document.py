@@ -757,6 +757,17 @@ TRAFFIC_NOTE = (
 )
 
 
+TRAFFIC_NOT_RECORDED = (
+    "Reproduction and genome traffic: not recorded (every run of this study was stored before "
+    "schema revision 0005)."
+)
+
+
+def _traffic_recorded(report: Report) -> bool:
+    """Whether some run of the report recorded its genome traffic."""
+    return any(row.summary.traffic.matings is not None for row in report.tables.cells)
+
+
 def _traffic_value(value: float | None, digits: int) -> str:
     """A traffic figure: "n/a" where not recorded, "-" where there is no robot."""
     if value is None:
@@ -809,13 +820,18 @@ def _set_sections(report: Report) -> list[tuple[str, list[str], list[list[str]],
             DISCOVERY_NOTE,
         ),
         ("Exploit guard per set (p >= 2)", GUARD_HEADER, _guard_set_cells(report), GUARD_NOTE),
-        (
-            "Reproduction and genome traffic per set (p >= 2)",
-            TRAFFIC_HEADER,
-            _traffic_set_cells(report),
-            TRAFFIC_NOTE,
-        ),
-    ]
+    ] + (
+        [
+            (
+                "Reproduction and genome traffic per set (p >= 2)",
+                TRAFFIC_HEADER,
+                _traffic_set_cells(report),
+                TRAFFIC_NOTE,
+            )
+        ]
+        if _traffic_recorded(report)
+        else []
+    )
 
 
 def _share(value: float) -> str:
@@ -915,9 +931,12 @@ def to_markdown(report: Report) -> str:
     lines += ["## Per cell: inside the runs", ""]
     lines += _markdown_table(CELL_INSIDE_HEADER, _inside_cell_cells(report))
     lines += ["", INSIDE_NOTE, DISCOVERY_NOTE, ""]
-    lines += ["## Per cell: reproduction and genome traffic", ""]
-    lines += _markdown_table(CELL_TRAFFIC_HEADER, _traffic_cell_cells(report))
-    lines += ["", TRAFFIC_NOTE, ""]
+    if _traffic_recorded(report):
+        lines += ["## Per cell: reproduction and genome traffic", ""]
+        lines += _markdown_table(CELL_TRAFFIC_HEADER, _traffic_cell_cells(report))
+        lines += ["", TRAFFIC_NOTE, ""]
+    else:
+        lines += [TRAFFIC_NOT_RECORDED, ""]
     if report.figures:
         lines += ["## Figures", ""]
         for caption, paths in report.figures.items():
@@ -982,14 +1001,17 @@ def print_report(report: Report, console: Console) -> None:
         _rich_table("Per cell: inside the runs", CELL_INSIDE_HEADER, _inside_cell_cells(report))
     )
     console.print(f"{INSIDE_NOTE} {DISCOVERY_NOTE}", style="dim")
-    console.print(
-        _rich_table(
-            "Per cell: reproduction and genome traffic",
-            CELL_TRAFFIC_HEADER,
-            _traffic_cell_cells(report),
+    if _traffic_recorded(report):
+        console.print(
+            _rich_table(
+                "Per cell: reproduction and genome traffic",
+                CELL_TRAFFIC_HEADER,
+                _traffic_cell_cells(report),
+            )
         )
-    )
-    console.print(TRAFFIC_NOTE, style="dim")
+        console.print(TRAFFIC_NOTE, style="dim")
+    else:
+        console.print(TRAFFIC_NOT_RECORDED, style="dim")
     for caption, paths in report.figures.items():
         console.print(f"{caption}: {', '.join(str(p) for p in paths)}")
 

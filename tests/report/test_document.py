@@ -9,6 +9,7 @@ from rich.console import Console
 
 from marbctl.report.document import (
     CELL_COLUMNS,
+    TRAFFIC_NOT_RECORDED,
     Report,
     build_report,
     print_report,
@@ -204,8 +205,11 @@ def test_inside_the_runs_in_every_format() -> None:
     assert "Discovery per set" in out and "Per cell: inside the runs" in out and "40,000" in out
 
 
-def _traffic_report(recorded: bool) -> Report:
+def _traffic_report(recorded: bool, unrecorded_p: int | None = None) -> Report:
+    """Two cells of two runs; their traffic recorded or not, or not only for one p."""
+
     def run(p: int, seed: int, good: int) -> ReportRun:
+        recorded_here = recorded and p != unrecorded_p
         return ReportRun(
             True,
             "gate_passing",
@@ -215,9 +219,9 @@ def _traffic_report(recorded: bool) -> Report:
             robots=10,
             successful_robots=good,
             cycles=5000,
-            matings=25 * (p - 1) * 10 if recorded else None,
-            genome_bytes=3_000 * (p - 1) * 10 if recorded else None,
-            successful_genome_bytes=3_500 * good if recorded else None,
+            matings=25 * (p - 1) * 10 if recorded_here else None,
+            genome_bytes=3_000 * (p - 1) * 10 if recorded_here else None,
+            successful_genome_bytes=3_500 * good if recorded_here else None,
         )
 
     runs = [run(1, 0, 0), run(1, 1, 0), run(4, 0, 5), run(4, 1, 0)]
@@ -249,11 +253,21 @@ def test_genome_traffic_in_every_format() -> None:
 
 
 def test_runs_without_recorded_traffic_show_not_available_never_zero() -> None:
-    report = _traffic_report(recorded=False)
-    text = to_markdown(report)
+    text = to_markdown(_traffic_report(recorded=True, unrecorded_p=4))
     rows = [line for line in text.splitlines() if line.startswith("| MG, Gate Passing, cross |")]
     assert rows[-1].endswith("| n/a | n/a | n/a | n/a |")
-    assert rows[-2].endswith("| n/a | n/a | n/a | n/a |")
+    assert rows[-2].endswith("| 0.0 | 0.00 | 0.00 | no successful robot |")
+
+
+def test_a_study_without_recorded_traffic_says_so_instead_of_tables() -> None:
+    report = _traffic_report(recorded=False)
+    text = to_markdown(report)
+    assert TRAFFIC_NOT_RECORDED in text
+    assert "genome traffic per set" not in text and "## Per cell: reproduction" not in text
+    console = Console(file=io.StringIO(), width=250)
+    print_report(report, console)
+    out = console.file.getvalue()  # type: ignore[attr-defined]
+    assert "not recorded" in out and "Per cell: reproduction and genome traffic" not in out
     data = to_json(report)
     keys = (
         "matings_per_robot",
