@@ -471,10 +471,11 @@ class _Run:
                     self.reproduce(groups)
                 if s.memory_restore == "after_reproduction":
                     self.restore(restoring)
-                if self.scheduled:
-                    self.take_back(
-                        [i for i, a in self.scheduled.items() if swarm.genomes[i] is not a.base]
-                    )
+                if restoring and self.scheduled:
+                    # A restore that changed a genome voids the mutation drawn from the old one.
+                    drawn = self.scheduled
+                    changed = [i for i in restoring if i in drawn]
+                    self.take_back([i for i in changed if swarm.genomes[i] is not drawn[i].base])
                 self.mutate(self.mutation.robots_at(end))
             if end % record == 0:
                 self.record(end)
