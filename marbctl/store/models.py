@@ -148,6 +148,10 @@ class SnapshotModel(StoreBase):
     # Cycles with a blocked step, whatever the collision_count rule; NULL for runs stored before
     # schema revision 0004.
     blocked_cycles: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # Reproductions the robot received a child in, and the bytes of genome it received for them;
+    # NULL for runs stored before schema revision 0005.
+    matings: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    genome_bytes: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class AutomatonModel(StoreBase):

@@ -803,7 +803,8 @@ class Storage:
     def snapshots(self, run_id: int) -> np.ndarray:
         """A run's snapshots as a structured array of ``SNAPSHOT_DTYPE``, by cycle then robot.
 
-        ``blocked_cycles`` is -1 in runs stored before schema revision 0004 (not recorded).
+        ``blocked_cycles`` is -1 in runs stored before schema revision 0004, ``matings`` and
+        ``genome_bytes`` in runs stored before 0005 (not recorded).
         """
         from marbctl.engine.result import SNAPSHOT_DTYPE
 
@@ -820,9 +821,9 @@ class Storage:
             )
         stored = names.index("stored_fitness")
         # SQLite stores NaN as NULL; the engine's "nothing stored" is NaN. Runs stored before
-        # revision 0004 have no blocked-cycles count: -1 there.
-        blocked = names.index("blocked_cycles")
-        missing = {stored: np.nan, blocked: -1}
+        # revision 0004 have no blocked-cycles count, before 0005 no matings: -1 there.
+        missing: dict[int, float] = {stored: np.nan}
+        missing.update({names.index(n): -1 for n in ("blocked_cycles", "matings", "genome_bytes")})
         fixed = [
             tuple(
                 missing[i] if value is None and i in missing else value for i, value in enumerate(r)

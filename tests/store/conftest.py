@@ -55,6 +55,8 @@ def run_data(robots: int = 3, records: int = 2, seed: int = 0) -> RunData:
     snapshots["gate_passes"] = rng.integers(0, 3, robots * records)
     snapshots["moving_cycles"] = rng.integers(0, 2000, robots * records)
     snapshots["blocked_cycles"] = rng.integers(0, 500, robots * records)
+    snapshots["matings"] = rng.integers(0, 10, robots * records)
+    snapshots["genome_bytes"] = rng.integers(0, 5000, robots * records)
     final = snapshots[-robots:]["fitness"]
     genome = json.dumps({"initial": None, "states": []})
     automata: list[tuple[int, str, str, float, str | None]] = [

@@ -116,8 +116,10 @@ def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_
         finished = storage.runs(storage.get_experiment(progress.name).experiment_id, "finished")
         snapshots = storage.snapshots(finished[0].run_id)
         assert len(snapshots) > 0
-        # Revision 0004 added the blocked-cycles count; older runs read as not recorded.
-        assert (snapshots["blocked_cycles"] == -1).all()
+        # Revision 0004 added the blocked-cycles count, 0005 the matings; older runs read as
+        # not recorded.
+        assert (snapshots["blocked_cycles"] == -1).all() == (source.stem < "0004")
+        assert (snapshots["matings"] == -1).all() and (snapshots["genome_bytes"] == -1).all()
     with sqlite3.connect(path) as connection:
         assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0
 
