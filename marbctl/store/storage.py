@@ -792,6 +792,27 @@ class Storage:
                 raise RunNotFoundError(f"no run {run_id} in {self.path}")
             return _run_record(row)
 
+    def provenance(self, run_id: int) -> Provenance | None:
+        """Where and with what a run was computed, None before a worker reported it.
+
+        Raises:
+            RunNotFoundError: no such run.
+        """
+        with self._read() as session:
+            row = session.get(RunModel, run_id)
+            if row is None:
+                raise RunNotFoundError(f"no run {run_id} in {self.path}")
+            if row.marbctl_version is None:
+                return None
+            return Provenance(
+                marbctl_version=row.marbctl_version,
+                git_commit=row.git_commit,
+                host=row.host or "",
+                python_version=row.python_version or "",
+                numpy_version=row.numpy_version or "",
+                numba_version=row.numba_version,
+            )
+
     def runs(self, experiment_id: int, status: str | None = None) -> list[RunRecord]:
         """The runs of an experiment (optionally of one status), by run id."""
         query = select(RunModel).where(RunModel.experiment_id == experiment_id)

@@ -164,6 +164,8 @@ def test_a_finished_run_round_trips(storage: Storage) -> None:
     assert automata[0].automaton().states == ()
     assert (automata[0].behaviour_group, automata[1].behaviour_group) == ("trivial", None)
     assert [a.robot for a in storage.automata(run.run_id, "memory")] == [0]
+    assert storage.provenance(run.run_id) == PROVENANCE
+    assert storage.provenance(run.run_id + 1) is None  # still pending
 
 
 def test_finish_and_fail_need_the_run_to_be_held(storage: Storage) -> None:
