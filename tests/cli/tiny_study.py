@@ -1,4 +1,4 @@
-"""One tiny experiment run through the runner once per test session, for the report commands."""
+"""Tiny experiments run through the runner once per test session, for the report commands."""
 
 from __future__ import annotations
 
@@ -28,19 +28,50 @@ task = ["collision_avoidance", "gate_passing"]
 parents = [1, 3]
 """
 
+# 2 runs of 5 robots x 1,000 cycles under Cross, mating by the clock and by encounter, started
+# close together so that they meet.
+MATING = """\
+name = "tiny-mating"
+description = "Five robots, 1,000 cycles, Cross, both mating modes."
+seeds = 1
+base_seed = 11
+
+[settings]
+robots = 5
+cycles = 1000
+record_interval = 500
+recombination = "cross"
+parents = 3
+start_region = 0.5
+
+[grid]
+mating = ["clock", "encounter"]
+"""
+
 _DATABASES: dict[str, Path] = {}
+
+
+def _database(factory: pytest.TempPathFactory, name: str, text: str, runs: int) -> Path:
+    """The path of a database holding one finished experiment (made once per session)."""
+    if name not in _DATABASES:
+        db = factory.mktemp(name) / "marb.db"
+        with Storage(db) as storage:
+            summary = run_experiment(
+                ExperimentFile(Path(f"{name}.toml"), text, parse_experiment(text)),
+                storage,
+                RunnerOptions(workers=1),
+            )
+        assert summary.counts["finished"] == runs, summary
+        _DATABASES[name] = db
+    return _DATABASES[name]
 
 
 def tiny_database(factory: pytest.TempPathFactory) -> Path:
     """The path of a database holding the finished tiny experiment (made once per session)."""
-    if "tiny" not in _DATABASES:
-        db = factory.mktemp("tiny") / "marb.db"
-        with Storage(db) as storage:
-            summary = run_experiment(
-                ExperimentFile(Path("tiny-report.toml"), TINY, parse_experiment(TINY)),
-                storage,
-                RunnerOptions(workers=1),
-            )
-        assert summary.counts["finished"] == 16, summary
-        _DATABASES["tiny"] = db
-    return _DATABASES["tiny"]
+    return _database(factory, "tiny", TINY, 16)
+
+
+def mating_database(factory: pytest.TempPathFactory) -> Path:
+    """The path of a database holding the finished tiny mating experiment (run 1 by the clock,
+    run 2 by encounter; made once per session)."""
+    return _database(factory, "mating", MATING, 2)
