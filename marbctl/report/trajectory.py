@@ -506,7 +506,7 @@ def save_animation(
         ).convert("RGB")
 
     last = render(frames[-1])
-    palette = last.quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    palette = _palette(last, _mating_shades() if matings is not None else [])
     images = [render(t).quantize(palette=palette, dither=Image.Dither.NONE) for t in frames[:-1]]
     images.append(last.quantize(palette=palette, dither=Image.Dither.NONE))
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -519,6 +519,23 @@ def save_animation(
         loop=0,
     )
     return len(frames)
+
+
+def _mating_shades(count: int = 2 * MATING_FRAMES) -> list[tuple[int, int, int]]:
+    """The colours of a fading mating over white, from opaque to nearly gone."""
+    rgb = np.array(to_rgb(_MATING_COLOUR))
+    shades = [255 * (a * rgb + (1 - a)) for a in np.linspace(1.0, 1.0 / count, count)]
+    return [(round(r), round(g), round(b)) for r, g, b in shades]
+
+
+def _palette(last: Image.Image, extra: Sequence[tuple[int, int, int]]) -> Image.Image:
+    """An animation's one palette: the last frame's colours (median cut), and ``extra`` colours
+    that other frames show and the last may lack."""
+    palette = last.quantize(colors=256 - len(extra), method=Image.Quantize.MEDIANCUT)
+    if extra:
+        colours = (palette.getpalette() or [])[: 3 * (256 - len(extra))]
+        palette.putpalette(colours + [c for rgb in extra for c in rgb])
+    return palette
 
 
 @dataclass(frozen=True)
