@@ -406,13 +406,13 @@ def replay_command(
             "--json",
             help=(
                 "Print per-robot fitness, collisions, gate_passes, moving_cycles, blocked_cycles "
-                "(and groups)."
+                "(and groups; with --evolution, matings and genome_bytes, and every mating)."
             ),
         ),
     ] = False,
     db: Annotated[Path, typer.Option("--db", help="Results database (SQLite).")] = Path("marb.db"),
 ) -> None:
-    """Replay an automaton without evolution and draw its trajectory like the paper's Fig. 12-15.
+    """Replay an automaton, or watch a stored run evolve, and draw it like the paper's Fig. 12-15.
 
     N robots all carry the automaton, from random non-overlapping start poses (--seed); fitness
     is computed as in a run of the field's task. The picture shows the field, walls and gate,
