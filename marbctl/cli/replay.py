@@ -276,7 +276,6 @@ def _replay_evolution(
         typer.echo(f"warning: {check.warning}", err=True)
     counts = watch_counts(watch)
     poses = watch.trajectory.poses
-    window = poses.shape[0] - 1
     if out is not None:
         world = load_field(settings.field_name)
         title = watch_title(run, settings, watch, counts, robot)
@@ -300,42 +299,60 @@ def _replay_evolution(
             save_trajectory(figure, out)
             message = f"wrote {out}"
     if as_json:
-        data = {
-            "run": run.run_id,
-            "first": watch.first,
-            "last": watch.first + window - 1,
-            "cycles": window,
-            "stored_fitness_matches": check.matches,
-            "robots": counts,
-            "matings": [
-                {
-                    "cycle": m.cycle,
-                    "robot": m.robot,
-                    "parents": list(m.parents),
-                    "source": m.source,
-                    "received": m.received,
-                }
-                for m in watch.matings
-            ],
-        }
-        typer.echo(json.dumps(data))
+        typer.echo(json.dumps(watch_json(run, watch, counts, check)))
     else:
-        received = sum(m.received for m in watch.matings)
-        typer.echo(
-            f"run {run.run_id}: its own evolution over cycles {watch.first:,}-"
-            f"{watch.first + window - 1:,} of {settings.cycles:,}, {settings.robots} robots: "
-            f"{len(watch.matings):,} matings, {received:,} bytes of genome received"
-        )
-        for i in range(settings.robots):
-            typer.echo(
-                f"robot {i}: fitness {counts['fitness'][i]:g} at the window's end, "
-                f"{counts['matings'][i]} matings, {counts['genome_bytes'][i]:,} bytes received, "
-                f"{counts['collisions'][i]} collisions, {counts['gate_passes'][i]} gate passes, "
-                f"moving {100 * counts['moving_cycles'][i] / window:.1f} % and blocked "
-                f"{100 * counts['blocked_cycles'][i] / window:.1f} % of cycles"
-            )
+        for line in watch_lines(run, settings, watch, counts):
+            typer.echo(line)
     if out is not None:
         typer.echo(message, err=as_json)
+
+
+def watch_json(
+    run: RunRecord, watch: Watch, counts: dict[str, Any], check: StoredCheck
+) -> dict[str, Any]:
+    """What ``--evolution --json`` prints: the window, the stored-fitness check, the per-robot
+    counts and every mating."""
+    cycles = watch.trajectory.poses.shape[0] - 1
+    return {
+        "run": run.run_id,
+        "first": watch.first,
+        "last": watch.first + cycles - 1,
+        "cycles": cycles,
+        "stored_fitness_matches": check.matches,
+        "robots": counts,
+        "matings": [
+            {
+                "cycle": m.cycle,
+                "robot": m.robot,
+                "parents": list(m.parents),
+                "source": m.source,
+                "received": m.received,
+            }
+            for m in watch.matings
+        ],
+    }
+
+
+def watch_lines(
+    run: RunRecord, settings: Settings, watch: Watch, counts: dict[str, Any]
+) -> list[str]:
+    """What ``--evolution`` prints: the window, then what each robot did in it."""
+    cycles = watch.trajectory.poses.shape[0] - 1
+    received = sum(m.received for m in watch.matings)
+    lines = [
+        f"run {run.run_id}: its own evolution over cycles {watch.first:,}-"
+        f"{watch.first + cycles - 1:,} of {settings.cycles:,}, {settings.robots} robots: "
+        f"{len(watch.matings):,} matings, {received:,} bytes of genome received"
+    ]
+    for i in range(settings.robots):
+        lines.append(
+            f"robot {i}: fitness {counts['fitness'][i]:g} at the window's end, "
+            f"{counts['matings'][i]} matings, {counts['genome_bytes'][i]:,} bytes received, "
+            f"{counts['collisions'][i]} collisions, {counts['gate_passes'][i]} gate passes, "
+            f"moving {100 * counts['moving_cycles'][i] / cycles:.1f} % and blocked "
+            f"{100 * counts['blocked_cycles'][i] / cycles:.1f} % of cycles"
+        )
+    return lines
 
 
 def replay_command(

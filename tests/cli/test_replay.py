@@ -288,6 +288,26 @@ def test_evolution_warns_when_the_stored_fitness_differs(tiny_db: Path, tmp_path
     assert f"the run was made by commit {commit} (marbctl " in result.stderr
 
 
+def test_evolution_refuses_settings_this_marbctl_does_not_take(
+    tiny_db: Path, tmp_path: Path
+) -> None:
+    run = _mating_run(tiny_db)
+    settings = json.dumps({**run.settings, "retired_setting": 1})
+    db = _copy_with(
+        tiny_db,
+        tmp_path / "old.db",
+        "UPDATE runs SET settings_json = ? WHERE run_id = ?",
+        settings,
+        run.run_id,
+    )
+    result = runner.invoke(app, ["replay", str(run.run_id), "--evolution", "--db", str(db)])
+    assert result.exit_code == 1, result.output
+    assert result.stderr.startswith(
+        f"error: run {run.run_id} holds settings this marbctl does not take (it was made by commit "
+    )
+    assert "Extra inputs are not permitted" in result.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
