@@ -146,10 +146,10 @@ def _mating_handles(matings: int) -> list[Artist]:
             [],
             [],
             marker="o",
-            markersize=9,
+            markersize=7,
             markerfacecolor="none",
             markeredgecolor=_MATING_COLOUR,
-            markeredgewidth=1.5,
+            markeredgewidth=1.2,
             linestyle="none",
             label=f"mating: received a child ({matings:,} in window)",
         ),
@@ -232,9 +232,13 @@ def _title(text: str, width: int) -> str:
     return "\n".join(textwrap.fill(line, width) for line in text.splitlines())
 
 
-def _check_marks(marks: Sequence[MatingMark], poses: np.ndarray) -> None:
+def _check_marks(
+    poses: np.ndarray, highlight: int | None, marks: Sequence[MatingMark] | None
+) -> None:
     steps, robots = poses.shape[:2]
-    for mark in marks:
+    if highlight is not None and not 0 <= highlight < robots:
+        raise ValueError(f"highlight: expected a robot in 0..{robots - 1}, got {highlight}")
+    for mark in marks or ():
         if not 0 <= mark.row < steps or not all(
             0 <= r < robots for r in (mark.robot, *mark.partners)
         ):
@@ -289,10 +293,8 @@ def trajectory_figure(
         ValueError: poses of the wrong shape, a highlight or mating outside them.
     """
     poses = _check_poses(poses)
+    _check_marks(poses, highlight, matings)
     robots = poses.shape[1]
-    if highlight is not None and not 0 <= highlight < robots:
-        raise ValueError(f"highlight: expected a robot in 0..{robots - 1}, got {highlight}")
-    _check_marks(matings or (), poses)
     figure = Figure(figsize=(9, 9 * field.height / field.width + 1.4))
     axes = figure.subplots()
     draw_field(axes, field)
@@ -407,10 +409,8 @@ def save_animation(
     poses = _check_poses(poses)
     steps = poses.shape[0]
     robots = poses.shape[1]
-    if highlight is not None and not 0 <= highlight < robots:
-        raise ValueError(f"highlight: expected a robot in 0..{robots - 1}, got {highlight}")
+    _check_marks(poses, highlight, matings)
     marks = list(matings or ())
-    _check_marks(marks, poses)
     every = max(1, -(-steps // max_frames))
     frames = list(range(0, steps, every))
     if frames[-1] != steps - 1:
