@@ -103,6 +103,8 @@ def _snapshots(
                 int(passes * c),
                 int(moving * c),
                 int(collisions * c),
+                0,
+                0,
             )
             k += 1
     return rows
