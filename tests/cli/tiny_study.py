@@ -1,4 +1,4 @@
-"""One tiny experiment run through the runner once per test session, for the report commands."""
+"""Tiny experiments run through the runner once per test session, for the report commands."""
 
 from __future__ import annotations
 
@@ -47,6 +47,26 @@ mating_range = 400.0
 mating = ["clock", "encounter"]
 """
 
+# 2 runs of 5 robots x 1,000 cycles under Cross, mating by the clock and by encounter, started
+# close together so that they meet.
+MATING = """\
+name = "tiny-mating"
+description = "Five robots, 1,000 cycles, Cross, both mating modes."
+seeds = 1
+base_seed = 11
+
+[settings]
+robots = 5
+cycles = 1000
+record_interval = 500
+recombination = "cross"
+parents = 3
+start_region = 0.5
+
+[grid]
+mating = ["clock", "encounter"]
+"""
+
 _DATABASES: dict[str, Path] = {}
 
 
@@ -73,3 +93,9 @@ def tiny_database(factory: pytest.TempPathFactory) -> Path:
 def traffic_database(factory: pytest.TempPathFactory) -> Path:
     """The path of a database holding the finished tiny traffic experiment."""
     return _database(factory, "tiny-traffic", TRAFFIC, 4)
+
+
+def mating_database(factory: pytest.TempPathFactory) -> Path:
+    """The path of a database holding the finished tiny mating experiment (run 1 by the clock,
+    run 2 by encounter; made once per session)."""
+    return _database(factory, "mating", MATING, 2)
