@@ -82,7 +82,9 @@ class Pool:
         self.code = np.zeros((0, 3), dtype=np.int32)
         # The rows, flat (5, 3 and 3 numbers per row), as the arrays will hold them.
         self._states = array("i")
-        self._wire = array("i")  # each state's size in the wire encoding (marbctl.model.wire)
+        # Each state's size in the wire encoding (marbctl.model.wire), -1 until asked for.
+        self._wire = array("i")
+        self._compiled: list[State] = []
         self._transitions = array("i")
         self._words = array("i")
         self._flushed = (0, 0, 0)
@@ -177,7 +179,8 @@ class Pool:
                 rows.extend((t.to, known[1], known[2]))
         index = len(self._states) // 5
         self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions), 0))
-        self._wire.append(state_size(s))
+        self._wire.append(-1)
+        self._compiled.append(s)
         self._by_state[id(s)] = index
         self._alive.append(s)
         return index
@@ -208,7 +211,13 @@ class Pool:
         derived = a.derived
         size: int | None = derived.get("wire_size")
         if size is None:
-            size = 2 + sum(map(self._wire.__getitem__, self.automaton(a).indices))
+            wire = self._wire
+            size = 2
+            for index in self.automaton(a).indices:
+                w = wire[index]
+                if w < 0:
+                    w = wire[index] = state_size(self._compiled[index])
+                size += w
             derived["wire_size"] = size
         return size
 

@@ -253,7 +253,15 @@ class _Run:
         swarm = self.swarm
         genomes = swarm.genomes
         fitness = _fitness_values(swarm.fitness, s.fitness_arithmetic == "int")
-        size = swarm.pool.wire_size
+        wire_size = swarm.pool.wire_size
+        sizes: dict[int, int] = {}  # robot -> its genome's size, each asked for once
+
+        def size(j: int) -> int:
+            n = sizes.get(j)
+            if n is None:
+                n = sizes[j] = wire_size(genomes[j])
+            return n
+
         children = []
         receivers = []
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
@@ -264,10 +272,10 @@ class _Run:
             if s.recombination == "trivial":
                 chosen = best_parent(parents, values, rng, tie=s.tie, indices=list(group))
                 child = parents[chosen]
-                received = size(child) if chosen else 0
+                received = size(group[chosen]) if chosen else 0
             else:
                 child, chosen = cross_parent(parents, values, rng)
-                received = sum(map(size, parents[1:]))
+                received = sum(map(size, group[1:]))
             receiver = group[0]
             children.append(child)
             receivers.append(receiver)

@@ -59,18 +59,17 @@ def _varint_size(value: int) -> int:
     return size
 
 
-def _condition_size(c: Condition) -> int:
-    # One byte per node, plus one per operand of each comparison.
-    return c.size + c.n_numbers + c.n_sensors
+def _transition_size(t: Transition) -> int:
+    # The target, then one byte per node of the condition plus one per operand of each
+    # comparison (the counts every condition node carries: nodes, numbers, sensors, ...).
+    nodes, numbers, sensors, _ = t.cond._counts
+    return 1 + nodes + numbers + sensors
 
 
 def state_size(s: State) -> int:
     """The bytes of one state and its transitions in :func:`encode`'s output."""
-    return (
-        3
-        + _varint_size(len(s.transitions))
-        + sum(1 + _condition_size(t.cond) for t in s.transitions)
-    )
+    transitions = s.transitions
+    return 3 + _varint_size(len(transitions)) + sum(map(_transition_size, transitions))
 
 
 def wire_size(a: Automaton) -> int:
