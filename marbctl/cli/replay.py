@@ -4,7 +4,7 @@ watch a window of a stored run's own evolution."""
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -320,16 +320,7 @@ def watch_json(
         "cycles": cycles,
         "stored_fitness_matches": check.matches,
         "robots": counts,
-        "matings": [
-            {
-                "cycle": m.cycle,
-                "robot": m.robot,
-                "parents": list(m.parents),
-                "source": m.source,
-                "received": m.received,
-            }
-            for m in watch.matings
-        ],
+        "matings": [{**asdict(m), "parents": list(m.parents)} for m in watch.matings],
     }
 
 

@@ -13,6 +13,7 @@ import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib import rcParams
@@ -48,6 +49,15 @@ _OTHER_COLOUR = "#8c8c8c"
 
 #: Matings: a ring where the receiving robot was, thin lines to the partners it received from.
 _MATING_COLOUR = "#c51b7d"
+#: How a mating is marked: a ring where the robot that received the child was.
+_MATING_MARK: dict[str, Any] = {
+    "marker": "o",
+    "markersize": 7,
+    "markerfacecolor": "none",
+    "markeredgecolor": _MATING_COLOUR,
+    "markeredgewidth": 1.2,
+    "linestyle": "none",
+}
 
 #: Frames over which a mating's ring fades in an animation.
 MATING_FRAMES = 6
@@ -142,17 +152,7 @@ def _path_colours(robots: int, highlight: int | None) -> list[tuple[str, float]]
 def _mating_handles(matings: int) -> list[Artist]:
     """The legend's entries for the marks of matings."""
     return [
-        Line2D(
-            [],
-            [],
-            marker="o",
-            markersize=7,
-            markerfacecolor="none",
-            markeredgecolor=_MATING_COLOUR,
-            markeredgewidth=1.2,
-            linestyle="none",
-            label=f"mating: received a child ({matings:,} in window)",
-        ),
+        Line2D([], [], **_MATING_MARK, label=f"mating: received a child ({matings:,} in window)"),
         Line2D([], [], color=_MATING_COLOUR, linewidth=0.8, label="partner"),
     ]
 
@@ -256,12 +256,7 @@ def _draw_matings(axes: Axes, poses: np.ndarray, marks: Sequence[MatingMark]) ->
     axes.plot(
         [poses[m.row, m.robot, 0] for m in marks],
         [poses[m.row, m.robot, 1] for m in marks],
-        marker="o",
-        markersize=7,
-        markerfacecolor="none",
-        markeredgecolor=_MATING_COLOUR,
-        markeredgewidth=1.2,
-        linestyle="none",
+        **_MATING_MARK,
         gid="matings",
     )
 

@@ -819,10 +819,13 @@ class Storage:
             RunNotFoundError: no such run.
         """
         with self._read() as session:
-            row = session.get(RunModel, run_id)
-            if row is None:
-                raise RunNotFoundError(f"no run {run_id} in {self.path}")
-            return _run_record(row)
+            return _run_record(self._run_row(session, run_id))
+
+    def _run_row(self, session: Session, run_id: int) -> RunModel:
+        row = session.get(RunModel, run_id)
+        if row is None:
+            raise RunNotFoundError(f"no run {run_id} in {self.path}")
+        return row
 
     def provenance(self, run_id: int) -> Provenance | None:
         """Where and with what a run was computed, None before a worker reported it.
@@ -831,9 +834,7 @@ class Storage:
             RunNotFoundError: no such run.
         """
         with self._read() as session:
-            row = session.get(RunModel, run_id)
-            if row is None:
-                raise RunNotFoundError(f"no run {run_id} in {self.path}")
+            row = self._run_row(session, run_id)
             if row.marbctl_version is None:
                 return None
             return Provenance(
