@@ -312,17 +312,24 @@ class _Run:
 
     def mutate(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
+        genomes = swarm.genomes
         fresh = self.settings.fresh_operands
+        drawn = self.scheduled
+        redraw = self.redraw
+        streams = self.streams if self.encounter else None
+        rng = self.rng
         for i in robots:
-            ahead = self.scheduled.pop(i, None)
-            if ahead is not None:
+            if drawn and i in drawn:
+                ahead = drawn.pop(i)
                 swarm.cancel(i)
                 if ahead.child is not None:
                     swarm.set_genome(i, ahead.child)
                 continue
-            self.redraw.discard(i)
-            rng = self.streams[i] if self.encounter else self.rng
-            child, _, applied = mutate(swarm.genomes[i], rng, fresh_operands=fresh)
+            if redraw:
+                redraw.discard(i)
+            if streams is not None:
+                rng = streams[i]
+            child, _, applied = mutate(genomes[i], rng, fresh_operands=fresh)
             if applied:
                 swarm.set_genome(i, child)
 
