@@ -124,7 +124,9 @@ def test_a_run_whose_worker_always_dies_fails_after_a_bounded_number_of_tries(
                     killed.add(worker.pid)
         time.sleep(0.02)
     _, stderr = process.communicate(timeout=120)
-    assert len(killed) == MAX_WORKER_DEATHS
+    # A worker the pool starts after the run has failed carries no run and may be killed too; the
+    # bound is the run's own count of attempts.
+    assert len(killed) >= MAX_WORKER_DEATHS
     assert process.returncode == 1 and "1 runs failed" in stderr, stderr
     ((status, attempts, error),) = rows(db, "SELECT status, attempts, error FROM runs")
     assert (status, attempts) == ("failed", MAX_WORKER_DEATHS)
