@@ -120,11 +120,22 @@ def test_each_past_revision_upgrades_to_head_keeping_its_rows(source: Path, tmp_
         # Revision 0004 added the blocked-cycles count, 0005 the genome traffic; older runs
         # read as not recorded.
         assert ((snapshots["blocked_cycles"] == -1) == (source.stem < "0004")).all()
-        assert (snapshots["matings"] == -1).all() and (snapshots["genome_bytes"] == -1).all()
-        assert finished[0].matings is None and finished[0].genome_bytes is None
-        assert finished[0].successful_genome_bytes is None
+        traffic = source.stem >= "0005"
+        assert (snapshots["matings"] == -1).all() != traffic
+        assert (snapshots["genome_bytes"] == -1).all() != traffic
+        assert (finished[0].matings is None) != traffic
+        assert (finished[0].successful_genome_bytes is None) != traffic
     with sqlite3.connect(path) as connection:
         assert connection.execute("SELECT COUNT(*) FROM cell_summary").fetchone()[0] > 0
+        # Revision 0006 shows the traffic in the views, NULL where it was not recorded.
+        (matings,) = connection.execute(
+            "SELECT matings FROM run_results WHERE run_id = ?", (finished[0].run_id,)
+        ).fetchone()
+        assert (matings is None) != traffic
+        per_robot = connection.execute(
+            "SELECT matings_per_robot, genome_bytes_per_robot FROM cell_summary WHERE finished > 0"
+        ).fetchall()
+        assert all((m is None) != traffic and (b is None) != traffic for m, b in per_robot)
 
 
 def test_runs_stored_before_0004_have_no_blocked_share_in_the_report(tmp_path: Path) -> None:
