@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import gc
 from bisect import bisect_left
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -379,7 +380,6 @@ class _Run:
             swarm.stored_now[:] = 0
         for i in done:
             del self.scheduled[i]
-        swarm.switched[:] = False
 
     def mating_groups(self, t: int) -> list[list[int]]:
         """The parent groups of the robots that reproduce after cycle t."""
@@ -516,6 +516,20 @@ class _Run:
         )
 
 
+@contextmanager
+def _without_cycle_collector() -> Iterator[None]:
+    # The genome objects form no reference cycles, and a run keeps tens of thousands of them
+    # alive in its pool of compiled states, over which Python's cycle collector would otherwise
+    # walk again and again (a third of the run's time). Reference counting frees everything.
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def run_simulation(
     settings: Settings, seed: int, *, initial_genomes: Sequence[Automaton] | None = None
 ) -> RunResult:
@@ -530,16 +544,8 @@ def run_simulation(
     Returns:
         The final population, per-robot counts and the records every ``record_interval`` cycles.
     """
-    # The genome objects form no reference cycles, and a run keeps tens of thousands of them
-    # alive in its pool of compiled states, over which Python's cycle collector would otherwise
-    # walk again and again (a third of the run's time). Reference counting frees everything.
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
+    with _without_cycle_collector():
         return _Run(settings, seed, initial_genomes).run()
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
@@ -564,15 +570,10 @@ def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
     if cycles < 1:
         raise ValueError(f"cycles: expected a count >= 1, got {cycles}")
     window = _Window(first, min(cycles, settings.cycles - first + 1), settings.robots)
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
+    with _without_cycle_collector():
         run = _Run(settings, seed, None)
         run.log = []
         result = run.run(window)
-    finally:
-        if enabled:
-            gc.enable()
     assert window.trajectory is not None
     matings = tuple(m for m in run.log if window.first <= m.cycle <= window.last)
     return Watch(window.first, window.trajectory, matings, result)

@@ -107,7 +107,9 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     "centre_only": (bool, lambda s, f: s.robot_sensing == "centre"),
     # Under mating = "encounter" the kernel ends a block at the first cycle where a robot mates.
     "encounter": (bool, lambda s, f: s.mating == "encounter" and s.parents > 1),
-    "mating_range2": (float, lambda s, f: s.mating_range * s.mating_range),
+    "mating_range": (float, lambda s, f: s.mating_range),
+    # Under encounter the robots' own mutations are switched in by the kernel (Robots.switch_at).
+    "own_phases": (bool, lambda s, f: s.mating == "encounter"),
     "parents": (int, lambda s, f: s.parents),
     # Under encounter the kernel ends a block at a robot's Memory Genome restore only if the
     # restore would change its genome (a stored genome, fitness <= 0).
@@ -553,8 +555,9 @@ def run_cycles(
     centre_only = cfg.centre_only
     memory_decay = cfg.memory_decay
     encounter = cfg.encounter
-    mating_range2 = cfg.mating_range2
-    mating_range = math.sqrt(mating_range2)
+    mating_range = cfg.mating_range
+    mating_range2 = mating_range * mating_range
+    own_phases = cfg.own_phases
     group_size = cfg.parents - 1
     restore_check = cfg.restore_check
     memory_interval = cfg.memory_interval
@@ -829,7 +832,7 @@ def run_cycles(
                 if memory_offset[i] == memory_phase and has_stored[i] and fitness[i] <= 0.0:
                     sensing.n_movers[0] = n_movers
                     return t
-        if t < t_end:
+        if own_phases and t < t_end:
             # Scheduled genome changes (a robot's own mutation on its own phase): the rule of
             # marbctl.engine.swarm.Swarm.set_genome.
             for i in range(n):
