@@ -163,13 +163,12 @@ def stored_fitness_check(
             f"run {run.run_id} is {run.status}: the store holds no final fitness to check the "
             "re-run against",
         )
-    if len(stored) == len(fitness) and np.array_equal(np.array(stored), fitness):
-        return StoredCheck(True, None)
-    differ = (
-        int(np.count_nonzero(np.array(stored) != fitness))
-        if len(stored) == len(fitness)
-        else len(fitness)
-    )
+    if len(stored) == len(fitness):
+        differ = int(np.count_nonzero(np.array(stored) != fitness))
+        if differ == 0:
+            return StoredCheck(True, None)
+    else:
+        differ = len(fitness)
     return StoredCheck(
         False,
         f"the re-run of run {run.run_id} does not end with the fitness the store holds "
@@ -261,7 +260,7 @@ def _replay_evolution(
 ) -> None:
     """``marbctl replay RUN [ROBOT] --evolution``: watch, draw and print a window of the run."""
     from marbctl.report.trajectory import (
-        TrajectoryFormatError,
+        check_replay_path,
         mating_marks,
         save_animation,
         save_trajectory,
@@ -269,8 +268,7 @@ def _replay_evolution(
         watch_counts,
     )
 
-    if out is not None and out.suffix.lower() not in (".png", ".svg", ".gif"):
-        raise TrajectoryFormatError(f"{out}: expected a .png, .svg or .gif file")
+    check_replay_path(out)
     run, settings, watch, check = _watch(run_id, robot, first, cycles, db)
     if check.warning is not None:
         typer.echo(f"warning: {check.warning}", err=True)
@@ -445,6 +443,7 @@ def replay_command(
     from marbctl.engine.reference import ReferenceSettingError
     from marbctl.report.trajectory import (
         TrajectoryFormatError,
+        check_replay_path,
         replay,
         save_animation,
         save_trajectory,
@@ -456,8 +455,7 @@ def replay_command(
         automaton, where, _ = load_automaton(target, robot, memory, db)
         settings, field_name, heading = _settings(target, robot, memory, db, field)
         world = load_field(field_name)
-        if out is not None and out.suffix.lower() not in (".png", ".svg", ".gif"):
-            raise TrajectoryFormatError(f"{out}: expected a .png, .svg or .gif file")
+        check_replay_path(out)
         if engine is EngineChoice.pymunk:
             # The reference world senses along rays; the kernel's rays mode is its twin.
             settings = settings.model_copy(update={"sensor_mode": "rays"})

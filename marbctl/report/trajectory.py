@@ -70,6 +70,16 @@ class TrajectoryFormatError(MarbctlError, ValueError):
     """An output path whose suffix is not a picture or animation format."""
 
 
+def check_replay_path(path: Path | None) -> None:
+    """Refuse, before anything runs, an output path a replay cannot write (None: no output).
+
+    Raises:
+        TrajectoryFormatError: a suffix other than .png, .svg or .gif.
+    """
+    if path is not None and path.suffix.lower() not in (".png", ".svg", ".gif"):
+        raise TrajectoryFormatError(f"{path}: expected a .png, .svg or .gif file")
+
+
 def _check_poses(poses: np.ndarray) -> np.ndarray:
     array = np.asarray(poses, dtype=np.float64)
     if array.ndim != 3 or array.shape[2] != 3 or array.shape[0] < 1:
