@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from marbctl.engine.compile import reachable_count, transition_count
+from marbctl.engine.kernel import SETTLE_NONE
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
@@ -150,21 +151,20 @@ class _Window:
 
     def begin(self, swarm: Swarm) -> None:
         self.poses[0] = swarm.poses
-        self.before = [c.copy() for c in swarm.counters]
+        self.before = swarm.counters._make(c.copy() for c in swarm.counters)
 
     def end(self, swarm: Swarm) -> None:
-        collisions, gate_passes, moving, blocked = (
-            now - before for now, before in zip(swarm.counters, self.before, strict=True)
-        )
+        now = swarm.counters
+        before = self.before
         self.trajectory = Trajectory(
             poses=self.poses,
             sensors=self.sensors,
             states=self.states,
             fitness=swarm.fitness.copy(),
-            collisions=collisions,
-            gate_passes=gate_passes,
-            moving_cycles=moving,
-            blocked_cycles=blocked,
+            collisions=now.collisions - before.collisions,
+            gate_passes=now.gate_passes - before.gate_passes,
+            moving_cycles=now.moving - before.moving,
+            blocked_cycles=now.blocked - before.blocked,
         )
 
 
@@ -193,8 +193,10 @@ class _Run:
     robot's mutation can be drawn ahead, when its block begins, and switched in by the kernel at
     its cycle (:meth:`Swarm.schedule`), with the very draws the robot would make at that cycle:
     a draw made void by an earlier change of the robot's genome is taken back (its stream's
-    state restored) and made again then. ``ahead = False`` ends a block at every mutation
-    instead, the plain reading that the tests compare the scheduled one with.
+    state restored) and made again then. The kernel also settles a trivial mating that keeps
+    the robot's genome (kernel.run_cycles). ``ahead = False`` ends a block at every mutation
+    and every mating instead, the plain reading that the tests compare the scheduled one with.
+    ``log`` keeps every mating in :attr:`log`, so no mating is settled in the kernel.
     """
 
     def __init__(
@@ -203,6 +205,7 @@ class _Run:
         seed: int,
         genomes: Sequence[Automaton] | None,
         ahead: bool = True,
+        log: bool = False,
     ) -> None:
         self.settings = settings
         self.seed = seed
@@ -217,10 +220,14 @@ class _Run:
             radius=settings.body_radius,
         )
         self.swarm = Swarm(field, poses, settings, genomes)
+        self.ahead = ahead and settings.mating == "encounter"
+        self.log: list[Mating] | None = [] if log else None
+        if log or not self.ahead:
+            self.swarm.cfg = self.swarm.cfg._replace(settle=SETTLE_NONE)
         n = settings.robots
         self.memory: list[Automaton | None] = [None] * n
         self.records: list[np.ndarray] = []
-        self.matings = np.zeros(n, dtype=np.int64)
+        self.matings = self.swarm.matings
         self.genome_bytes = np.zeros(n, dtype=np.int64)
         self.encounter = settings.mating == "encounter"
         if self.encounter:
@@ -236,7 +243,6 @@ class _Run:
             self.streams = self.rng.spawn(n)
         else:
             mutation = memory = reproduction = [0] * n
-        self.ahead = ahead and self.encounter
         self.scheduled: dict[int, _Scheduled] = {}
         self.mutation_phases = mutation
         self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
@@ -244,7 +250,6 @@ class _Run:
         self.mutation = _Timer(settings.mutation_interval, mutation)
         self.restoring = _Timer(settings.memory_interval, memory)
         self.reproduction = _Timer(settings.reproduction_interval, reproduction)
-        self.log: list[Mating] | None = None
 
     def reproduce(self, groups: Sequence[Sequence[int]]) -> None:
         """Each group's first robot receives a child of the group (docs/spec.md §6), all from
@@ -571,9 +576,8 @@ def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
         raise ValueError(f"cycles: expected a count >= 1, got {cycles}")
     window = _Window(first, min(cycles, settings.cycles - first + 1), settings.robots)
     with _without_cycle_collector():
-        run = _Run(settings, seed, None)
-        run.log = []
+        run = _Run(settings, seed, None, log=True)
         result = run.run(window)
-    assert window.trajectory is not None
+    assert window.trajectory is not None and run.log is not None
     matings = tuple(m for m in run.log if window.first <= m.cycle <= window.last)
     return Watch(window.first, window.trajectory, matings, result)

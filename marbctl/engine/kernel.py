@@ -84,6 +84,12 @@ _COLLISION_RULES = {
     "snapshot": COLLISION_SNAPSHOT,
 }
 
+# Which trivial matings under encounter the kernel settles itself (Config.settle): none, or those
+# where the robot keeps its own genome under tie = "self" or tie = "lowest_index".
+SETTLE_NONE = 0
+SETTLE_SELF = 1
+SETTLE_LOWEST_INDEX = 2
+
 #: Every setting the kernel reads: its name in :data:`Config`, its type there, and how it derives
 #: from the run's settings and field. A new reading is one row here and its use in run_cycles.
 SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
@@ -118,7 +124,24 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
         lambda s, f: s.mating == "encounter" and s.memory_genome and s.memory_store == "snapshot",
     ),
     "memory_interval": (int, lambda s, f: s.memory_interval),
+    "mating_interval": (int, lambda s, f: s.mating_interval),
+    # Under encounter with trivial reproduction the kernel settles a mating that keeps the
+    # robot's own genome itself (SETTLE_*; see run_cycles); the caller may turn it off.
+    "settle": (int, lambda s, f: _settle_rule(s)),
 }
+
+def _settle_rule(s: Settings) -> int:
+    # A restore between blocks (memory_store = "interval") may change the values a mating reads
+    # before the kernel could know of it, so there every mating goes to the caller.
+    if (
+        s.mating != "encounter"
+        or s.parents == 1
+        or s.recombination != "trivial"
+        or (s.memory_genome and s.memory_store != "snapshot")
+    ):
+        return SETTLE_NONE
+    return SETTLE_SELF if s.tie == "self" else SETTLE_LOWEST_INDEX
+
 
 # The kernel's settings as one immutable record, a field per slot (numba reads its fields by
 # name); a namedtuple built from the table, so the table is the only place that lists them.
@@ -278,12 +301,15 @@ class Counters(NamedTuple):
         moving: cycles with a step that moved.
         blocked: cycles with a blocked step, whatever the collision_count rule (the exploit
             guard's measure of pressing against obstacles).
+        matings: reproductions the robot took part in as the receiver (the caller counts those
+            it performs; the kernel those it settles, see run_cycles).
     """
 
     collisions: np.ndarray
     gate_passes: np.ndarray
     moving: np.ndarray
     blocked: np.ndarray
+    matings: np.ndarray
 
 
 class Recording(NamedTuple):
@@ -482,7 +508,11 @@ def run_cycles(
 
     Under Config.encounter the block ends early, after the first cycle at which some robot may
     mate (its ``next_mate`` has come) and another robot's centre is within ``mating_range``;
-    ``robots.mates`` marks every such robot.
+    ``robots.mates`` marks every such robot. With Config.settle, a mating that trivial
+    reproduction settles by keeping the robot's own genome (no partner fitter, or under
+    tie = "lowest_index" none as fit with a lower index) changes nothing but the robot's count of
+    matings and its refractory time, so the kernel does both and goes on, except in a block's
+    last cycle and in a cycle where a restore ends the block (the caller performs those).
 
     Args:
         t_start, t_end: the block's first and last cycle.
@@ -533,6 +563,7 @@ def run_cycles(
     gate_passes = counters.gate_passes
     moving = counters.moving
     blocked_cycles = counters.blocked
+    matings = counters.matings
     rec_poses = recording.poses
     rec_sensors = recording.sensors
     rec_states = recording.states
@@ -561,6 +592,8 @@ def run_cycles(
     group_size = cfg.parents - 1
     restore_check = cfg.restore_check
     memory_interval = cfg.memory_interval
+    mating_interval = cfg.mating_interval
+    settle_rule = cfg.settle
     n_segments = segments.shape[0]
     gx = gate[0]
 
@@ -791,7 +824,18 @@ def run_cycles(
                     if int_fitness:
                         f = float(np.trunc(f))
                     stored[i] = f
+        # A restore that changes a genome ends the block at this cycle (the caller restores).
+        restore_due = False
+        if restore_check:
+            memory_phase = t % memory_interval
+            for i in range(n):
+                if memory_offset[i] == memory_phase and has_stored[i] and fitness[i] <= 0.0:
+                    restore_due = True
+                    break
         if encounter:
+            # The restore may come before the matings (memory_restore) and change what they
+            # read, so in its cycle, and in the block's last, the caller settles every mating.
+            settle = settle_rule != SETTLE_NONE and t < t_end and not restore_due
             met = 0
             for i in range(n):
                 if t >= next_mate[i]:
@@ -818,7 +862,25 @@ def run_cycles(
                                     near_d2[at] = d2
                                     partners[met, at] = j
                                     found = min(found + 1, group_size)
-                    if found > 0:
+                    if found == 0:
+                        continue
+                    keeps = settle
+                    if settle:
+                        # marbctl.model.recombination.best_parent choosing the robot itself.
+                        own = fitness[i]
+                        for m in range(found):
+                            f = fitness[partners[met, m]]
+                            if f > own or (
+                                settle_rule == SETTLE_LOWEST_INDEX
+                                and f == own
+                                and partners[met, m] < i
+                            ):
+                                keeps = False
+                                break
+                    if keeps:
+                        matings[i] += 1
+                        next_mate[i] = t + mating_interval
+                    else:
                         mates[met] = i
                         n_partners[met] = found
                         met += 1
@@ -826,12 +888,9 @@ def run_cycles(
                 n_mates[0] = met
                 sensing.n_movers[0] = n_movers
                 return t
-        if restore_check:
-            memory_phase = t % memory_interval
-            for i in range(n):
-                if memory_offset[i] == memory_phase and has_stored[i] and fitness[i] <= 0.0:
-                    sensing.n_movers[0] = n_movers
-                    return t
+        if restore_due:
+            sensing.n_movers[0] = n_movers
+            return t
         if own_phases and t < t_end:
             # Scheduled genome changes (a robot's own mutation on its own phase): the rule of
             # marbctl.engine.swarm.Swarm.set_genome.

@@ -32,8 +32,9 @@ class Swarm:
             and its q0's id (0 for an empty automaton).
         fitness: (robots,) float64.
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
-        collisions, gate_passes, moving, blocked: (robots,) int64 cumulative counters (blocked:
-            cycles with a blocked step, whatever the collision_count rule).
+        collisions, gate_passes, moving, blocked, matings: (robots,) int64 cumulative counters
+            (blocked: cycles with a blocked step, whatever the collision_count rule; matings:
+            reproductions received, see kernel.Counters).
         snap_offset, evap_offset: (robots,) int64 each robot's snapshot and evaporation phase.
         next_mate, mates, n_mates, partners, n_partners: under mating = "encounter", the first
             cycle each robot may mate, and the robots the last block ended for with their
@@ -87,6 +88,7 @@ class Swarm:
         self.gate_passes = np.zeros(n, dtype=np.int64)
         self.moving = np.zeros(n, dtype=np.int64)
         self.blocked = np.zeros(n, dtype=np.int64)
+        self.matings = np.zeros(n, dtype=np.int64)
         self.snap_offset = np.array(settings.snapshot_offsets(n), dtype=np.int64)
         self.evap_offset = np.zeros(n, dtype=np.int64)
         self.memory_offset = np.zeros(n, dtype=np.int64)
@@ -139,6 +141,7 @@ class Swarm:
             gate_passes=self.gate_passes,
             moving=self.moving,
             blocked=self.blocked,
+            matings=self.matings,
         )
         # Placeholders of the recording arrays' types, so one compiled kernel serves both uses.
         self._no_recording = k.Recording(

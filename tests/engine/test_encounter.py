@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from marbctl.engine import kernel
 from marbctl.engine.evolution import _Run, run_simulation, watch_run
 from marbctl.engine.result import RunResult
 from marbctl.engine.settings import Settings
@@ -56,6 +57,8 @@ CASES: list[dict[str, Any]] = [
     {"final_events": "skip", "cycles": 3000},
     {"parents": 1},
     {"mating_interval": 37, "mutation_interval": 30, "memory_interval": 70},
+    {"tie": "lowest_index", "fitness_arithmetic": "float"},
+    {"memory_genome": False, "reproduction_fitness": "keep", "mating_range": 250.0},
 ]
 
 
@@ -67,6 +70,48 @@ def test_mutations_drawn_ahead_are_those_of_each_robots_own_cycle(change: dict[s
     assert run_digest(ahead) == run_digest(plain)
     np.testing.assert_array_equal(ahead.matings, plain.matings)
     np.testing.assert_array_equal(ahead.genome_bytes, plain.genome_bytes)
+
+
+def test_the_kernel_settles_the_matings_that_keep_the_robots_genome(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    calls = [0]
+    run_cycles = kernel.run_cycles
+
+    def counted(*args: Any) -> int:
+        calls[0] += 1
+        return run_cycles(*args)
+
+    monkeypatch.setattr(kernel, "run_cycles", counted)
+    settings = ENCOUNTER.model_copy(update={"memory_genome": False})
+    settled = _Run(settings, 7, None)
+    assert settled.swarm.cfg.settle == kernel.SETTLE_SELF
+    result = settled.run()
+    settling_calls = calls[0]
+    calls[0] = 0
+    logged = _Run(settings, 7, None, log=True)
+    assert logged.swarm.cfg.settle == kernel.SETTLE_NONE
+    assert run_digest(logged.run()) == run_digest(result)
+    assert logged.log is not None
+    kept = sum(1 for m in logged.log if m.source == m.robot)
+    assert kept > 0.5 * len(logged.log)
+    np.testing.assert_array_equal(
+        np.bincount([m.robot for m in logged.log], minlength=settings.robots), result.matings
+    )
+    # Each kept mating but those of a block's last cycle would have ended a block of its own.
+    assert settling_calls < calls[0] - kept // 2
+
+
+def test_only_trivial_reproduction_is_settled_in_the_kernel() -> None:
+    for change, rule in [
+        ({"recombination": "cross"}, kernel.SETTLE_NONE),
+        ({"mating": "clock"}, kernel.SETTLE_NONE),
+        ({"memory_store": "interval"}, kernel.SETTLE_NONE),
+        ({"memory_store": "interval", "memory_genome": False}, kernel.SETTLE_SELF),
+        ({"tie": "lowest_index"}, kernel.SETTLE_LOWEST_INDEX),
+    ]:
+        settings = ENCOUNTER.model_copy(update=change)
+        assert _Run(settings, 1, None).swarm.cfg.settle == rule, change
 
 
 def test_a_run_is_a_function_of_its_seed() -> None:
