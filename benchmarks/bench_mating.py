@@ -6,7 +6,8 @@ One process runs every cell of the paper's eight sets (Memory Genome x task x re
 p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range), seed after seed,
 the two modes alternating which goes first, so that the load of a shared machine hits both
 alike. Per mode it prints CPU seconds per 80,000-cycle run, the kernel's share, its calls per
-run and its CPU time per robot-step, and the ratio of encounter to clock.
+run and its CPU time per robot-step, and the ratio of encounter to clock; then each cell's CPU
+seconds per run in both modes and their ratio.
 
 The two modes evolve different swarms (a robot that drives costs the kernel more than one that
 stands still), so the ratio of whole runs mixes what the encounters cost with what evolves; the
@@ -60,6 +61,7 @@ def main() -> None:
     run_simulation(Settings(cycles=500, mating="encounter"), 0)
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
     results: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
+    cells: dict[str, dict[str, list[float]]] = {}
     round_ = 0
     for memory in (False, True):
         for task in ("collision_avoidance", "gate_passing"):
@@ -74,7 +76,12 @@ def main() -> None:
                             cycles=cycles,
                             mating=mode,
                         )
-                        results[mode].append(run(settings, seed))
+                        measured = run(settings, seed)
+                        results[mode].append(measured)
+                        cell = f"{task}, {recombination}, MG {'on' if memory else 'off'}"
+                        cells.setdefault(cell, {m: [] for m in MODES})[mode].append(
+                            measured["cpu"]
+                        )
                     round_ += 1
     steps = 26 * cycles
     print(
@@ -96,6 +103,10 @@ def main() -> None:
             f"{1e9 * kernel_cpu / steps:>22.1f}{1e6 * (cpu[mode] - kernel_cpu) / calls:>18.1f}"
         )
     print(f"  encounter / clock: {cpu['encounter'] / cpu['clock']:.2f}x per run")
+    print(f"\n  {'cell (CPU-s per run)':<38}{'clock':>7}{'encounter':>11}{'ratio':>7}")
+    for cell, times in cells.items():
+        clock, encounter = mean(times["clock"]), mean(times["encounter"])
+        print(f"  {cell:<38}{clock:>7.2f}{encounter:>11.2f}{encounter / clock:>7.2f}")
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
 
 

@@ -19,7 +19,7 @@ from bisect import bisect_left
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -133,9 +133,10 @@ class Watch:
 
 
 def _fitness_values(fitness: np.ndarray, integer: bool) -> list[float] | list[int]:
+    values: list[float] = fitness.tolist()
     if integer:
-        return [int(f) for f in fitness]
-    return [float(f) for f in fitness]
+        return [int(f) for f in values]
+    return values
 
 
 class _Window:
@@ -168,8 +169,7 @@ class _Window:
         )
 
 
-@dataclass(frozen=True, slots=True)
-class _Scheduled:
+class _Scheduled(NamedTuple):
     """A robot's mutation drawn ahead of its cycle (mating by encounter).
 
     Attributes:
