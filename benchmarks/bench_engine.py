@@ -14,7 +14,10 @@ between the two, so that the load of a shared machine hits both alike. Measured:
 2. The paper's study (docs/spec.md §9) projected from one run of each of the eight sets at p = 1, 5
    and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
-   simulation with numba's cache warm, as the CPU seconds of the whole process.
+   simulation with numba's cache warm, as the CPU seconds of the whole process (how a Dask
+   worker starts); and how a worker of ``marbctl run``'s local executor starts: forked from
+   the fork server that imported the engine and loaded its kernel once (marbctl.worker_preload),
+   as wall seconds from a new pool to its first result, and the server's own start.
 4. Peak resident memory of a worker process that runs the paper cell.
 
 CPU time, not wall time, is the figure to compare when the machine is shared: other processes
@@ -83,6 +86,24 @@ _START = (
     "from marbctl.engine.evolution import run_simulation\n"
     "from marbctl.engine.settings import Settings\n"
     "run_simulation(Settings(robots=4, cycles=100), 0)\n"
+)
+
+# The local executor's pool (marbctl.runner); the first pool also starts the fork server, a
+# second one forks its worker from that server. Wall seconds, printed as JSON.
+_FORKED = (
+    "import functools, json, time\n"
+    "from marbctl.engine.evolution import run_simulation\n"
+    "from marbctl.engine.settings import Settings\n"
+    "from marbctl.runner import _local_pool\n"
+    "tiny = functools.partial(run_simulation, Settings(robots=4, cycles=100), 0)\n"
+    "times = []\n"
+    "for _ in range(3):\n"
+    "    start = time.perf_counter()\n"
+    "    pool = _local_pool(1)\n"
+    "    pool.executor.submit(tiny).result()\n"
+    "    times.append(time.perf_counter() - start)\n"
+    "    pool.executor.shutdown()\n"
+    "print(json.dumps(times))\n"
 )
 
 _RSS = (
@@ -244,6 +265,17 @@ def cold_start(engines: list[Engine]) -> None:
     for e in engines:
         print(
             f"  {e.name:>10}: best {min(cpu[e.name]):.2f}, median of 4 {sorted(cpu[e.name])[1]:.2f}"
+        )
+    print("\na local executor's worker, forked from the fork server, to a first result, wall s:")
+    for e in engines:
+        try:
+            server, *forked = json.loads(e.child_cpu(_FORKED)[1])
+        except subprocess.CalledProcessError:
+            print(f"  {e.name:>10}: no local pool of this form in this revision")
+            continue
+        print(
+            f"  {e.name:>10}: a forked worker {max(forked):.2f} (worst of {len(forked)}); "
+            f"the server's start with the first worker {server:.2f}"
         )
 
 
