@@ -79,9 +79,7 @@ def main() -> None:
                         measured = run(settings, seed)
                         results[mode].append(measured)
                         cell = f"{task}, {recombination}, MG {'on' if memory else 'off'}"
-                        cells.setdefault(cell, {m: [] for m in MODES})[mode].append(
-                            measured["cpu"]
-                        )
+                        cells.setdefault(cell, {m: [] for m in MODES})[mode].append(measured["cpu"])
                     round_ += 1
     steps = 26 * cycles
     print(
