@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from marbctl.engine.compile import reachable_count, transition_count
-from marbctl.engine.kernel import SETTLE_NONE
+from marbctl.engine.kernel import SETTLE_NONE, Counters
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
@@ -152,7 +152,7 @@ class _Window:
 
     def begin(self, swarm: Swarm) -> None:
         self.poses[0] = swarm.poses
-        self.before = swarm.counters._make(c.copy() for c in swarm.counters)
+        self.before = Counters._make(c.copy() for c in swarm.counters)
 
     def end(self, swarm: Swarm) -> None:
         now = swarm.counters
@@ -291,7 +291,14 @@ class _Run:
             if self.log is not None:
                 self.log.append(Mating(self.t, receiver, tuple(group), group[chosen], received))
         if s.reproduction_fitness == "inherit":
-            swarm.fitness[receivers] = swarm.fitness[sources]
+            taken = swarm.fitness[sources]
+            swarm.fitness[receivers] = taken
+            if s.memory_genome and s.memory_value == "earned":
+                # What a robot inherits from another is not its own: the store discounts it
+                # (only a positive value is a gift), evaporating in the kernel.
+                for receiver, source, f in zip(receivers, sources, taken.tolist(), strict=True):
+                    if source != receiver:
+                        swarm.inherited[receiver] = max(f, 0.0)
         for receiver, child in zip(receivers, children, strict=True):
             swarm.set_genome(receiver, child)
 
@@ -299,8 +306,9 @@ class _Run:
         """The Memory Genome's store under ``memory_store = "interval"`` (the kernel stores after
         every snapshot otherwise): the same rule, f > 0 and better than what is stored."""
         swarm = self.swarm
+        earned = self.settings.memory_value == "earned"
         for i in robots:
-            f = swarm.fitness[i]
+            f = swarm.fitness[i] - swarm.inherited[i] if earned else swarm.fitness[i]
             if f > 0.0 and (not swarm.has_stored[i] or f > swarm.stored[i]):
                 swarm.stored[i] = f
                 swarm.has_stored[i] = True
@@ -315,6 +323,7 @@ class _Run:
                 swarm.set_genome(i, stored)
                 if stored_value:
                     swarm.fitness[i] = swarm.stored[i]
+                    swarm.inherited[i] = 0.0
 
     def mutate(self, robots: Sequence[int]) -> None:
         swarm = self.swarm

@@ -109,6 +109,8 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     # With memory_store = "interval" the store happens between blocks (marbctl.engine.evolution).
     "memory": (bool, lambda s, f: s.memory_genome and s.memory_store == "snapshot"),
     "memory_decay": (bool, lambda s, f: s.memory_genome and s.memory_decay == "evaporate"),
+    # The Memory Genome reads fitness minus Robots.inherited.
+    "earned": (bool, lambda s, f: s.memory_genome and s.memory_value == "earned"),
     "has_gate": (bool, lambda s, f: f.gate is not None),
     "centre_only": (bool, lambda s, f: s.robot_sensing == "centre"),
     # Under mating = "encounter" the kernel ends a block at the first cycle where a robot mates.
@@ -129,6 +131,7 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     # robot's own genome itself (SETTLE_*; see run_cycles); the caller may turn it off.
     "settle": (int, lambda s, f: _settle_rule(s)),
 }
+
 
 def _settle_rule(s: Settings) -> int:
     # A restore between blocks (memory_store = "interval") may change the values a mating reads
@@ -198,6 +201,9 @@ class Robots(NamedTuple):
         act_kind, act_left: (robots,) int64 running action (ACT_*) and its remaining budget.
         fitness: (robots,) float64.
         stored, has_stored: (robots,) float64 and bool, the Memory Genome's fitness.
+        inherited: (robots,) float64 under Config.earned, the part of the fitness the robot
+            inherited in reproduction (the caller sets it), evaporated with the fitness; the
+            Memory Genome stores and compares fitness - inherited.
         stored_now: (robots,) int8, where a store happened (the caller clears it): 1 with the
             genome the robot had when the block began, 2 with its scheduled one (switch_at).
         coll_snap: (robots,) int64 collisions counted since the last snapshot.
@@ -229,6 +235,7 @@ class Robots(NamedTuple):
     fitness: np.ndarray
     stored: np.ndarray
     has_stored: np.ndarray
+    inherited: np.ndarray
     stored_now: np.ndarray
     coll_snap: np.ndarray
     gate_snap: np.ndarray
@@ -542,6 +549,7 @@ def run_cycles(
     fitness = robots.fitness
     stored = robots.stored
     has_stored = robots.has_stored
+    inherited = robots.inherited
     stored_now = robots.stored_now
     coll_snap = robots.coll_snap
     gate_snap = robots.gate_snap
@@ -585,6 +593,7 @@ def run_cycles(
     has_gate = cfg.has_gate
     centre_only = cfg.centre_only
     memory_decay = cfg.memory_decay
+    earned = cfg.earned
     encounter = cfg.encounter
     mating_range = cfg.mating_range
     mating_range2 = mating_range * mating_range
@@ -808,8 +817,9 @@ def run_cycles(
                 fitness[i] += snap
                 coll_snap[i] = 0
                 gate_snap[i] = False
-                if memory and fitness[i] > 0.0 and (not has_stored[i] or fitness[i] > stored[i]):
-                    stored[i] = fitness[i]
+                value = fitness[i] - inherited[i] if earned else fitness[i]
+                if memory and value > 0.0 and (not has_stored[i] or value > stored[i]):
+                    stored[i] = value
                     has_stored[i] = True
                     stored_now[i] = 2 if has_switched[i] else 1
         evap_phase = t % t_evap
@@ -819,6 +829,11 @@ def run_cycles(
                 if int_fitness:
                     f = float(np.trunc(f))
                 fitness[i] = f
+                if earned:
+                    f = inherited[i] / evaporation
+                    if int_fitness:
+                        f = float(np.trunc(f))
+                    inherited[i] = f
                 if memory_decay and has_stored[i]:
                     f = stored[i] / evaporation
                     if int_fitness:

@@ -158,6 +158,14 @@ class Settings(BaseModel):
             "every t_evap cycles (evaporate)."
         ),
     )
+    memory_value: Literal["fitness", "earned"] = Field(
+        "fitness",
+        description=(
+            "The value the Memory Genome stores and compares: the robot's fitness (fitness), or "
+            "the part of it the robot earned itself, without what it inherited in reproduction, "
+            "evaporated like the fitness (earned)."
+        ),
+    )
     final_events: Literal["apply", "skip"] = Field(
         "apply",
         description=(

@@ -32,6 +32,8 @@ class Swarm:
             and its q0's id (0 for an empty automaton).
         fitness: (robots,) float64.
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
+        inherited: (robots,) under memory_value = "earned", the inherited part of the fitness
+            (see kernel.Robots).
         collisions, gate_passes, moving, blocked, matings: (robots,) int64 cumulative counters
             (blocked: cycles with a blocked step, whatever the collision_count rule; matings:
             reproductions received, see kernel.Counters).
@@ -80,6 +82,7 @@ class Swarm:
         self.fitness = np.zeros(n)
         self.stored = np.zeros(n)
         self.has_stored = np.zeros(n, dtype=np.bool_)
+        self.inherited = np.zeros(n)
         self.stored_now = np.zeros(n, dtype=np.int8)
         self.coll_snap = np.zeros(n, dtype=np.int64)
         self.gate_snap = np.zeros(n, dtype=np.bool_)
@@ -119,6 +122,7 @@ class Swarm:
             fitness=self.fitness,
             stored=self.stored,
             has_stored=self.has_stored,
+            inherited=self.inherited,
             stored_now=self.stored_now,
             coll_snap=self.coll_snap,
             gate_snap=self.gate_snap,

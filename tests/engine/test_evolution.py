@@ -110,6 +110,7 @@ ALTERNATIVES = [
     {"restore_fitness": "stored"},
     {"memory_store": "interval"},
     {"memory_decay": "evaporate"},
+    {"memory_value": "earned"},
     {"final_events": "skip"},
 ]
 
@@ -323,3 +324,57 @@ def test_an_evaporating_stored_value_decays_with_the_fitness() -> None:
         settings.model_copy(update={"memory_decay": "none"}), 4, initial_genomes=[AVOIDER] * 8
     ).snapshots["stored_fitness"]
     assert np.all(np.diff(np.nan_to_num(kept.reshape(-1, 8), nan=-np.inf), axis=0) >= 0)
+
+
+def test_the_earned_reading_stores_the_value_without_what_was_inherited() -> None:
+    settings = Settings(robots=3, cycles=300, parents=1, memory_value="earned")
+    run = _Run(settings, 1, [AVOIDER] * 3)
+    swarm = run.swarm
+    swarm.fitness[:] = [10.0, 10.0, 0.0]
+    swarm.inherited[:] = [8.0, 0.0, 0.0]
+    swarm.run(1, settings.t_snap)
+    earned = swarm.fitness - np.array([8.0, 0.0, 0.0])
+    assert swarm.has_stored[0] and swarm.has_stored[1]
+    np.testing.assert_array_equal(swarm.stored[:2], earned[:2])
+    assert swarm.stored[0] < swarm.fitness[0]
+    # The inherited part evaporates like the fitness (truncated under int arithmetic).
+    swarm.run(settings.t_snap + 1, settings.t_evap)
+    np.testing.assert_array_equal(swarm.inherited, [4.0, 0.0, 0.0])
+
+
+def test_a_robot_inherits_only_from_another_robot_and_only_a_positive_value() -> None:
+    settings = Settings(robots=3, cycles=100, memory_value="earned", fitness_arithmetic="float")
+    run = _Run(settings, 1, [AVOIDER, EMPTY, AVOIDER])
+    swarm = run.swarm
+    swarm.fitness[:] = [1.0, 5.0, -3.0]
+    swarm.inherited[:] = [0.0, 2.0, 0.0]
+    run.t = 200
+    # Robot 0 clones robot 1 (fitter), robot 1 keeps its own, robot 2 clones robot 0.
+    run.reproduce([[0, 1], [1, 0], [2, 0]])
+    np.testing.assert_array_equal(swarm.fitness, [5.0, 5.0, 1.0])
+    np.testing.assert_array_equal(swarm.inherited, [5.0, 2.0, 1.0])
+    # A negative value taken with a genome is no gift: nothing to discount.
+    swarm.fitness[:] = [-4.0, -6.0, 1.0]
+    run.reproduce([[1, 0]])
+    np.testing.assert_array_equal(swarm.fitness, [-4.0, -4.0, 1.0])
+    np.testing.assert_array_equal(swarm.inherited, [5.0, 0.0, 1.0])
+
+
+def test_the_interval_store_reads_the_earned_value_too() -> None:
+    settings = Settings(robots=3, cycles=100, memory_value="earned", memory_store="interval")
+    run = _Run(settings, 1, [AVOIDER] * 3)
+    swarm = run.swarm
+    swarm.fitness[:] = [6.0, 6.0, 2.0]
+    swarm.inherited[:] = [6.0, 1.0, 0.0]
+    run.store(range(3))
+    np.testing.assert_array_equal(swarm.has_stored, [False, True, True])
+    np.testing.assert_array_equal(swarm.stored[1:], [5.0, 2.0])
+
+
+def test_the_earned_reading_is_the_fitness_where_nothing_is_inherited() -> None:
+    for change in ({"reproduction_fitness": "keep"}, {"memory_genome": False}):
+        settings = Settings(robots=8, cycles=3000, record_interval=500, **change)
+        plain = run_simulation(settings, 6)
+        earned = run_simulation(settings.model_copy(update={"memory_value": "earned"}), 6)
+        assert plain.snapshots.tobytes() == earned.snapshots.tobytes()
+        assert plain.genomes == earned.genomes
