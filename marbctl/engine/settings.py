@@ -159,11 +159,12 @@ class Settings(BaseModel):
         ),
     )
     memory_value: Literal["fitness", "earned"] = Field(
-        "fitness",
+        "earned",
         description=(
             "The value the Memory Genome stores and compares: the robot's fitness (fitness), or "
             "the part of it the robot earned itself, without what it inherited in reproduction, "
-            "evaporated like the fitness (earned)."
+            "evaporated like the fitness (earned). The default since the study of the Memory "
+            "Genome's value (docs/model.md)."
         ),
     )
     final_events: Literal["apply", "skip"] = Field(

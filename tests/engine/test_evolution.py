@@ -110,7 +110,7 @@ ALTERNATIVES = [
     {"restore_fitness": "stored"},
     {"memory_store": "interval"},
     {"memory_decay": "evaporate"},
-    {"memory_value": "earned"},
+    {"memory_value": "fitness"},
     {"final_events": "skip"},
 ]
 
@@ -374,7 +374,7 @@ def test_the_interval_store_reads_the_earned_value_too() -> None:
 def test_the_earned_reading_is_the_fitness_where_nothing_is_inherited() -> None:
     for change in ({"reproduction_fitness": "keep"}, {"memory_genome": False}):
         settings = Settings(robots=8, cycles=3000, record_interval=500, **change)
-        plain = run_simulation(settings, 6)
+        plain = run_simulation(settings.model_copy(update={"memory_value": "fitness"}), 6)
         earned = run_simulation(settings.model_copy(update={"memory_value": "earned"}), 6)
         assert plain.snapshots.tobytes() == earned.snapshots.tobytes()
         assert plain.genomes == earned.genomes
