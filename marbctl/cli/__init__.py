@@ -11,7 +11,7 @@ import typer
 from sqlalchemy.exc import DBAPIError
 
 import marbctl
-from marbctl.cli import db, replay, report, run, show, status, validate
+from marbctl.cli import compare, db, replay, report, run, show, status, validate
 from marbctl.errors import MarbctlError
 from marbctl.store.storage import is_file_error
 
@@ -79,6 +79,7 @@ app.command("run")(run.run)
 app.command("status")(status.status)
 app.add_typer(db.app, name="db")
 app.command("report")(report.report)
+app.command("compare")(compare.compare)
 app.command("show-automaton")(show.show_automaton)
 app.command("replay")(replay.replay_command)
 for _info in (*app.registered_commands, *db.app.registered_commands):

@@ -842,7 +842,8 @@ def _rate(value: float) -> str:
     return "" if math.isnan(value) else f"{value:.1f}"
 
 
-def _markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """A Markdown table's lines, with any "|" inside a cell escaped."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows]
     return lines
@@ -885,7 +886,7 @@ def to_markdown(report: Report) -> str:
         lines += [report.description, ""]
     lines += [_progress_line(report), ""]
     lines += ["## Success per set (p >= 2)", ""]
-    lines += _markdown_table(SET_HEADER, _set_cells(report))
+    lines += markdown_table(SET_HEADER, _set_cells(report))
     lines += ["", INTERVALS_NOTE, ""]
     note = comparability_note(report)
     if note:
@@ -898,11 +899,11 @@ def to_markdown(report: Report) -> str:
         ]
     for title, header, rows, section_note in _set_sections(report):
         lines += [f"## {title}", ""]
-        lines += _markdown_table(header, rows)
+        lines += markdown_table(header, rows)
         lines += ["", section_note, ""]
     if report.tables.effects:
         lines += ["## Per setting (p >= 2)", ""]
-        lines += _markdown_table(EFFECT_HEADER, _effect_cells(report))
+        lines += markdown_table(EFFECT_HEADER, _effect_cells(report))
         lines += ["", EFFECTS_NOTE, ""]
     lines += ["## Findings", ""]
     for variant, fs in report.findings.items():
@@ -921,7 +922,7 @@ def to_markdown(report: Report) -> str:
     if note:
         lines += [f"*no data*: {note}", ""]
     lines += ["## Per cell", ""]
-    lines += _markdown_table(CELL_HEADER, _cell_cells(report))
+    lines += markdown_table(CELL_HEADER, _cell_cells(report))
     lines += [
         "",
         "Behaviour groups count the final robots of finished runs (docs/report.md gives the rule).",
@@ -929,11 +930,11 @@ def to_markdown(report: Report) -> str:
         "",
     ]
     lines += ["## Per cell: inside the runs", ""]
-    lines += _markdown_table(CELL_INSIDE_HEADER, _inside_cell_cells(report))
+    lines += markdown_table(CELL_INSIDE_HEADER, _inside_cell_cells(report))
     lines += ["", INSIDE_NOTE, DISCOVERY_NOTE, ""]
     if _traffic_recorded(report):
         lines += ["## Per cell: reproduction and genome traffic", ""]
-        lines += _markdown_table(CELL_TRAFFIC_HEADER, _traffic_cell_cells(report))
+        lines += markdown_table(CELL_TRAFFIC_HEADER, _traffic_cell_cells(report))
         lines += ["", TRAFFIC_NOTE, ""]
     else:
         lines += [TRAFFIC_NOT_RECORDED, ""]
@@ -943,12 +944,12 @@ def to_markdown(report: Report) -> str:
             png = next((p for p in paths if p.suffix == ".png"), paths[0])
             lines += [f"![{caption}]({png.as_posix()})", "", f"*{caption}*", ""]
     lines += ["## Settings", "", "Shared by every run:", ""]
-    lines += _markdown_table(
+    lines += markdown_table(
         ["setting", "value"], [[k, str(v)] for k, v in sorted(report.settings.items())]
     )
     if report.grid:
         lines += ["", "Varied:", ""]
-        lines += _markdown_table(
+        lines += markdown_table(
             ["setting", "values"], [[k, ", ".join(map(str, v))] for k, v in report.grid.items()]
         )
     return "\n".join(lines) + "\n"

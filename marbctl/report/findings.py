@@ -113,13 +113,13 @@ class Comparison:
         """One line with both tests and their effect sizes."""
         if self.runs_a == 0 or self.runs_b == 0:
             return f"{self.label}: no finished runs in one group"
-        holm = "" if math.isnan(self.adjusted_p) else f", Holm p = {_p(self.adjusted_p)}"
+        holm = "" if math.isnan(self.adjusted_p) else f", Holm p = {format_p(self.adjusted_p)}"
         return (
             f"{self.label}: robots {100 * self.robot_share_a:.1f} % vs "
             f"{100 * self.robot_share_b:.1f} % (Mann-Whitney U = {self.u_statistic:g}, "
-            f"p = {_p(self.u_p)}{holm}, rank-biserial r = "
+            f"p = {format_p(self.u_p)}{holm}, rank-biserial r = "
             f"{self.rank_biserial:+.2f}); runs {100 * self.run_rate_a:.1f} % vs "
-            f"{100 * self.run_rate_b:.1f} % (Fisher p = {_p(self.fisher_p)}, odds ratio "
+            f"{100 * self.run_rate_b:.1f} % (Fisher p = {format_p(self.fisher_p)}, odds ratio "
             f"{_ratio(self.odds_ratio)}, difference {100 * self.rate_difference:+.1f} points); "
             f"n = {self.runs_a} vs {self.runs_b} runs"
         )
@@ -310,7 +310,7 @@ def single_parent_finding(runs: Sequence[ReportRun]) -> Finding:
         summary += (
             f"; with p >= 2, {100 * rest.estimate:.1f} % (lower bound {100 * rest.low:.1f} %, "
             f"{'at least' if rest.low >= FAR_BELOW * upper else 'less than'} {FAR_BELOW:g} times "
-            f"p = 1's upper bound; Mann-Whitney p = {_p(comparison.u_p)})"
+            f"p = 1's upper bound; Mann-Whitney p = {format_p(comparison.u_p)})"
         )
     if near and far:
         verdict = Verdict.SUPPORTED
@@ -411,7 +411,7 @@ def best_parents_finding(
         verdict = Verdict.INCONCLUSIVE
     summary = (
         f"the share of successful robots peaks at p = {best} ({100 * means[best]:.1f} %); "
-        f"p in 4..7 vs the rest: Mann-Whitney p = {_p(comparison.u_p)}, "
+        f"p in 4..7 vs the rest: Mann-Whitney p = {format_p(comparison.u_p)}, "
         f"r = {comparison.rank_biserial:+.2f}"
     )
     return Finding(3, claim, verdict, summary, (comparison,), tuple(details))
@@ -467,7 +467,8 @@ def _judge(number: int, claim: str, comparisons: list[Comparison]) -> Finding:
     return Finding(number, claim, verdict, summary, judged)
 
 
-def _p(p: float) -> str:
+def format_p(p: float) -> str:
+    """A p-value as text: two significant digits, scientific below 1e-4, "n/a" for NaN."""
     if math.isnan(p):
         return "n/a"
     return f"{p:.2g}" if p >= 1e-4 else f"{p:.1e}"

@@ -7,6 +7,7 @@ import shutil
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rich.cells import cell_len
 from typer.testing import CliRunner
@@ -18,7 +19,7 @@ from marbctl.report.groups import GroupRule
 from marbctl.report.source import run_groups
 from marbctl.store.migration import upgrade
 from marbctl.store.storage import Storage
-from tests.cli.tiny_study import TINY, tiny_database, traffic_database
+from tests.cli.tiny_study import TINY, paired_database, tiny_database, traffic_database
 
 runner = CliRunner()
 
@@ -26,6 +27,11 @@ runner = CliRunner()
 @pytest.fixture(scope="session")
 def tiny_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tiny_database(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def paired_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return paired_database(tmp_path_factory)
 
 
 @pytest.fixture(scope="session")
@@ -145,7 +151,7 @@ def test_the_report_classifies_with_its_own_rule_whatever_is_stored(
     assert cells(copy) == cells(tiny_db)
 
 
-@pytest.mark.parametrize("command", ["report", "show-automaton", "replay"])
+@pytest.mark.parametrize("command", ["report", "compare", "show-automaton", "replay"])
 def test_the_commands_have_help(command: str) -> None:
     result = runner.invoke(app, [command, "--help"])
     assert result.exit_code == 0
@@ -390,3 +396,51 @@ def test_runs_stored_before_the_traffic_was_recorded_show_not_available(tmp_path
     table = lines[lines.index(next(x for x in lines if "reproduction and genome traffic" in x)) :]
     rows = [line for line in table if line.startswith("│") and "n/a" in line]
     assert len(rows) == 2 and all(row.count("n/a") == 4 for row in rows)
+
+
+def test_compare_pairs_the_variants_of_one_experiment(paired_db: Path, tmp_path: Path) -> None:
+    base, other = "tiny-paired:memory_value=fitness", "tiny-paired:memory_value=earned"
+    sides = [base, other, "--db", str(paired_db)]
+    result = runner.invoke(app, ["compare", *sides, "--format", "json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    overall = data["rows"][0]
+    assert overall["label"] == "all, p >= 2" and overall["pairs"] == 2
+    assert data["unpaired_base"] == 0 and data["unpaired_other"] == 0
+    assert [row["label"] for row in data["rows"][-2:]] == ["p = 1", "p = 3"]
+    with Storage(paired_db, create=False) as storage:
+        runs = storage.runs(storage.get_experiment("tiny-paired").experiment_id)
+    share = {
+        (r.seed, r.parents, r.cell_values["memory_value"]): (r.successful_robots or 0) / 5
+        for r in runs
+    }
+    seeds = {r.seed for r in runs if r.parents == 3}
+    expected = np.mean([share[s, 3, "earned"] - share[s, 3, "fitness"] for s in seeds])
+    assert overall["difference"] == pytest.approx(100 * expected, abs=1e-6)
+    # The two sides may come from two databases.
+    across = runner.invoke(
+        app, ["compare", *sides, "--other-db", str(paired_db), "--format", "json"]
+    )
+    assert json.loads(across.output) == data
+
+    out = tmp_path / "cmp" / "paired.md"
+    result = runner.invoke(app, ["compare", *sides, "--format", "markdown", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.read_text().startswith(f"# Paired comparison: {other} against {base}")
+    text = runner.invoke(app, ["compare", *sides], env={"COLUMNS": "200"})
+    assert text.exit_code == 0 and "Exploit guard" in text.output
+
+
+@pytest.mark.parametrize(
+    ("sides", "message"),
+    [
+        (["tiny-paired:parents=3", "tiny-paired"], "does not vary parents"),
+        (["tiny-paired:memory_value=never", "tiny-paired"], "no run of 'tiny-paired'"),
+        (["nothing", "tiny-paired"], "no experiment 'nothing'"),
+        (["tiny-paired", "tiny-paired:memory_value=earned"], "select one value"),
+    ],
+)
+def test_compare_errors_name_the_side(paired_db: Path, sides: list[str], message: str) -> None:
+    result = runner.invoke(app, ["compare", *sides, "--db", str(paired_db)])
+    assert result.exit_code == 1
+    assert message in result.output and "Traceback" not in result.output

@@ -67,6 +67,29 @@ start_region = 0.5
 mating = ["clock", "encounter"]
 """
 
+# 8 runs of 5 robots x 2,000 cycles, the Memory Genome's two values as variants on paired seeds.
+PAIRED = """\
+name = "tiny-paired"
+description = "Five robots, the Memory Genome storing the fitness or the earned value."
+seeds = 2
+base_seed = 13
+
+[settings]
+robots = 5
+cycles = 2000
+record_interval = 500
+memory_genome = true
+
+[grid]
+parents = [1, 3]
+
+[[variants]]
+memory_value = "fitness"
+
+[[variants]]
+memory_value = "earned"
+"""
+
 _DATABASES: dict[str, Path] = {}
 
 
@@ -99,3 +122,8 @@ def mating_database(factory: pytest.TempPathFactory) -> Path:
     """The path of a database holding the finished tiny mating experiment (run 1 by the clock,
     run 2 by encounter; made once per session)."""
     return _database(factory, "mating", MATING, 2)
+
+
+def paired_database(factory: pytest.TempPathFactory) -> Path:
+    """The path of a database holding the finished tiny paired experiment."""
+    return _database(factory, "tiny-paired", PAIRED, 8)
