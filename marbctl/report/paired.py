@@ -5,15 +5,16 @@ seeds (docs/spec.md §9), so a run under one reading has a partner under the oth
 cell, replicate and seed, the same start and the same random stream up to where the readings
 part. Comparing partners removes the seeds' variation, which dwarfs most readings' effects.
 
-A side is an experiment, or the runs of one experiment whose varied settings have given values
-(``memory_value:memory_value=earned``). Runs pair when they have the same paper factors
-(Memory Genome, task, recombination, parents), the same seed and the same values of every other
-varied setting except those the sides select on. For each group of pairs (each set over
-p >= 2, each p over all sets, and every pair with p >= 2), successful robots are compared by
-the mean of the per-pair differences of the robots' shares, with a percentile bootstrap
-interval over pairs and the Wilcoxon signed-rank test; successful runs by McNemar's exact test
-on the pairs where exactly one run succeeds. The exploit guard of each side (the successful
-robots' moving and blocked shares over the last cycles of their runs) is read beside it.
+A side is an experiment, or the runs of one experiment with given values of the paper's factors
+or of other settings it varies (``memory_value:memory_value=earned,parents=5``). Runs pair when
+they have the same paper factors (Memory Genome, task, recombination, parents), the same seed
+and the same values of every other varied setting except those the sides select on. For each
+group of pairs (each set over p >= 2, each p over all sets, and every pair with p >= 2),
+successful robots are compared by the mean of the per-pair differences of the robots' shares,
+with a percentile bootstrap interval over pairs and the Wilcoxon signed-rank test; successful
+runs by McNemar's exact test on the pairs where exactly one run succeeds. The exploit guard of
+each side (the successful robots' moving and blocked shares over the last cycles of their runs)
+is read beside it.
 """
 
 from __future__ import annotations
@@ -30,7 +31,13 @@ from marbctl.errors import MarbctlError
 from marbctl.report.document import markdown_table
 from marbctl.report.findings import format_p
 from marbctl.report.groups import DEFAULT_RULE
-from marbctl.report.source import load_experiment_data
+from marbctl.report.source import (
+    FACTORS,
+    ReportSourceError,
+    cell_matches,
+    load_experiment_data,
+    parse_cell_filter,
+)
 from marbctl.report.tables import BOOTSTRAP_RESAMPLES, ReportRun, SetKey
 from marbctl.store.queries import Activity, window_activity
 from marbctl.store.storage import Storage
@@ -50,7 +57,8 @@ class Side:
     Attributes:
         label: how the comparison names it (the side as given).
         runs: its runs (finished or not; only finished runs pair).
-        selected: the varied settings it was selected on, as (key, value text) pairs.
+        selected: the settings beyond the paper's factors it was selected on, as (key, value
+            text) pairs; they are left out of the pairing key.
         guard: per run id, the successful robots' activity over the last cycles of the run.
     """
 
@@ -69,18 +77,23 @@ def parse_side(text: str) -> tuple[str, dict[str, str]]:
     name, _, selection = text.partition(":")
     if not name:
         raise PairingError(f"side {text!r}: expected an experiment name before ':'")
-    wanted: dict[str, str] = {}
-    for item in filter(None, (part.strip() for part in selection.split(","))):
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise PairingError(f"side {text!r}: expected key=value after the name, got {item!r}")
-        wanted[key.strip()] = value.strip()
-    return name, wanted
+    try:
+        return name, parse_cell_filter(selection)
+    except ReportSourceError as error:
+        raise PairingError(f"side {text!r}: {error}") from None
 
 
 def select(runs: Iterable[ReportRun], wanted: Mapping[str, str]) -> list[ReportRun]:
-    """The runs whose varied settings have the wanted values (values compared as text)."""
-    return [r for r in runs if all(dict(r.varied).get(k) == v for k, v in wanted.items())]
+    """The runs with the wanted values: of the paper's factors (as a cell selection takes
+    them) and of the other varied settings (compared as the report writes them)."""
+    factors = {k: v for k, v in wanted.items() if k in FACTORS}
+    others = {k: v for k, v in wanted.items() if k not in FACTORS}
+    return [
+        r
+        for r in runs
+        if cell_matches(r.cell, factors)
+        and all(dict(r.varied).get(k) == v for k, v in others.items())
+    ]
 
 
 def load_side(storage: Storage, text: str) -> Side:
@@ -94,12 +107,12 @@ def load_side(storage: Storage, text: str) -> Side:
     name, wanted = parse_side(text)
     data = load_experiment_data(storage, storage.get_experiment(name))
     varied = {k for run in data.runs for k, _ in run.varied}
-    unknown = sorted(set(wanted) - varied)
+    unknown = sorted(set(wanted) - varied - set(FACTORS))
     if unknown:
-        offered = ", ".join(sorted(varied)) or "none"
+        offered = ", ".join([*FACTORS, *sorted(varied)])
         raise PairingError(
             f"side {text!r}: experiment {name!r} in {storage.path} does not vary "
-            f"{', '.join(unknown)} (its varied settings beyond the paper's factors: {offered})"
+            f"{', '.join(unknown)} (expected one of {offered})"
         )
     runs = select(data.runs, wanted)
     if not runs:
@@ -107,7 +120,8 @@ def load_side(storage: Storage, text: str) -> Side:
     guard = window_activity(
         storage, data.experiment.experiment_id, DEFAULT_RULE.window, successful_only=True
     )
-    return Side(text, runs, tuple(sorted(wanted.items())), guard)
+    selected = tuple(sorted((k, v) for k, v in wanted.items() if k not in FACTORS))
+    return Side(text, runs, selected, guard)
 
 
 @dataclass(frozen=True)

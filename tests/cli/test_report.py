@@ -427,6 +427,10 @@ def test_compare_pairs_the_variants_of_one_experiment(paired_db: Path, tmp_path:
     result = runner.invoke(app, ["compare", *sides, "--format", "markdown", "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert out.read_text().startswith(f"# Paired comparison: {other} against {base}")
+    # A side may also select on the paper's factors.
+    p3 = [f"{base},parents=3", f"{other},parents=3", "--db", str(paired_db), "--format", "json"]
+    rows = json.loads(runner.invoke(app, ["compare", *p3]).output)["rows"]
+    assert [row["label"] for row in rows][-1] == "p = 3" and rows[0] == data["rows"][0]
     text = runner.invoke(app, ["compare", *sides], env={"COLUMNS": "200"})
     assert text.exit_code == 0 and "Exploit guard" in text.output
 
@@ -434,7 +438,7 @@ def test_compare_pairs_the_variants_of_one_experiment(paired_db: Path, tmp_path:
 @pytest.mark.parametrize(
     ("sides", "message"),
     [
-        (["tiny-paired:parents=3", "tiny-paired"], "does not vary parents"),
+        (["tiny-paired:robots=5", "tiny-paired"], "does not vary robots"),
         (["tiny-paired:memory_value=never", "tiny-paired"], "no run of 'tiny-paired'"),
         (["nothing", "tiny-paired"], "no experiment 'nothing'"),
         (["tiny-paired", "tiny-paired:memory_value=earned"], "select one value"),
