@@ -50,7 +50,9 @@ CELLS: dict[str, dict[str, Any]] = {
 }
 
 # One run per request line {"settings": {...}, "seed": n}; one JSON answer line per run. Only
-# run_simulation, Settings and kernel.run_cycles are used, which every revision has.
+# run_simulation, Settings and the kernel are used: kernel.compiled_run_cycles where the
+# revision calls the kernel's compiled code through it, else kernel.run_cycles, which every
+# revision has.
 _WORKER = """
 import json, sys, time
 from marbctl.engine import kernel
@@ -58,15 +60,20 @@ from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
 
 inside = [0.0]
-original = kernel.run_cycles
 
-def timed(*args):
-    start = time.process_time()
-    reached = original(*args)
-    inside[0] += time.process_time() - start
-    return reached
+def timer(run_cycles):
+    def timed(*args):
+        start = time.process_time()
+        reached = run_cycles(*args)
+        inside[0] += time.process_time() - start
+        return reached
+    return timed
 
-kernel.run_cycles = timed
+if hasattr(kernel, "compiled_run_cycles"):
+    compiled_run_cycles = kernel.compiled_run_cycles
+    kernel.compiled_run_cycles = lambda *args: timer(compiled_run_cycles(*args))
+else:
+    kernel.run_cycles = timer(kernel.run_cycles)
 run_simulation(Settings(cycles=500), 0)
 print("ready", flush=True)
 import os, marbctl

@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 from statistics import mean
 from typing import Any
 
@@ -30,15 +31,21 @@ CYCLES = 80_000
 MODES = ("clock", "encounter")
 
 inside = [0.0, 0]
-original = kernel.run_cycles
+compiled_run_cycles = kernel.compiled_run_cycles
 
 
-def timed(*args: Any) -> int:
-    start = time.process_time()
-    reached: int = original(*args)
-    inside[0] += time.process_time() - start
-    inside[1] += 1
-    return reached
+def timing(*args: Any) -> Callable[..., int]:
+    """The kernel's compiled code for these arguments, timed into ``inside``."""
+    run_cycles = compiled_run_cycles(*args)
+
+    def timed(*args: Any) -> int:
+        start = time.process_time()
+        reached: int = run_cycles(*args)
+        inside[0] += time.process_time() - start
+        inside[1] += 1
+        return reached
+
+    return timed
 
 
 def run(settings: Settings, seed: int) -> dict[str, float]:
@@ -57,7 +64,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
-    kernel.run_cycles = timed
+    kernel.compiled_run_cycles = timing
     run_simulation(Settings(cycles=500, mating="encounter"), 0)
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
     results: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}

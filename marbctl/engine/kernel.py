@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 
 import marbctl.world.sensors as sensor_model
 from marbctl.errors import MarbctlError
@@ -929,6 +929,19 @@ def run_cycles(
                         fresh[i] = True
     sensing.n_movers[0] = n_movers
     return t_end
+
+
+def compiled_run_cycles(*args: Any) -> Callable[..., int]:
+    """:func:`run_cycles`' machine code for arguments of the types of ``args``, compiled (or
+    loaded from numba's cache) on first use.
+
+    Calling it skips the dispatcher's typing of the arguments, about 20 us a call for the 52
+    arrays of the groups, against about 7 us for unboxing them; a run under mating by encounter
+    calls the kernel thousands of times. The caller must keep every argument's type: the same
+    array dtypes, dimensions and layouts (the groups hold the same arrays, or arrays made alike).
+    """
+    compiled: Callable[..., int] = run_cycles.compile(tuple(typeof(a) for a in args))
+    return compiled
 
 
 #: The SHA-256 of marbctl/world/sensors.py, whose numba functions the kernel compiles into its own

@@ -8,7 +8,7 @@ robot keeps its state if the id still exists, else it goes to q0 as a change of 
 from __future__ import annotations
 
 from array import array
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -75,6 +75,7 @@ class Swarm:
         self.initial = np.zeros(n, dtype=np.int32)
         self._dirty: set[int] = set()
         self._program: k.Program | None = None
+        self._run_cycles: Callable[..., int] | None = None  # see run
         self.state = np.zeros(n, dtype=np.int32)
         self.fresh = np.ones(n, dtype=np.bool_)
         self.act_kind = np.zeros(n, dtype=np.int64)
@@ -255,6 +256,7 @@ class Swarm:
         recording = self._no_recording
         if rec_poses is not None and rec_sensors is not None and rec_states is not None:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
+        record = recording is not self._no_recording
         program = self._program
         if (
             program is None
@@ -272,7 +274,7 @@ class Swarm:
                 self.next_initial,
             )
             self._program = program
-        reached: int = k.run_cycles(
+        args = (
             t_start,
             t_end,
             self.cfg,
@@ -281,9 +283,17 @@ class Swarm:
             self.robots,
             self.sensing,
             self.counters,
-            recording is not self._no_recording,
+            record,
             recording,
         )
+        if record:
+            # A recorded window's arrays come from the caller: the dispatcher checks their types.
+            reached: int = k.run_cycles(*args)
+        else:
+            if self._run_cycles is None:
+                # Typed once: the groups keep their arrays, so every later call is alike.
+                self._run_cycles = k.compiled_run_cycles(*args)
+            reached = self._run_cycles(*args)
         switched = int(self.n_switched[0])
         if switched:
             self.n_switched[0] = 0

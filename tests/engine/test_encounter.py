@@ -3,6 +3,7 @@ that agree bit for bit with mutating at every robot's own cycle."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -76,13 +77,18 @@ def test_the_kernel_settles_the_matings_that_keep_the_robots_genome(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     calls = [0]
-    run_cycles = kernel.run_cycles
+    compiled_run_cycles = kernel.compiled_run_cycles
 
-    def counted(*args: Any) -> int:
-        calls[0] += 1
-        return run_cycles(*args)
+    def counting(*args: Any) -> Callable[..., int]:
+        run_cycles = compiled_run_cycles(*args)
 
-    monkeypatch.setattr(kernel, "run_cycles", counted)
+        def counted(*args: Any) -> int:
+            calls[0] += 1
+            return run_cycles(*args)
+
+        return counted
+
+    monkeypatch.setattr(kernel, "compiled_run_cycles", counting)
     settings = ENCOUNTER.model_copy(update={"memory_genome": False})
     settled = _Run(settings, 7, None)
     assert settled.swarm.cfg.settle == kernel.SETTLE_SELF
