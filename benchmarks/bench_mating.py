@@ -7,7 +7,7 @@ p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range)
 the two modes alternating which goes first, so that the load of a shared machine hits both
 alike. Per mode it prints CPU seconds per 80,000-cycle run, the kernel's share, its calls per
 run and its CPU time per robot-step, and the ratio of encounter to clock; then each cell's CPU
-seconds per run in both modes and their ratio.
+seconds per run in both modes and their ratio, with a bootstrap interval over the seeds.
 
 The two modes evolve different swarms (a robot that drives costs the kernel more than one that
 stands still), so the ratio of whole runs mixes what the encounters cost with what evolves; the
@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable
 from statistics import mean
 from typing import Any
+
+import numpy as np
 
 from marbctl.engine import kernel
 from marbctl.engine.evolution import run_simulation
@@ -55,6 +57,18 @@ def run(settings: Settings, seed: int) -> dict[str, float]:
     start = time.process_time()
     run_simulation(settings, seed)
     return {"cpu": time.process_time() - start, "kernel": inside[0], "calls": inside[1]}
+
+
+def ratio_interval(
+    clock: list[float], encounter: list[float], rng: np.random.Generator, resamples: int = 2000
+) -> tuple[float, float]:
+    """A percentile bootstrap interval of a cell's encounter / clock ratio of mean CPU seconds,
+    resampling its seeds (each seed's two runs together): how far the seeds' swarms, which
+    evolve differently, move the ratio."""
+    c, e = np.array(clock), np.array(encounter)
+    picks = rng.integers(len(c), size=(resamples, len(c)))
+    low, high = np.percentile(e[picks].mean(axis=1) / c[picks].mean(axis=1), [2.5, 97.5])
+    return float(low), float(high)
 
 
 def main() -> None:
@@ -108,10 +122,18 @@ def main() -> None:
             f"{1e9 * kernel_cpu / steps:>22.1f}{1e6 * (cpu[mode] - kernel_cpu) / calls:>18.1f}"
         )
     print(f"  encounter / clock: {cpu['encounter'] / cpu['clock']:.2f}x per run")
-    print(f"\n  {'cell (CPU-s per run)':<38}{'clock':>7}{'encounter':>11}{'ratio':>7}")
+    rng = np.random.default_rng(2009)
+    print(
+        f"\n  {'cell (CPU-s per run)':<38}{'clock':>7}{'encounter':>11}{'ratio':>7}"
+        f"  {'95 % over seeds':>16}"
+    )
     for cell, times in cells.items():
         clock, encounter = mean(times["clock"]), mean(times["encounter"])
-        print(f"  {cell:<38}{clock:>7.2f}{encounter:>11.2f}{encounter / clock:>7.2f}")
+        low, high = ratio_interval(times["clock"], times["encounter"], rng)
+        print(
+            f"  {cell:<38}{clock:>7.2f}{encounter:>11.2f}{encounter / clock:>7.2f}"
+            f"{f'[{low:.2f}, {high:.2f}]':>18}"
+        )
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
 
 
