@@ -54,6 +54,39 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
 
 
+def last_evaporation(t: int, offsets: np.ndarray, t_evap: int) -> np.ndarray:
+    """The last cycle <= t at which robots with these phases evaporate: robot i on the cycles
+    c with c mod t_evap = offsets[i], the kernel's rule, continued before cycle 1 (so that the
+    next one is always t_evap cycles later)."""
+    return np.asarray(t - (t - offsets) % t_evap)
+
+
+def evaporated_to_phase(
+    values: np.ndarray,
+    t: int,
+    receivers: Sequence[int],
+    sources: Sequence[int],
+    offsets: np.ndarray,
+    settings: Settings,
+) -> np.ndarray:
+    """The fitness values that receivers inherit from sources after cycle t under
+    ``reproduction_fitness = "inherit_phased"``: each evaporated once more, as the kernel
+    evaporates, where its receiver's next evaporation comes later than its source's would have
+    (the receiver evaporated since the source last did), so that the value is never worth more
+    than it would have been with its source; ``offsets`` are the robots' evaporation phases
+    (docs/model.md, "Evolution without the clock")."""
+    last = last_evaporation(t, offsets, settings.t_evap)
+    later = last[list(receivers)] > last[list(sources)]
+    if not later.any():
+        return values
+    values = values.copy()
+    evaporated = values[later] / settings.evaporation
+    if settings.fitness_arithmetic == "int":
+        evaporated = np.trunc(evaporated)
+    values[later] = evaporated
+    return values
+
+
 class _Timer:
     """A periodic event of each robot: robot i's falls on the cycles t >= 1 with
     t mod interval = phase_i."""
@@ -290,8 +323,10 @@ class _Run:
             self.genome_bytes[receiver] += received
             if self.log is not None:
                 self.log.append(Mating(self.t, receiver, tuple(group), group[chosen], received))
-        if s.reproduction_fitness == "inherit":
+        if s.reproduction_fitness != "keep":
             taken = swarm.fitness[sources]
+            if s.reproduction_fitness == "inherit_phased":
+                taken = evaporated_to_phase(taken, self.t, receivers, sources, swarm.evap_offset, s)
             swarm.fitness[receivers] = taken
             if s.memory_genome and s.memory_value == "earned":
                 # What a robot inherits from another is not its own: the store discounts it

@@ -8,9 +8,17 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from marbctl.engine import kernel
-from marbctl.engine.evolution import _Run, run_simulation, watch_run
+from marbctl.engine.evolution import (
+    _Run,
+    evaporated_to_phase,
+    last_evaporation,
+    run_simulation,
+    watch_run,
+)
 from marbctl.engine.result import RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.wire import wire_size
@@ -207,3 +215,56 @@ def test_cross_sends_every_partners_genome() -> None:
     late = [m for m in run.log if m.cycle > 1000]
     assert all(m.received >= 2 * (len(m.parents) - 1) for m in late)
     assert wire_size(run.swarm.genomes[0]) >= 2
+
+
+@given(t=st.integers(0, 60), offsets=st.lists(st.integers(0, 6), min_size=1, max_size=5))
+def test_the_last_evaporation_is_the_latest_cycle_of_the_robots_phase(
+    t: int, offsets: list[int]
+) -> None:
+    latest = [max(c for c in range(t - 7, t + 1) if c % 7 == o) for o in offsets]
+    assert last_evaporation(t, np.array(offsets), 7).tolist() == latest
+
+
+def _evaporated(value: float, offset: int, first: int, last: int) -> float:
+    # The kernel's evaporation of one robot's value over cycles first..last.
+    for cycle in range(first, last + 1):
+        if cycle % 7 == offset:
+            value = value / 2.0
+    return value
+
+
+@given(
+    t=st.integers(1, 40),
+    receiver=st.integers(0, 6),
+    source=st.integers(0, 6),
+    value=st.floats(0.0, 1e6),
+)
+def test_a_phased_value_escapes_no_evaporation(
+    t: int, receiver: int, source: int, value: float
+) -> None:
+    # From cycle t on, the value the receiver took is never above what it would have been had it
+    # stayed with its source, and never more than one evaporation below it; the inherited value
+    # as it is escapes an evaporation for some cycles wherever the receiver evaporates later.
+    settings = Settings(t_evap=7, evaporation=2.0, fitness_arithmetic="float")
+    offsets = np.array([receiver, source])
+    taken = evaporated_to_phase(np.array([value]), t, [0], [1], offsets, settings)[0]
+    escaped = False
+    for until in range(t, t + 15):
+        kept = _evaporated(taken, receiver, t + 1, until)
+        stayed = _evaporated(value, source, t + 1, until)
+        assert stayed / 2.0 <= kept <= stayed
+        escaped |= _evaporated(value, receiver, t + 1, until) > stayed
+    receiver_later = (t - receiver) % 7 < (t - source) % 7
+    assert escaped == (receiver_later and value > 0.0)
+
+
+def test_the_phased_value_is_the_inherited_one_under_the_clock() -> None:
+    clock = Settings(robots=10, cycles=3000, parents=3)
+    phased = clock.model_copy(update={"reproduction_fitness": "inherit_phased"})
+    assert run_digest(run_simulation(phased, 5)) == run_digest(run_simulation(clock, 5))
+
+
+def test_under_encounter_robots_inherit_their_parents_value_evaporated_to_their_phase() -> None:
+    inherited = ENCOUNTER.model_copy(update={"recombination": "cross", "cycles": 8000})
+    phased = inherited.model_copy(update={"reproduction_fitness": "inherit_phased"})
+    assert run_digest(run_simulation(phased, 3)) != run_digest(run_simulation(inherited, 3))
