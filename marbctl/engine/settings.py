@@ -130,15 +130,16 @@ class Settings(BaseModel):
 
     # A robot's fitness value when its genome is replaced, and the Memory Genome's reading.
     reproduction_fitness: Literal["keep", "inherit", "inherit_phased"] = Field(
-        "inherit",
+        "inherit_phased",
         description=(
             "Fitness of a robot after reproduction: its own value (keep), or the value of the "
-            "parent whose genome it cloned or whose topology Cross took (inherit). The default "
-            "since the study of the fitness at a genome change (docs/model.md). "
-            "inherit_phased: the parent's value evaporated once more where the robot has "
-            "evaporated since the parent last did, so that under mating = encounter, where "
-            "every robot evaporates on its own phase, no value escapes an evaporation by "
-            "passing to a robot that just evaporated (the same as inherit under the clock)."
+            "parent whose genome it cloned or whose topology Cross took (inherit), as the study "
+            "of the fitness at a genome change chose (docs/model.md). inherit_phased, the "
+            "default since the study of it under mating by encounter: the parent's value "
+            "evaporated once more where the robot has evaporated since the parent last did, so "
+            "that under mating = encounter, where every robot evaporates on its own phase, no "
+            "value escapes an evaporation by passing to a robot that just evaporated; under the "
+            "clock it is inherit."
         ),
     )
     restore_fitness: Literal["keep", "stored"] = Field(

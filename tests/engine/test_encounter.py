@@ -259,12 +259,14 @@ def test_a_phased_value_escapes_no_evaporation(
 
 
 def test_the_phased_value_is_the_inherited_one_under_the_clock() -> None:
-    clock = Settings(robots=10, cycles=3000, parents=3)
+    clock = Settings(robots=10, cycles=3000, parents=3, reproduction_fitness="inherit")
     phased = clock.model_copy(update={"reproduction_fitness": "inherit_phased"})
     assert run_digest(run_simulation(phased, 5)) == run_digest(run_simulation(clock, 5))
 
 
 def test_under_encounter_robots_inherit_their_parents_value_evaporated_to_their_phase() -> None:
-    inherited = ENCOUNTER.model_copy(update={"recombination": "cross", "cycles": 8000})
+    inherited = ENCOUNTER.model_copy(
+        update={"recombination": "cross", "cycles": 8000, "reproduction_fitness": "inherit"}
+    )
     phased = inherited.model_copy(update={"reproduction_fitness": "inherit_phased"})
     assert run_digest(run_simulation(phased, 3)) != run_digest(run_simulation(inherited, 3))
