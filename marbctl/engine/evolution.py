@@ -54,11 +54,11 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
 
 
-def last_evaporation(t: int, offsets: np.ndarray, t_evap: int) -> np.ndarray:
-    """The last cycle <= t at which robots with these phases evaporate: robot i on the cycles
-    c with c mod t_evap = offsets[i], the kernel's rule, continued before cycle 1 (so that the
-    next one is always t_evap cycles later)."""
-    return np.asarray(t - (t - offsets) % t_evap)
+def since_evaporation(t: int, phase: int, t_evap: int) -> int:
+    """Cycles from a robot's last evaporation at or before cycle t to t: it evaporates on the
+    cycles c with c mod t_evap = phase (the kernel's rule), continued before cycle 1, so that
+    its next evaporation is t_evap cycles after the last."""
+    return (t - phase) % t_evap
 
 
 def evaporated_to_phase(
@@ -66,18 +66,23 @@ def evaporated_to_phase(
     t: int,
     receivers: Sequence[int],
     sources: Sequence[int],
-    offsets: np.ndarray,
+    phases: Sequence[int],
     settings: Settings,
 ) -> np.ndarray:
     """The fitness values that receivers inherit from sources after cycle t under
     ``reproduction_fitness = "inherit_phased"``: each evaporated once more, as the kernel
-    evaporates, where its receiver's next evaporation comes later than its source's would have
-    (the receiver evaporated since the source last did), so that the value is never worth more
-    than it would have been with its source; ``offsets`` are the robots' evaporation phases
+    evaporates, where its receiver evaporated since its source last did (so the receiver's next
+    evaporation comes later than the source's would have), so that the value is never worth more
+    than it would have been with its source; ``phases`` are the robots' evaporation phases
     (docs/model.md, "Evolution without the clock")."""
-    last = last_evaporation(t, offsets, settings.t_evap)
-    later = last[list(receivers)] > last[list(sources)]
-    if not later.any():
+    t_evap = settings.t_evap
+    later = [
+        k
+        for k, (receiver, source) in enumerate(zip(receivers, sources, strict=True))
+        if since_evaporation(t, phases[receiver], t_evap)
+        < since_evaporation(t, phases[source], t_evap)
+    ]
+    if not later:
         return values
     values = values.copy()
     evaporated = values[later] / settings.evaporation
@@ -277,6 +282,7 @@ class _Run:
         else:
             mutation = memory = reproduction = [0] * n
         self.scheduled: dict[int, _Scheduled] = {}
+        self.evap_phases = self.swarm.evap_offset.tolist()
         self.mutation_phases = mutation
         self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
         self.redraw: set[int] = set()  # robots whose draw was taken back, drawn again when due
@@ -326,7 +332,7 @@ class _Run:
         if s.reproduction_fitness != "keep":
             taken = swarm.fitness[sources]
             if s.reproduction_fitness == "inherit_phased":
-                taken = evaporated_to_phase(taken, self.t, receivers, sources, swarm.evap_offset, s)
+                taken = evaporated_to_phase(taken, self.t, receivers, sources, self.evap_phases, s)
             swarm.fitness[receivers] = taken
             if s.memory_genome and s.memory_value == "earned":
                 # What a robot inherits from another is not its own: the store discounts it

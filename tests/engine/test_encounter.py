@@ -15,8 +15,8 @@ from marbctl.engine import kernel
 from marbctl.engine.evolution import (
     _Run,
     evaporated_to_phase,
-    last_evaporation,
     run_simulation,
+    since_evaporation,
     watch_run,
 )
 from marbctl.engine.result import RunResult
@@ -217,12 +217,12 @@ def test_cross_sends_every_partners_genome() -> None:
     assert wire_size(run.swarm.genomes[0]) >= 2
 
 
-@given(t=st.integers(0, 60), offsets=st.lists(st.integers(0, 6), min_size=1, max_size=5))
-def test_the_last_evaporation_is_the_latest_cycle_of_the_robots_phase(
-    t: int, offsets: list[int]
+@given(t=st.integers(0, 60), phase=st.integers(0, 6))
+def test_since_evaporation_counts_from_the_latest_cycle_of_the_robots_phase(
+    t: int, phase: int
 ) -> None:
-    latest = [max(c for c in range(t - 7, t + 1) if c % 7 == o) for o in offsets]
-    assert last_evaporation(t, np.array(offsets), 7).tolist() == latest
+    latest = max(c for c in range(t - 7, t + 1) if c % 7 == phase)
+    assert since_evaporation(t, phase, 7) == t - latest
 
 
 def _evaporated(value: float, offset: int, first: int, last: int) -> float:
@@ -246,8 +246,7 @@ def test_a_phased_value_escapes_no_evaporation(
     # stayed with its source, and never more than one evaporation below it; the inherited value
     # as it is escapes an evaporation for some cycles wherever the receiver evaporates later.
     settings = Settings(t_evap=7, evaporation=2.0, fitness_arithmetic="float")
-    offsets = np.array([receiver, source])
-    taken = evaporated_to_phase(np.array([value]), t, [0], [1], offsets, settings)[0]
+    taken = evaporated_to_phase(np.array([value]), t, [0], [1], [receiver, source], settings)[0]
     escaped = False
     for until in range(t, t + 15):
         kept = _evaporated(taken, receiver, t + 1, until)
