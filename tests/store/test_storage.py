@@ -419,10 +419,18 @@ def test_a_truncated_database_is_refused_with_what_to_do(tmp_path: Path) -> None
 
 
 def test_a_damaged_page_is_a_store_error_where_it_is_read(tmp_path: Path) -> None:
-    good = bytearray(finished_store(tmp_path).read_bytes())
-    pages = len(good) // 4096
-    for page in range(2, pages):  # every page but the schema's
-        good[page * 4096 + 8 : page * 4096 + 4000] = b"\xff" * 3992
+    store_path = finished_store(tmp_path)
+    with sqlite3.connect(store_path) as shell:
+        # The schema spans more than the first page; its pages stay whole.
+        schema = {
+            n for (n,) in shell.execute("SELECT pageno FROM dbstat WHERE name = 'sqlite_schema'")
+        }
+    good = bytearray(store_path.read_bytes())
+    size = 4096
+    for number in range(1, len(good) // size + 1):  # SQLite numbers pages from 1
+        if number not in schema:
+            start = (number - 1) * size
+            good[start + 8 : start + 4000] = b"\xff" * 3992
     path = tmp_path / "damaged.db"
     path.write_bytes(bytes(good))
     with pytest.raises(DatabaseFileError) as caught, Storage(path, create=False) as store:
