@@ -3,10 +3,14 @@
 ``golden_runs.json`` holds digests of 16 runs, every task x Memory Genome x recombination
 combination at p = 5 and p = 2, 20,000 cycles, at the first reading of the fitness at a genome
 change (``reproduction_fitness = "keep"``), made by the engine that produced the committed
-reports of that reading (commit 21e7d47). Any change to the engine, a speed-up or a new setting
-at its default, must leave them as they are; a change meant to alter these runs' results
-regenerates the file (``python -m tests.engine.test_golden_runs > tests/engine/golden_runs.json``)
-and the committed reports with it.
+reports of that reading (commit 21e7d47). ``golden_encounter_runs.json`` holds 16 runs of the
+same combinations under ``mating = "encounter"`` at today's defaults (p = 5 at the default
+range, p = 2 at 250 mm), their mating counts and genome bytes included, made by the engine of
+commit a617450, which ran the committed encounter studies. Any change to the engine, a speed-up
+or a new setting at its default, must leave them as they are; a change meant to alter these
+runs' results regenerates the files (``python -m tests.engine.test_golden_runs clock >
+tests/engine/golden_runs.json``, and ``encounter`` into the other) and the committed reports
+with them.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from marbctl.engine.result import RunResult
 from marbctl.engine.settings import Settings
 
 GOLDEN = Path(__file__).with_name("golden_runs.json")
+GOLDEN_ENCOUNTER = Path(__file__).with_name("golden_encounter_runs.json")
 
 #: The snapshot columns the golden engine recorded; later columns (the mating counts) are new
 #: quantities, checked by their own tests, and leave what the golden runs did unchanged.
@@ -45,9 +50,11 @@ GOLDEN_COLUMNS = [
     "moving_cycles",
     "blocked_cycles",
 ]
+#: The encounter runs' digests cover the mating counts too.
+ENCOUNTER_COLUMNS = [*GOLDEN_COLUMNS, "matings", "genome_bytes"]
 
 
-def run_digest(r: RunResult) -> str:
+def run_digest(r: RunResult, columns: list[str] = GOLDEN_COLUMNS) -> str:
     """SHA-256 over everything a run returns: counters, records and genomes."""
     h = hashlib.sha256()
     for a in (
@@ -59,7 +66,7 @@ def run_digest(r: RunResult) -> str:
         r.blocked_cycles,
     ):
         h.update(np.ascontiguousarray(a).tobytes())
-    h.update(repack_fields(r.snapshots[GOLDEN_COLUMNS]).tobytes())
+    h.update(repack_fields(r.snapshots[columns]).tobytes())
     h.update(json.dumps([g.to_json() for g in r.genomes], sort_keys=True).encode())
     memory = [None if g is None else g.to_json() for g in r.memory_genomes]
     h.update(json.dumps(memory, sort_keys=True).encode())
@@ -84,12 +91,37 @@ def cases() -> list[tuple[dict[str, Any], int]]:
     return out
 
 
+def encounter_cases() -> list[tuple[dict[str, Any], int]]:
+    out = []
+    for mg in (False, True):
+        for task in ("collision_avoidance", "gate_passing"):
+            for rec in ("trivial", "cross"):
+                for parents, seed, extra in ((5, 1, {}), (2, 7, {"mating_range": 250.0})):
+                    settings = {
+                        "memory_genome": mg,
+                        "task": task,
+                        "recombination": rec,
+                        "parents": parents,
+                        "cycles": 20_000,
+                        "mating": "encounter",
+                        **extra,
+                    }
+                    out.append((settings, seed))
+    return out
+
+
 GOLDEN_RUNS = json.loads(GOLDEN.read_text())
+GOLDEN_ENCOUNTER_RUNS = json.loads(GOLDEN_ENCOUNTER.read_text())
 
 
 def test_the_golden_file_covers_every_case() -> None:
     assert [(g["settings"], g["seed"]) for g in GOLDEN_RUNS] == cases()
     assert any(g["successful_robots"] > 0 for g in GOLDEN_RUNS)
+
+
+def test_the_golden_encounter_file_covers_every_case() -> None:
+    assert [(g["settings"], g["seed"]) for g in GOLDEN_ENCOUNTER_RUNS] == encounter_cases()
+    assert any(g["successful_robots"] > 0 for g in GOLDEN_ENCOUNTER_RUNS)
 
 
 @pytest.mark.parametrize(
@@ -103,15 +135,27 @@ def test_a_run_is_bit_for_bit_the_committed_engines(golden: dict[str, Any]) -> N
     assert run_digest(r) == golden["sha256"]
 
 
+@pytest.mark.parametrize(
+    "golden",
+    GOLDEN_ENCOUNTER_RUNS,
+    ids=lambda g: "-".join(str(v) for v in (*g["settings"].values(), g["seed"])),
+)
+def test_an_encounter_run_is_bit_for_bit_the_committed_engines(golden: dict[str, Any]) -> None:
+    r = run_simulation(Settings(**golden["settings"]), golden["seed"])
+    assert r.successful_robots == golden["successful_robots"]
+    assert run_digest(r, ENCOUNTER_COLUMNS) == golden["sha256"]
+
+
 if __name__ == "__main__":
+    encounter = sys.argv[1:] == ["encounter"]
     rows = []
-    for settings, seed in cases():
+    for settings, seed in encounter_cases() if encounter else cases():
         r = run_simulation(Settings(**settings), seed)
         rows.append(
             {
                 "settings": settings,
                 "seed": seed,
-                "sha256": run_digest(r),
+                "sha256": run_digest(r, ENCOUNTER_COLUMNS if encounter else GOLDEN_COLUMNS),
                 "successful_robots": r.successful_robots,
             }
         )
