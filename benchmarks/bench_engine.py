@@ -1,6 +1,7 @@
 """Speed and memory of the engine, side by side with another git revision's engine.
 
-Run: ``.venv/bin/python benchmarks/bench_engine.py [--against REV] [--seeds N] [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_engine.py [--against REV] [--seeds N] [--quick]
+[--mating encounter]``
 
 Both engines run in their own long-lived worker process (this working tree's package, and the
 package of ``REV`` extracted with ``git archive`` into a directory of the system's temporary
@@ -19,6 +20,9 @@ between the two, so that the load of a shared machine hits both alike. Measured:
    the fork server that imported the engine and loaded its kernel once (marbctl.worker_preload),
    as wall seconds from a new pool to its first result, and the server's own start.
 4. Peak resident memory of a worker process that runs the paper cell.
+
+``--mating encounter`` takes 1, 2 and 4 under mating by encounter (the default range): the same
+runs in both engines where the revision has the setting, so the ratio is the engine's speed alone.
 
 CPU time, not wall time, is the figure to compare when the machine is shared: other processes
 inflate the wall time of everything.
@@ -199,12 +203,12 @@ def alternating(engines: list[Engine], round_: int) -> list[Engine]:
     return engines if round_ % 2 == 0 else engines[::-1]
 
 
-def cells(engines: list[Engine], cycles: int, seeds: int) -> None:
+def cells(engines: list[Engine], cycles: int, seeds: int, mating: dict[str, str]) -> None:
     print(f"\nCPU seconds per run ({cycles:,} cycles; mean of seeds 1..{seeds}):")
     header = f"  {'cell':<30}" + "".join(f"{e.name:>12}" for e in engines)
     print(header + f"{'ratio':>8}   kernel M robot-steps/s, genome share")
     for name, cell in CELLS.items():
-        settings = {**PAPER, **cell, "cycles": cycles}
+        settings = {**PAPER, **cell, **mating, "cycles": cycles}
         results: dict[str, list[dict[str, float]]] = {e.name: [] for e in engines}
         for seed in range(1, seeds + 1):
             for e in alternating(engines, seed):
@@ -222,7 +226,7 @@ def cells(engines: list[Engine], cycles: int, seeds: int) -> None:
         print(line)
 
 
-def study(engines: list[Engine], cycles: int) -> None:
+def study(engines: list[Engine], cycles: int, mating: dict[str, str]) -> None:
     # One run per set at p = 1, 5, 10; p = 2..10 take about the time of p = 5 and p = 10
     # (reproduction costs the same for every p > 1 but the group size), so weight p = 1 once,
     # p = 5 five times (2..6) and p = 10 four times (7..10).
@@ -240,6 +244,7 @@ def study(engines: list[Engine], cycles: int) -> None:
                         "recombination": recombination,
                         "parents": p,
                         "cycles": cycles,
+                        **mating,
                     }
                     for e in alternating(engines, round_):
                         r = e.run(settings, 7)
@@ -286,8 +291,9 @@ def cold_start(engines: list[Engine]) -> None:
         )
 
 
-def peak_rss(engines: list[Engine], cycles: int) -> None:
-    script = _RSS.format(cell=repr({**PAPER, **CELLS["gate passing, Cross"], "cycles": cycles}))
+def peak_rss(engines: list[Engine], cycles: int, mating: dict[str, str]) -> None:
+    cell = {**PAPER, **CELLS["gate passing, Cross"], **mating, "cycles": cycles}
+    script = _RSS.format(cell=repr(cell))
     print("\npeak RSS of a worker running the gate passing Cross cell:")
     for e in engines:
         rss = int(e.child_cpu(script)[1].strip()) / 1024
@@ -302,17 +308,25 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2, help="seeds per cell (default: 2)")
     parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
     parser.add_argument("--alone", action="store_true", help="this working tree only")
+    parser.add_argument(
+        "--mating",
+        choices=("clock", "encounter"),
+        default="clock",
+        help="the runs' mating (default: clock, the paper's)",
+    )
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
+    # Under the clock the setting is left out, so that revisions without it run too.
+    mating = {} if args.mating == "clock" else {"mating": args.mating}
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
     engines = [Engine("this", REPOSITORY)]
     if not args.alone:
         engines.append(Engine(args.against[:10], revision_package(args.against)))
     try:
-        cells(engines, cycles, args.seeds)
-        study(engines, cycles)
+        cells(engines, cycles, args.seeds, mating)
+        study(engines, cycles, mating)
         cold_start(engines)
-        peak_rss(engines, cycles)
+        peak_rss(engines, cycles, mating)
     finally:
         for e in engines:
             e.close()
