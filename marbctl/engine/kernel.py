@@ -616,6 +616,14 @@ def run_cycles(
     near_d2 = np.empty(n)
     has_switched = np.zeros(n, dtype=np.bool_)
     moved = np.zeros(n, dtype=np.bool_)
+    # A robot that found no one within mating_range skips its next scans while no robot can
+    # have come within range: the gap to the nearest closes by at most 2 * MOVE_STEP_MM in a
+    # cycle with movement (a step or a slide is at most MOVE_STEP_MM long). apart[i] is how far
+    # beyond the range (less a millimetre) its nearest robot was, at the count of such cycles
+    # scanned_at[i]; a negative value makes it scan.
+    apart = np.full(n, -1.0)
+    scanned_at = np.zeros(n, dtype=np.int64)
+    moving_cycles = 0
 
     # cos/sin of each heading, recomputed only when a robot turns (the same expression as
     # heading_vectors, so the values are those of a fresh computation).
@@ -852,20 +860,26 @@ def run_cycles(
             # read, so in its cycle, and in the block's last, the caller settles every mating.
             settle = settle_rule != SETTLE_NONE and t < t_end and not restore_due
             met = 0
+            if n_movers > 0:
+                moving_cycles += 1
             for i in range(n):
                 if t >= next_mate[i]:
+                    if 2 * MOVE_STEP_MM * (moving_cycles - scanned_at[i]) < apart[i]:
+                        continue
                     # The robots within range, kept sorted (nearest first, ties by lower index)
-                    # and cut at the group size.
+                    # and cut at the group size; and the nearest robot's squared distance.
                     found = 0
+                    nearest2 = np.inf
                     xi = poses[i, 0]
                     yi = poses[i, 1]
                     for j in range(n):
-                        dx = poses[j, 0] - xi
-                        # Most robots are far: one coordinate tells (a millimetre to spare).
-                        if j != i and abs(dx) <= mating_range + 1.0:
+                        if j != i:
+                            dx = poses[j, 0] - xi
                             dy = poses[j, 1] - yi
                             d2 = dx * dx + dy * dy
-                            if d2 <= mating_range2:
+                            if d2 > mating_range2:
+                                nearest2 = min(nearest2, d2)
+                            else:
                                 at = found
                                 while at > 0 and near_d2[at - 1] > d2:
                                     at -= 1
@@ -878,6 +892,8 @@ def run_cycles(
                                     partners[met, at] = j
                                     found = min(found + 1, group_size)
                     if found == 0:
+                        apart[i] = math.sqrt(nearest2) - mating_range - 1.0
+                        scanned_at[i] = moving_cycles
                         continue
                     keeps = settle
                     if settle:
