@@ -1,6 +1,7 @@
 """What mating by encounter costs beside the clock: the same cells and seeds, side by side.
 
-Run: ``.venv/bin/python benchmarks/bench_mating.py [--seeds N] [--quick] [--parents P]``
+Run: ``.venv/bin/python benchmarks/bench_mating.py [--seeds N] [--repeat R] [--quick]
+[--parents P]``
 
 One process runs every cell of the paper's eight sets (Memory Genome x task x recombination) at
 p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range), seed after seed,
@@ -8,6 +9,10 @@ the two modes alternating which goes first, so that the load of a shared machine
 alike. Per mode it prints CPU seconds per 80,000-cycle run, the kernel's share, its calls per
 run and its CPU time per robot-step, and the ratio of encounter to clock; then each cell's CPU
 seconds per run in both modes and their ratio, with a bootstrap interval over the seeds.
+A run is a pure function of its settings and seed, so with ``--repeat R`` each one is run R
+times, the modes alternating, and its figures are those of its cheapest repetition: the one
+least disturbed by the other processes of a shared machine, whose speed swings by tens of per
+cent within minutes.
 
 The two modes evolve different swarms (a robot that drives costs the kernel more than one that
 stands still), so the ratio of whole runs mixes what the encounters cost with what evolves; the
@@ -75,6 +80,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=2, help="seeds per cell (default: 2)")
     parser.add_argument("--parents", type=int, default=5, help="parent group size (default 5)")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="runs of each run, the cheapest kept (default: 1)"
+    )
     parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
@@ -87,25 +95,30 @@ def main() -> None:
     for memory in (False, True):
         for task in ("collision_avoidance", "gate_passing"):
             for recombination in ("trivial", "cross"):
+                cell = f"{task}, {recombination}, MG {'on' if memory else 'off'}"
+                times = cells.setdefault(cell, {m: [] for m in MODES})
                 for seed in range(1, args.seeds + 1):
-                    for mode in MODES if round_ % 2 == 0 else MODES[::-1]:
-                        settings = Settings(
-                            memory_genome=memory,
-                            task=task,
-                            recombination=recombination,
-                            parents=args.parents,
-                            cycles=cycles,
-                            mating=mode,
-                        )
-                        measured = run(settings, seed)
+                    repetitions: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
+                    for _ in range(args.repeat):
+                        for mode in MODES if round_ % 2 == 0 else MODES[::-1]:
+                            settings = Settings(
+                                memory_genome=memory,
+                                task=task,
+                                recombination=recombination,
+                                parents=args.parents,
+                                cycles=cycles,
+                                mating=mode,
+                            )
+                            repetitions[mode].append(run(settings, seed))
+                        round_ += 1
+                    for mode in MODES:
+                        measured = min(repetitions[mode], key=lambda r: r["cpu"])
                         results[mode].append(measured)
-                        cell = f"{task}, {recombination}, MG {'on' if memory else 'off'}"
-                        cells.setdefault(cell, {m: [] for m in MODES})[mode].append(measured["cpu"])
-                    round_ += 1
+                        times[mode].append(measured["cpu"])
     steps = 26 * cycles
     print(
         f"\n{len(results['clock'])} runs per mode of {cycles:,} cycles, p = {args.parents} "
-        "(8 sets x seeds):"
+        f"(8 sets x seeds; the cheapest of {args.repeat} repetitions of each):"
     )
     print(
         f"  {'mode':<10}{'CPU-s/run':>10}{'kernel':>8}{'calls/run':>11}"
