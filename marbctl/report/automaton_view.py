@@ -271,15 +271,15 @@ def fold(condition: Condition) -> Condition:
 
     Every subterm proven always true becomes ``true`` and every subterm proven unsatisfiable
     becomes ``false`` (exact over <= 3 sensors, see :func:`truth`), then ``(c AND true)`` -> c,
-    ``(c AND false)`` -> false, ``(c OR true)`` -> true, ``(c OR false)`` -> c.
+    ``(c AND false)`` -> false, ``(c OR true)`` -> true, ``(c OR false)`` -> c. A node rebuilt
+    from folded parts is asked again, since it may now read few enough sensors to be decided
+    exactly, so that folding a folded condition changes nothing.
     """
     if isinstance(condition, Const):
         return condition
-    known = truth(condition)
-    if known.valid:
-        return TRUE
-    if not known.satisfiable:
-        return FALSE
+    constant = _constant(condition)
+    if constant is not None:
+        return constant
     if isinstance(condition, Compare):
         return condition
     assert isinstance(condition, And | Or)
@@ -291,14 +291,31 @@ def fold(condition: Condition) -> Condition:
             return left
         if left is FALSE or right is FALSE:
             return FALSE
-        return condition if (left, right) == (condition.left, condition.right) else And(left, right)
-    if left is FALSE:
-        return right
-    if right is FALSE:
-        return left
-    if left is TRUE or right is TRUE:
+        if (left, right) == (condition.left, condition.right):
+            return condition
+        rebuilt: Condition = And(left, right)
+    else:
+        if left is FALSE:
+            return right
+        if right is FALSE:
+            return left
+        if left is TRUE or right is TRUE:
+            return TRUE
+        if (left, right) == (condition.left, condition.right):
+            return condition
+        rebuilt = Or(left, right)
+    constant = _constant(rebuilt)
+    return rebuilt if constant is None else constant
+
+
+def _constant(condition: Condition) -> Const | None:
+    """``true`` or ``false`` if the condition is proven to be always that, else None."""
+    known = truth(condition)
+    if known.valid:
         return TRUE
-    return condition if (left, right) == (condition.left, condition.right) else Or(left, right)
+    if not known.satisfiable:
+        return FALSE
+    return None
 
 
 def simplify(automaton: Automaton) -> Automaton:
@@ -310,30 +327,34 @@ def simplify(automaton: Automaton) -> Automaton:
     are removed. State ids, the order of states and of the kept transitions are unchanged, so the
     result reads like the original with the dead parts gone.
     """
-    if automaton.initial is None:
+    initial = automaton.initial
+    if initial is None:
         return automaton
+    # Folded first: a folded condition may read fewer sensors, so that the analysis decides
+    # exactly what it could only bound before.
+    automaton = Automaton(
+        [
+            State(s.id, s.op, s.par, [Transition(fold(t.cond), t.to) for t in s.transitions])
+            for s in automaton.states
+        ],
+        initial,
+    )
     analysis = analyze(automaton)
     states = []
     for state in automaton.states:
         if state.id not in analysis.active:
             continue
-        kept = [
-            Transition(fold(t.cond), t.to)
-            for k, t in enumerate(state.transitions)
-            if not analysis.is_dead(state.id, k)
-        ]
+        kept = [t for k, t in enumerate(state.transitions) if not analysis.is_dead(state.id, k)]
         cut = next((i for i, t in enumerate(kept) if t.cond is TRUE), None)
         if cut is not None:
             kept = kept[: cut + 1]
-        states.append(
-            State(state.id, state.op, state.par, _drop_redundant(kept, automaton.initial))
-        )
+        states.append(State(state.id, state.op, state.par, _drop_redundant(kept, initial)))
     # Dropping transitions can leave further states unreachable.
-    simplified = Automaton(states, automaton.initial)
+    simplified = Automaton(states, initial)
     keep = simplified.reachable()
     if len(keep) == len(states):
         return simplified
-    return Automaton([s for s in states if s.id in keep], automaton.initial)
+    return Automaton([s for s in states if s.id in keep], initial)
 
 
 def _drop_redundant(transitions: list[Transition], initial: int) -> list[Transition]:

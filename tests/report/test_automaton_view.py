@@ -178,6 +178,19 @@ def test_fold_removes_constants_and_decided_parts() -> None:
     assert fold(parse_condition("(h1 < 5 OR (false AND h2 = 3))")) == parse_condition("h1 < 5")
 
 
+def test_fold_decides_a_part_that_folding_leaves_on_few_sensors() -> None:
+    # Four sensors together, so undecided as written; folded, h1 < h2 AND h2 < h1 is exact.
+    assert fold(parse_condition("(h1 < h2 AND (h2 < h1 AND (h4 < h5 OR true)))")) is FALSE
+    assert fold(parse_condition("(h1 < h2 OR (h2 <= h1 OR (h4 < h5 AND false)))")) is TRUE
+
+
+@given(conditions(max_sensor=7, max_leaves=10))
+@settings(max_examples=200, deadline=None)
+def test_folding_a_folded_condition_changes_nothing(condition: Condition) -> None:
+    folded = fold(condition)
+    assert fold(folded) == folded
+
+
 def test_analysis_of_a_fig16_like_automaton() -> None:
     a = Automaton.from_json(FIG16_LIKE)
     analysis = analyze(a)
@@ -299,6 +312,34 @@ def test_simplify_leaves_step_unchanged(
         assert q is not None and r is not None
         q, r = automaton.step(q, v), simplified.step(r, v)
         assert q == r
+    assert simplify(simplified) == simplified
+
+
+def test_simplify_analyses_the_folded_conditions() -> None:
+    # As written, state 4's second transition reads four sensors and cannot be shown shadowed;
+    # folded, it reads three and fires only where the first one does.
+    a = Automaton.from_json(
+        {
+            "initial": 4,
+            "states": [
+                {"id": 1, "op": "Move", "par": 1, "transitions": [{"to": 1, "cond": "true"}]},
+                {
+                    "id": 4,
+                    "op": "Move",
+                    "par": 1,
+                    "transitions": [
+                        {"to": 1, "cond": "(h1 < h2 AND (h1 < h2 AND (h1 < h1 OR true)))"},
+                        {
+                            "to": 1,
+                            "cond": "(h1 < h3 AND ((h1 < h2 AND h1 < h2) AND (h1 < h4 OR true)))",
+                        },
+                    ],
+                },
+            ],
+        }
+    )
+    simplified = simplify(a)
+    assert [str(t.cond) for t in simplified.state(4).transitions] == ["(h1 < h2 AND h1 < h2)"]
     assert simplify(simplified) == simplified
 
 
