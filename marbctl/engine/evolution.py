@@ -448,7 +448,6 @@ class _Run:
                 return []
             swarm.n_mates[0] = 0
             robots = swarm.mates[:count].tolist()
-            swarm.next_mate[robots] = t + s.mating_interval
             sizes = swarm.n_partners[:count].tolist()
             partners = swarm.partners[:count].tolist()
             return [[r, *row[:size]] for r, row, size in zip(robots, partners, sizes, strict=True)]

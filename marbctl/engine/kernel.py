@@ -212,7 +212,8 @@ class Robots(NamedTuple):
         snap_offset: (robots,) int64 snapshot phase of each robot, 0..t_snap - 1 (cycles).
         evap_offset: (robots,) int64 evaporation phase of each robot, 0..t_evap - 1 (cycles).
         memory_offset: (robots,) int64 Memory Genome restore phase of each robot (cycles).
-        next_mate: (robots,) int64 under Config.encounter, the first cycle a robot may mate.
+        next_mate: (robots,) int64 under Config.encounter, the first cycle a robot may mate;
+            the kernel moves it on for every robot that mates.
         mates: (robots,) int64, the robots that mate at the block's last cycle, in index order:
             the first ``n_mates[0]`` entries.
         n_mates: (1,) int64 how many robots mate (the caller resets it to 0).
@@ -908,9 +909,9 @@ def run_cycles(
                             ):
                                 keeps = False
                                 break
+                    next_mate[i] = t + mating_interval
                     if keeps:
                         matings[i] += 1
-                        next_mate[i] = t + mating_interval
                     else:
                         mates[met] = i
                         n_partners[met] = found
