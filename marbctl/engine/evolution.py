@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import gc
 from bisect import bisect_left
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from heapq import heappop, heappush
+from typing import NamedTuple
 
 import numpy as np
 
@@ -210,17 +211,18 @@ class _Window:
 class _Scheduled(NamedTuple):
     """A robot's mutation drawn ahead of its cycle (mating by encounter).
 
+    It took one 64-bit value of the robot's stream (marbctl.model.mutation.mutate), so taking it
+    back steps the stream back by one.
+
     Attributes:
         cycle: the cycle after which it falls.
         base: the genome it mutated; the draw is void if the genome changes before then.
         child: the mutated genome, None if the mutation changed nothing.
-        stream: the robot's generator state before the draw, to take it back.
     """
 
     cycle: int
     base: Automaton
     child: Automaton | None
-    stream: Mapping[str, Any]
 
 
 class _Run:
@@ -230,8 +232,8 @@ class _Run:
     stream of its own (its mutations and its matings), spawned from the run's generator; so a
     robot's mutation can be drawn ahead, when its block begins, and switched in by the kernel at
     its cycle (:meth:`Swarm.schedule`), with the very draws the robot would make at that cycle:
-    a draw made void by an earlier change of the robot's genome is taken back (its stream's
-    state restored) and made again then. The kernel also settles a trivial mating that keeps
+    a draw made void by an earlier change of the robot's genome is taken back (its stream
+    stepped back) and made again then. The kernel also settles a trivial mating that keeps
     the robot's genome (kernel.run_cycles). ``ahead = False`` ends a block at every mutation
     and every mating instead, the plain reading that the tests compare the scheduled one with.
     ``log`` keeps every mating in :attr:`log`, so no mating is settled in the kernel.
@@ -282,6 +284,9 @@ class _Run:
         else:
             mutation = memory = reproduction = [0] * n
         self.scheduled: dict[int, _Scheduled] = {}
+        # (cycle, robot) of every draw ahead, earliest first; entries whose draw was taken back
+        # or done stay until their cycle has passed, and are then dropped.
+        self.due: list[tuple[int, int]] = []
         self.evap_phases = self.swarm.evap_offset.tolist()
         self.mutation_phases = mutation
         self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
@@ -403,11 +408,10 @@ class _Run:
             self.drawn_to = end
         for cycle, i in due:
             self.redraw.discard(i)
-            stream = self.streams[i]
-            state = stream.bit_generator.state
             base = swarm.genomes[i]
-            child, _, applied = mutate(base, stream, fresh_operands=fresh)
-            self.scheduled[i] = _Scheduled(cycle, base, child if applied else None, state)
+            child, _, applied = mutate(base, self.streams[i], fresh_operands=fresh)
+            self.scheduled[i] = _Scheduled(cycle, base, child if applied else None)
+            heappush(self.due, (cycle, i))
             if applied:
                 swarm.schedule(i, child, cycle)
 
@@ -416,7 +420,7 @@ class _Run:
         for i in robots:
             ahead = self.scheduled.pop(i, None)
             if ahead is not None:
-                self.streams[i].bit_generator.state = ahead.stream
+                self.streams[i].bit_generator.advance(-1)  # the draw's one 64-bit value
                 self.swarm.cancel(i)
                 self.redraw.add(i)
 
@@ -424,17 +428,22 @@ class _Run:
         """What a block that ran to cycle ``end`` did to the mutations drawn ahead: those before
         ``end`` happened (the kernel switched them in); stores name the genome they stored."""
         swarm = self.swarm
-        done = [i for i, ahead in self.scheduled.items() if ahead.cycle < end]
+        scheduled = self.scheduled
+        due = self.due
+        done: dict[int, _Scheduled] = {}
+        while due and due[0][0] < end:
+            cycle, i = heappop(due)
+            ahead = scheduled.get(i)
+            if ahead is not None and ahead.cycle == cycle:
+                done[i] = scheduled.pop(i)
         if self.settings.memory_genome:
             for i in np.flatnonzero(swarm.stored_now).tolist():
-                ahead = self.scheduled.get(i)
-                if swarm.stored_now[i] == 1 and ahead is not None and ahead.cycle < end:
+                ahead = done.get(i)
+                if swarm.stored_now[i] == 1 and ahead is not None:
                     self.memory[i] = ahead.base  # stored before the kernel switched it
                 else:
                     self.memory[i] = swarm.genomes[i]
             swarm.stored_now[:] = 0
-        for i in done:
-            del self.scheduled[i]
 
     def mating_groups(self, t: int) -> list[list[int]]:
         """The parent groups of the robots that reproduce after cycle t."""
