@@ -20,7 +20,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from heapq import heappop, heappush
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -281,6 +281,8 @@ class _Run:
             swarm.next_mate[:] = 1 + self.rng.integers(settings.mating_interval, size=n)
             reproduction = [0] * n
             self.streams = self.rng.spawn(n)
+            # Their bit generators (default_rng's PCG64), to step a stream back (take_back).
+            self.stream_bits = [cast(np.random.PCG64, g.bit_generator) for g in self.streams]
         else:
             mutation = memory = reproduction = [0] * n
         self.scheduled: dict[int, _Scheduled] = {}
@@ -420,7 +422,7 @@ class _Run:
         for i in robots:
             ahead = self.scheduled.pop(i, None)
             if ahead is not None:
-                self.streams[i].bit_generator.advance(-1)  # the draw's one 64-bit value
+                self.stream_bits[i].advance(-1)  # the draw's one 64-bit value
                 self.swarm.cancel(i)
                 self.redraw.add(i)
 
