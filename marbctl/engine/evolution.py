@@ -63,13 +63,13 @@ def since_evaporation(t: int, phase: int, t_evap: int) -> int:
 
 
 def evaporated_to_phase(
-    values: np.ndarray,
+    values: Sequence[float],
     t: int,
     receivers: Sequence[int],
     sources: Sequence[int],
     phases: Sequence[int],
     settings: Settings,
-) -> np.ndarray:
+) -> list[float]:
     """The fitness values that receivers inherit from sources after cycle t under
     ``reproduction_fitness = "inherit_phased"``: each evaporated once more, as the kernel
     evaporates, where its receiver evaporated since its source last did (so the receiver's next
@@ -77,20 +77,15 @@ def evaporated_to_phase(
     than it would have been with its source; ``phases`` are the robots' evaporation phases
     (docs/model.md, "Evolution without the clock")."""
     t_evap = settings.t_evap
-    later = [
-        k
-        for k, (receiver, source) in enumerate(zip(receivers, sources, strict=True))
-        if since_evaporation(t, phases[receiver], t_evap)
-        < since_evaporation(t, phases[source], t_evap)
-    ]
-    if not later:
-        return values
-    values = values.copy()
-    evaporated = values[later] / settings.evaporation
-    if settings.fitness_arithmetic == "int":
-        evaporated = np.trunc(evaporated)
-    values[later] = evaporated
-    return values
+    integer = settings.fitness_arithmetic == "int"
+    out = list(values)
+    for k, (receiver, source) in enumerate(zip(receivers, sources, strict=True)):
+        if since_evaporation(t, phases[receiver], t_evap) < since_evaporation(
+            t, phases[source], t_evap
+        ):
+            f = out[k] / settings.evaporation
+            out[k] = float(np.trunc(f)) if integer else f  # as the kernel: -0.0 stays
+    return out
 
 
 class _Timer:
@@ -169,13 +164,6 @@ class Watch:
     trajectory: Trajectory
     matings: tuple[Mating, ...]
     result: RunResult
-
-
-def _fitness_values(fitness: np.ndarray, integer: bool) -> list[float] | list[int]:
-    values: list[float] = fitness.tolist()
-    if integer:
-        return [int(f) for f in values]
-    return values
 
 
 class _Window:
@@ -304,7 +292,8 @@ class _Run:
         s = self.settings
         swarm = self.swarm
         genomes = swarm.genomes
-        fitness = _fitness_values(swarm.fitness, s.fitness_arithmetic == "int")
+        fitness: list[float] = swarm.fitness.tolist()
+        integer = s.fitness_arithmetic == "int"
         wire_size = swarm.pool.wire_size
         sizes: dict[int, int] = {}  # robot -> its genome's size, each asked for once
 
@@ -319,7 +308,9 @@ class _Run:
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
         for group in groups:
             parents = [genomes[j] for j in group]
-            values = [fitness[j] for j in group]
+            values: list[float] | list[int] = [fitness[j] for j in group]
+            if integer:
+                values = [int(f) for f in values]
             rng = self.streams[group[0]] if self.encounter else self.rng
             if s.recombination == "trivial":
                 chosen = best_parent(parents, values, rng, tie=s.tie, indices=list(group))
@@ -337,16 +328,17 @@ class _Run:
             if self.log is not None:
                 self.log.append(Mating(self.t, receiver, tuple(group), group[chosen], received))
         if s.reproduction_fitness != "keep":
-            taken = swarm.fitness[sources]
+            # Every value is read before any is written (a source may receive too).
+            taken = [fitness[j] for j in sources]
             if s.reproduction_fitness == "inherit_phased":
                 taken = evaporated_to_phase(taken, self.t, receivers, sources, self.evap_phases, s)
-            swarm.fitness[receivers] = taken
-            if s.memory_genome and s.memory_value == "earned":
-                # What a robot inherits from another is not its own: the store discounts it
-                # (only a positive value is a gift), evaporating in the kernel.
-                for receiver, source, f in zip(receivers, sources, taken.tolist(), strict=True):
-                    if source != receiver:
-                        swarm.inherited[receiver] = max(f, 0.0)
+            earned = s.memory_genome and s.memory_value == "earned"
+            for receiver, source, f in zip(receivers, sources, taken, strict=True):
+                swarm.fitness[receiver] = f
+                if earned and source != receiver:
+                    # What a robot inherits from another is not its own: the store discounts it
+                    # (only a positive value is a gift), evaporating in the kernel.
+                    swarm.inherited[receiver] = max(f, 0.0)
         for receiver, child in zip(receivers, children, strict=True):
             swarm.set_genome(receiver, child)
 
