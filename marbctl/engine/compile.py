@@ -49,10 +49,20 @@ _OPCODES = {
 
 
 class Entry(NamedTuple):
-    """An automaton in the pool: its state ids and the pool index of each state."""
+    """An automaton in the pool, packed as the swarm hands it to kernel.load_maps: its number of
+    states n, its n state ids, then the pool index of each state."""
 
-    ids: list[int]
-    indices: list[int]
+    packed: array[int]
+
+    @property
+    def ids(self) -> array[int]:
+        """The state ids, in the automaton's order."""
+        return self.packed[1 : 1 + self.packed[0]]
+
+    @property
+    def indices(self) -> array[int]:
+        """The pool index of each state, in the automaton's order."""
+        return self.packed[1 + self.packed[0] :]
 
 
 _STATE_ID = attrgetter("id")
@@ -197,7 +207,10 @@ class Pool:
             for i, index in enumerate(indices):
                 if index is None:
                     indices[i] = self.state(states[i])
-        entry = Entry(list(map(_STATE_ID, states)), indices)  # type: ignore[arg-type]
+        packed = array("q", (len(states),))
+        packed.extend(map(_STATE_ID, states))
+        packed.extend(indices)  # type: ignore[arg-type]
+        entry = Entry(packed)
         # Automata come back (a neighbour's genome cloned, a Memory Genome restored) but most are
         # seen once: a bounded cache, emptied when full, keeps the memory of a run flat.
         if len(self._by_automaton) >= _AUTOMATON_CACHE:

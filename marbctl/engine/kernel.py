@@ -422,25 +422,24 @@ def delta(
 
 
 @njit(cache=True)
-def load_maps(
-    rmap: np.ndarray, robots: np.ndarray, counts: np.ndarray, ids: np.ndarray, indices: np.ndarray
-) -> None:
+def load_maps(rmap: np.ndarray, robots: np.ndarray, packed: np.ndarray) -> None:
     """Rewrite the id -> pool index rows of some robots.
 
     Args:
         rmap: (robots, 256) int32, updated.
         robots: (m,) the robots to rewrite.
-        counts: (m,) number of states of each one's automaton.
-        ids, indices: (sum(counts),) their state ids and pool indices, robot after robot.
+        packed: their automata one after the other, each as its number of states n, its n state
+            ids and their n pool indices (marbctl.engine.compile.Entry).
     """
     at = 0
     for r in range(robots.shape[0]):
         row = robots[r]
+        n = packed[at]
         for q in range(256):
             rmap[row, q] = -1
-        for s in range(at, at + counts[r]):
-            rmap[row, ids[s]] = indices[s]
-        at += counts[r]
+        for s in range(at + 1, at + 1 + n):
+            rmap[row, packed[s]] = packed[s + n]
+        at += 1 + 2 * n
 
 
 @njit(cache=True)

@@ -218,21 +218,12 @@ class Swarm:
                 rows.append(self.n + r)
                 genomes.append(a)
                 self.next_initial[r] = a.initial or 0
-        ids = array("q")
-        indices = array("q")
-        counts = array("q")
+        packed = array("q")
         automaton = self.pool.automaton
         for a in genomes:
-            e = automaton(a)
-            ids.extend(e.ids)
-            indices.extend(e.indices)
-            counts.append(len(e.ids))
+            packed.extend(automaton(a).packed)
         k.load_maps(
-            self._maps,
-            np.array(rows, dtype=np.int64),
-            np.frombuffer(counts, dtype=np.int64),
-            np.frombuffer(ids, dtype=np.int64),
-            np.frombuffer(indices, dtype=np.int64),
+            self._maps, np.array(rows, dtype=np.int64), np.frombuffer(packed, dtype=np.int64)
         )
 
     def run(
