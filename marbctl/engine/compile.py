@@ -260,7 +260,8 @@ def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:
         grown = np.zeros((max(2 * target.shape[0], end, 256), width), np.int32)
         grown[:done] = target[:done]
         target = grown
-    target[done:end] = np.frombuffer(flat[width * done :], dtype=np.int32).reshape(-1, width)
+    rows = np.frombuffer(flat, dtype=np.int32, offset=flat.itemsize * width * done)
+    target[done:end] = rows.reshape(-1, width)
     return target
 
 
