@@ -430,7 +430,7 @@ class _Run:
             ahead = scheduled.get(i)
             if ahead is not None and ahead.cycle == cycle:
                 done[i] = scheduled.pop(i)
-        if self.settings.memory_genome:
+        if self.settings.memory_genome and swarm.stored_now.any():
             for i in np.flatnonzero(swarm.stored_now).tolist():
                 ahead = done.get(i)
                 if swarm.stored_now[i] == 1 and ahead is not None:
