@@ -430,7 +430,7 @@ class _Run:
             ahead = scheduled.get(i)
             if ahead is not None and ahead.cycle == cycle:
                 done[i] = scheduled.pop(i)
-        if self.settings.memory_genome and swarm.stored_now.any():
+        if self.settings.memory_genome and np.count_nonzero(swarm.stored_now):
             for i in np.flatnonzero(swarm.stored_now).tolist():
                 ahead = done.get(i)
                 if swarm.stored_now[i] == 1 and ahead is not None:
@@ -524,7 +524,7 @@ class _Run:
             self.t = end
             if self.ahead:
                 self.after_block(end)
-            elif memory and swarm.stored_now.any():
+            elif memory and np.count_nonzero(swarm.stored_now):
                 for i in np.flatnonzero(swarm.stored_now).tolist():
                     self.memory[i] = swarm.genomes[i]
                 swarm.stored_now[:] = 0
