@@ -15,8 +15,9 @@ least disturbed by the other processes of a shared machine, whose speed swings b
 cent within minutes.
 
 The two modes evolve different swarms (a robot that drives costs the kernel more than one that
-stands still), so the ratio of whole runs mixes what the encounters cost with what evolves; the
-kernel's time per robot-step and the time outside it (per kernel call) separate the two.
+stands still), so the ratio of whole runs mixes what the encounters cost with what evolves: the
+kernel's time per robot-step and the time outside it (per kernel call) separate the two, and each
+cell's line gives the share of robot-steps in which its robots drove in both modes.
 """
 
 from __future__ import annotations
@@ -56,12 +57,17 @@ def timing(*args: Any) -> Callable[..., int]:
 
 
 def run(settings: Settings, seed: int) -> dict[str, float]:
-    """CPU seconds of a run, of its kernel, and its kernel calls."""
+    """CPU seconds of a run and of its kernel, its kernel calls and its moving robot-steps."""
     inside[0] = 0.0
     inside[1] = 0
     start = time.process_time()
-    run_simulation(settings, seed)
-    return {"cpu": time.process_time() - start, "kernel": inside[0], "calls": inside[1]}
+    result = run_simulation(settings, seed)
+    return {
+        "cpu": time.process_time() - start,
+        "kernel": inside[0],
+        "calls": inside[1],
+        "moving": float(result.moving_cycles.sum()),
+    }
 
 
 def ratio_interval(
@@ -90,7 +96,7 @@ def main() -> None:
     run_simulation(Settings(cycles=500, mating="encounter"), 0)
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
     results: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
-    cells: dict[str, dict[str, list[float]]] = {}
+    cells: dict[str, dict[str, list[dict[str, float]]]] = {}
     round_ = 0
     for memory in (False, True):
         for task in ("collision_avoidance", "gate_passing"):
@@ -114,7 +120,7 @@ def main() -> None:
                     for mode in MODES:
                         measured = min(repetitions[mode], key=lambda r: r["cpu"])
                         results[mode].append(measured)
-                        times[mode].append(measured["cpu"])
+                        times[mode].append(measured)
     steps = 26 * cycles
     print(
         f"\n{len(results['clock'])} runs per mode of {cycles:,} cycles, p = {args.parents} "
@@ -138,14 +144,18 @@ def main() -> None:
     rng = np.random.default_rng(2009)
     print(
         f"\n  {'cell (CPU-s per run)':<38}{'clock':>7}{'encounter':>11}{'ratio':>7}"
-        f"  {'95 % over seeds':>16}"
+        f"  {'95 % over seeds':>16}{'moving % clock / enc':>22}"
     )
     for cell, times in cells.items():
-        clock, encounter = mean(times["clock"]), mean(times["encounter"])
-        low, high = ratio_interval(times["clock"], times["encounter"], rng)
+        clock_cpu = [r["cpu"] for r in times["clock"]]
+        encounter_cpu = [r["cpu"] for r in times["encounter"]]
+        clock, encounter = mean(clock_cpu), mean(encounter_cpu)
+        low, high = ratio_interval(clock_cpu, encounter_cpu, rng)
+        moving = {m: mean(r["moving"] for r in times[m]) for m in MODES}
+        shares = f"{100 * moving['clock'] / steps:.1f} / {100 * moving['encounter'] / steps:.1f}"
         print(
             f"  {cell:<38}{clock:>7.2f}{encounter:>11.2f}{encounter / clock:>7.2f}"
-            f"{f'[{low:.2f}, {high:.2f}]':>18}"
+            f"{f'[{low:.2f}, {high:.2f}]':>18}{shares:>22}"
         )
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
 
