@@ -260,8 +260,10 @@ def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:
         grown = np.zeros((max(2 * target.shape[0], end, 256), width), np.int32)
         grown[:done] = target[:done]
         target = grown
-    rows = np.frombuffer(flat, dtype=np.int32, offset=flat.itemsize * width * done)
-    target[done:end] = rows.reshape(-1, width)
+    # A copy of the tail, not a view of ``flat``: a view exports its buffer for as long as
+    # anything holds it (a sampling profiler holding this frame, as Dask's does), and ``flat``
+    # could not grow meanwhile.
+    target[done:end] = np.frombuffer(flat[width * done :], dtype=np.int32).reshape(-1, width)
     return target
 
 
