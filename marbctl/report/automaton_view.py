@@ -284,26 +284,18 @@ def fold(condition: Condition) -> Condition:
         return condition
     assert isinstance(condition, And | Or)
     left, right = fold(condition.left), fold(condition.right)
-    if isinstance(condition, And):
-        if left is TRUE:
-            return right
-        if right is TRUE:
-            return left
-        if left is FALSE or right is FALSE:
-            return FALSE
-        if (left, right) == (condition.left, condition.right):
-            return condition
-        rebuilt: Condition = And(left, right)
-    else:
-        if left is FALSE:
-            return right
-        if right is FALSE:
-            return left
-        if left is TRUE or right is TRUE:
-            return TRUE
-        if (left, right) == (condition.left, condition.right):
-            return condition
-        rebuilt = Or(left, right)
+    conjunction = isinstance(condition, And)
+    # (c AND true) = c and (c AND false) = false; (c OR false) = c and (c OR true) = true.
+    neutral, absorbing = (TRUE, FALSE) if conjunction else (FALSE, TRUE)
+    if left is neutral:
+        return right
+    if right is neutral:
+        return left
+    if left is absorbing or right is absorbing:
+        return absorbing
+    if (left, right) == (condition.left, condition.right):
+        return condition
+    rebuilt = And(left, right) if conjunction else Or(left, right)
     constant = _constant(rebuilt)
     return rebuilt if constant is None else constant
 
