@@ -73,41 +73,35 @@ def run_digest(r: RunResult, columns: list[str] = GOLDEN_COLUMNS) -> str:
     return h.hexdigest()
 
 
-def cases() -> list[tuple[dict[str, Any], int]]:
+def _combinations(
+    common: dict[str, Any], variants: tuple[tuple[int, int, dict[str, Any]], ...]
+) -> list[tuple[dict[str, Any], int]]:
+    """Every Memory Genome x task x recombination combination, each at every (parents, seed,
+    extra settings) variant, 20,000 cycles."""
     out = []
     for mg in (False, True):
         for task in ("collision_avoidance", "gate_passing"):
             for rec in ("trivial", "cross"):
-                for parents, seed in ((5, 1), (2, 7)):
+                for parents, seed, extra in variants:
                     settings = {
                         "memory_genome": mg,
                         "task": task,
                         "recombination": rec,
                         "parents": parents,
                         "cycles": 20_000,
-                        "reproduction_fitness": "keep",
-                    }
-                    out.append((settings, seed))
-    return out
-
-
-def encounter_cases() -> list[tuple[dict[str, Any], int]]:
-    out = []
-    for mg in (False, True):
-        for task in ("collision_avoidance", "gate_passing"):
-            for rec in ("trivial", "cross"):
-                for parents, seed, extra in ((5, 1, {}), (2, 7, {"mating_range": 250.0})):
-                    settings = {
-                        "memory_genome": mg,
-                        "task": task,
-                        "recombination": rec,
-                        "parents": parents,
-                        "cycles": 20_000,
-                        "mating": "encounter",
+                        **common,
                         **extra,
                     }
                     out.append((settings, seed))
     return out
+
+
+def cases() -> list[tuple[dict[str, Any], int]]:
+    return _combinations({"reproduction_fitness": "keep"}, ((5, 1, {}), (2, 7, {})))
+
+
+def encounter_cases() -> list[tuple[dict[str, Any], int]]:
+    return _combinations({"mating": "encounter"}, ((5, 1, {}), (2, 7, {"mating_range": 250.0})))
 
 
 GOLDEN_RUNS = json.loads(GOLDEN.read_text())
