@@ -95,7 +95,6 @@ def main() -> None:
     kernel.compiled_run_cycles = timing
     run_simulation(Settings(cycles=500, mating="encounter"), 0)
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
-    results: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
     cells: dict[str, dict[str, list[dict[str, float]]]] = {}
     round_ = 0
     for memory in (False, True):
@@ -119,8 +118,8 @@ def main() -> None:
                         round_ += 1
                     for mode in MODES:
                         measured = min(repetitions[mode], key=lambda r: r["cpu"])
-                        results[mode].append(measured)
                         times[mode].append(measured)
+    results = {m: [r for runs in cells.values() for r in runs[m]] for m in MODES}
     steps = 26 * cycles
     print(
         f"\n{len(results['clock'])} runs per mode of {cycles:,} cycles, p = {args.parents} "
