@@ -10,7 +10,10 @@ Layout (opcodes and commands are those of :mod:`marbctl.engine.kernel`):
 
 - ``states`` (capacity, 5) int32: command, par, first transition, transition count, and the bit
   set of the sensors its conditions read (bit k - 1 for h_k; written by kernel.sensor_masks).
-- ``transitions`` (capacity, 3) int32: target state *id*, first code word, code length.
+- ``transitions`` (capacity, 5) int32: target state *id*, first code word, code length, the
+  condition's structure (two transitions' conditions are equal as trees, ``==``, what Cross
+  compares, iff their structures are; constants are not folded here), and the transition's bytes
+  in the wire encoding (marbctl.model.wire); the last two only in a pool for Cross.
 - ``code`` (capacity, 3) int32: conditions in postfix (children before their AND/OR), one word
   (opcode, x, y) per node; a comparison's operands are a number 1..255 or -k for sensor h_k.
   Constant operands of AND/OR are folded away (the result is the same for every reading).
@@ -27,7 +30,7 @@ import numpy as np
 from marbctl.engine import kernel as k
 from marbctl.model.automaton import Automaton, Command, State
 from marbctl.model.condition import And, Compare, Condition, Const, Sensor
-from marbctl.model.wire import state_size
+from marbctl.model.wire import state_size, transition_size
 
 _COMMANDS = {
     Command.Move: k.MOVE,
@@ -66,6 +69,8 @@ class Entry(NamedTuple):
 
 
 _STATE_ID = attrgetter("id")
+# A compiled condition node: (node, first word, words, constant value or -1, structure).
+_Compiled = tuple[Condition, int, int, int, int]
 _AUTOMATON_CACHE = 2048
 
 
@@ -82,15 +87,20 @@ class Pool:
     they do not change) point at the same code words. New rows collect in flat buffers and reach
     the arrays in :meth:`flush`, once before each kernel call.
 
+    Args:
+        cross: fill the transitions' structures and wire bytes, which only Cross reads
+            (marbctl.engine.crossing); without, both are 0.
+
     Attributes:
         states, transitions, code: the arrays (module docstring), valid after :meth:`flush`.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, cross: bool = True) -> None:
+        self.cross = cross
         self.states = np.zeros((0, 5), dtype=np.int32)
-        self.transitions = np.zeros((0, 3), dtype=np.int32)
+        self.transitions = np.zeros((0, 5), dtype=np.int32)
         self.code = np.zeros((0, 3), dtype=np.int32)
-        # The rows, flat (5, 3 and 3 numbers per row), as the arrays will hold them.
+        # The rows, flat (5, 5 and 3 numbers per row), as the arrays will hold them.
         self._states = array("i")
         # Each state's size in the wire encoding (marbctl.model.wire), -1 until asked for.
         self._wire = array("i")
@@ -101,12 +111,16 @@ class Pool:
         # Compiled objects by id; _alive holds them, so that no id is reused while the pool lives.
         self._alive: list[object] = []
         self._by_state: dict[int, int] = {}
-        # Every condition node seen: (node, first word, words, constant value or -1).
-        self._by_condition: dict[int, tuple[Condition, int, int, int]] = {}
+        # Every condition node seen: (node, first word, words, constant value or -1, structure).
+        self._by_condition: dict[int, _Compiled] = {}
+        # A number per distinct condition tree: a leaf by its word, a node by its kind and its
+        # operands' structures.
+        self._structures: dict[tuple[int, int, int, int], int] = {}
         self._by_automaton: dict[int, tuple[Automaton, Entry]] = {}
 
-    def condition(self, c: Condition) -> tuple[int, int]:
-        """(first code word, number of words) of a condition, compiling it on first sight.
+    def condition(self, c: Condition) -> tuple[int, int, int]:
+        """(first code word, number of words, structure) of a condition, compiling it on first
+        sight.
 
         Every node is compiled once: a new tree copies the words of its known subtrees. The
         constant operands that M8 wraps around a condition fold away exactly
@@ -138,40 +152,47 @@ class Pool:
                 todo.pop()
                 cache[id(node)] = self._binary(node, tp is And, left, right)
             entry = cache[id(c)]
-        return entry[1], entry[2]
+        return entry[1], entry[2], entry[4]
 
-    def _leaf(self, node: Condition) -> tuple[Condition, int, int, int]:
+    def _structure(self, key: tuple[int, int, int, int]) -> int:
+        structures = self._structures
+        return structures.setdefault(key, len(structures))
+
+    def _leaf(self, node: Condition) -> _Compiled:
         words = self._words
         start = len(words) // 3
         if type(node) is Const:
             value = 1 if node.value else 0
-            words.extend((k.OP_TRUE if value else k.OP_FALSE, 0, 0))
-            return (node, start, 1, value)
-        words.extend(
-            (_OPCODES[node.op], _operand(node.left), _operand(node.right))  # type: ignore[attr-defined]
-        )
-        return (node, start, 1, -1)
+            word = (k.OP_TRUE if value else k.OP_FALSE, 0, 0)
+        else:
+            value = -1
+            word = (_OPCODES[node.op], _operand(node.left), _operand(node.right))  # type: ignore[attr-defined]
+        words.extend(word)
+        return (node, start, 1, value, self._structure((0, *word)) if self.cross else 0)
 
     def _binary(
         self,
         node: Condition,
         conjunction: bool,
-        left: tuple[Condition, int, int, int],
-        right: tuple[Condition, int, int, int],
-    ) -> tuple[Condition, int, int, int]:
+        left: _Compiled,
+        right: _Compiled,
+    ) -> _Compiled:
+        structure = (
+            self._structure((1, 1 if conjunction else 0, left[4], right[4])) if self.cross else 0
+        )
         # The absorbing constant (false for AND, true for OR) wins; the neutral one vanishes.
         absorbing = 0 if conjunction else 1
         for side, other in ((left, right), (right, left)):
             if side[3] == absorbing:
-                return (node, side[1], side[2], absorbing)
+                return (node, side[1], side[2], absorbing, structure)
             if side[3] == 1 - absorbing:
-                return (node, other[1], other[2], other[3])
+                return (node, other[1], other[2], other[3], structure)
         words = self._words
         start = len(words) // 3
         words.extend(words[3 * left[1] : 3 * (left[1] + left[2])])
         words.extend(words[3 * right[1] : 3 * (right[1] + right[2])])
         words.extend((k.OP_AND if conjunction else k.OP_OR, 0, 0))
-        return (node, start, left[2] + right[2] + 1, -1)
+        return (node, start, left[2] + right[2] + 1, -1, structure)
 
     def state(self, s: State) -> int:
         """The pool index of a state, compiling it on first sight."""
@@ -179,14 +200,15 @@ class Pool:
         if index is not None:
             return index
         rows = self._transitions
-        first = len(rows) // 3
+        first = len(rows) // 5
         conditions = self._by_condition
+        cross = self.cross
         for t in s.transitions:
             known = conditions.get(id(t.cond))
             if known is None:
-                rows.extend((t.to, *self.condition(t.cond)))
-            else:
-                rows.extend((t.to, known[1], known[2]))
+                self.condition(t.cond)
+                known = conditions[id(t.cond)]
+            rows.extend((t.to, known[1], known[2], known[4], transition_size(t) if cross else 0))
         index = len(self._states) // 5
         self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions), 0))
         self._wire.append(-1)
@@ -243,7 +265,7 @@ class Pool:
         end = len(self._states) // 5
         if end > done[0]:
             k.sensor_masks(self.states[:end], self.transitions, self.code, done[0])
-        self._flushed = (end, len(self._transitions) // 3, len(self._words) // 3)
+        self._flushed = (end, len(self._transitions) // 5, len(self._words) // 3)
 
 
 def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:

@@ -176,7 +176,7 @@ class Program(NamedTuple):
     robot's map into it.
 
     Attributes:
-        states, transitions, code: (S, 5), (T, 3), (W, 3) int32, the pool.
+        states, transitions, code: (S, 5), (T, 5), (W, 3) int32, the pool.
         rmap: (robots, 256) int32 pool index of each robot's state id, -1 where it has none.
         initial: (robots,) int32 id of each q0, 0 for an empty automaton.
         next_rmap, next_initial: the same of each robot's scheduled genome (Robots.switch_at).
@@ -404,7 +404,7 @@ def delta(
     """δ(q, v): the target id of the first true transition of pool state ``p``, else q0's id.
 
     Args:
-        states, transitions, code: the pool (marbctl.engine.compile), (S, 4), (T, 3), (W, 3).
+        states, transitions, code: the pool (marbctl.engine.compile), (S, 5), (T, 5), (W, 3).
         p: pool index of the current state.
         initial: id of q0.
         v: (robots, 7) sensor readings.

@@ -70,7 +70,7 @@ class Swarm:
             edges=edges,
             rays=rays,
         )
-        self.pool = Pool()
+        self.pool = Pool(cross=settings.recombination == "cross")
         # q0's id (0: empty); the map from state ids to pool entries, rmap, is set below.
         self.initial = np.zeros(n, dtype=np.int32)
         self._dirty: set[int] = set()

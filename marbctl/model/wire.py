@@ -59,7 +59,8 @@ def _varint_size(value: int) -> int:
     return size
 
 
-def _transition_size(t: Transition) -> int:
+def transition_size(t: Transition) -> int:
+    """The bytes of one transition in :func:`encode`'s output."""
     # The target, then one byte per node of the condition plus one per operand of each
     # comparison (the counts every condition node carries: nodes, numbers, sensors, ...).
     nodes, numbers, sensors, _ = t.cond._counts
@@ -69,7 +70,7 @@ def _transition_size(t: Transition) -> int:
 def state_size(s: State) -> int:
     """The bytes of one state and its transitions in :func:`encode`'s output."""
     transitions = s.transitions
-    return 3 + _varint_size(len(transitions)) + sum(map(_transition_size, transitions))
+    return 3 + _varint_size(len(transitions)) + sum(map(transition_size, transitions))
 
 
 def wire_size(a: Automaton) -> int:

@@ -6,9 +6,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from marbctl.engine.compile import Pool
-from marbctl.model import Automaton
-from marbctl.model.wire import encode
-from tests.model.strategies import automata, few_examples
+from marbctl.model import Automaton, Condition, State, Transition
+from marbctl.model.condition import parse_condition
+from marbctl.model.wire import encode, transition_size
+from tests.model.strategies import automata, conditions, few_examples
 
 
 @few_examples
@@ -20,3 +21,37 @@ def test_the_engines_pool_counts_the_same_size(genomes: list[Automaton]) -> None
     for a in genomes:
         fresh = Automaton(a.states, a.initial)  # no size kept on it yet
         assert pool.wire_size(fresh) == len(encode(a))
+
+
+
+@given(st.lists(conditions, min_size=2, max_size=6))
+def test_conditions_have_equal_structures_iff_they_are_equal_trees(
+    trees: list[Condition],
+) -> None:
+    pool = Pool()
+    structures = [pool.condition(c)[2] for c in trees]
+    # Equal trees built apart, constants kept (the code words fold them, the structure must not).
+    assert [pool.condition(parse_condition(str(c)))[2] for c in trees] == structures
+    for a, sa in zip(trees, structures, strict=True):
+        for b, sb in zip(trees, structures, strict=True):
+            assert (sa == sb) == (a == b)
+
+
+def test_a_pool_for_trivial_reproduction_leaves_structures_and_bytes_out() -> None:
+    cond = parse_condition("(h1 < 30 AND true)")
+    a = Automaton([State(1, "Move", 3, [Transition(cond, 1)])], 1)
+    crossing, trivial = Pool(), Pool(cross=False)
+    for pool in (crossing, trivial):
+        pool.automaton(a)
+        pool.flush()
+    assert crossing.transitions[0, 4] == transition_size(a.states[0].transitions[0])
+    assert trivial.transitions[0, 3:].tolist() == [0, 0]
+    assert trivial.transitions[0, :3].tolist() == crossing.transitions[0, :3].tolist()
+
+
+def test_structures_tell_and_from_or_and_the_operands_apart() -> None:
+    texts = ["(h1 < 30 AND h2 > 4)", "(h1 < 30 OR h2 > 4)", "(h2 > 4 AND h1 < 30)", "h1 < 30"]
+    texts += ["h1 <= 30", "30 > h1", "h1 < 31", "h2 < 30", "true", "false", "(h1 < 30 AND true)"]
+    pool = Pool()
+    structures = [pool.condition(parse_condition(text))[2] for text in texts]
+    assert len(set(structures)) == len(texts)
