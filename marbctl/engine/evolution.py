@@ -25,6 +25,7 @@ from typing import NamedTuple, cast
 import numpy as np
 
 from marbctl.engine.compile import reachable_count, transition_count
+from marbctl.engine.crossing import cross_groups
 from marbctl.engine.kernel import SETTLE_NONE, Counters
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
@@ -32,7 +33,7 @@ from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
 from marbctl.model.mutation import mutate
-from marbctl.model.recombination import best_parent, cross_parent
+from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -306,19 +307,24 @@ class _Run:
         children = []
         receivers = []
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
+        all_values: list[list[float] | list[int]] = []
         for group in groups:
-            parents = [genomes[j] for j in group]
             values: list[float] | list[int] = [fitness[j] for j in group]
-            if integer:
-                values = [int(f) for f in values]
-            rng = self.streams[group[0]] if self.encounter else self.rng
+            all_values.append([int(f) for f in values] if integer else values)
+        rngs = [self.streams[group[0]] if self.encounter else self.rng for group in groups]
+        if s.recombination == "cross":
+            crossed, wire = cross_groups(swarm.pool, genomes, groups, all_values, rngs)
+        for g, group in enumerate(groups):
             if s.recombination == "trivial":
-                chosen = best_parent(parents, values, rng, tie=s.tie, indices=list(group))
+                parents = [genomes[j] for j in group]
+                chosen = best_parent(
+                    parents, all_values[g], rngs[g], tie=s.tie, indices=list(group)
+                )
                 child = parents[chosen]
                 received = size(group[chosen]) if chosen else 0
             else:
-                child, chosen = cross_parent(parents, values, rng)
-                received = sum(map(size, group[1:]))
+                child, chosen = crossed[g]
+                received = sum(map(wire.__getitem__, group[1:]))
             receiver = group[0]
             children.append(child)
             receivers.append(receiver)
