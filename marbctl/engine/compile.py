@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from marbctl.engine import kernel as k
-from marbctl.model.automaton import Automaton, Command, State
+from marbctl.model.automaton import Automaton, Command, State, take_edit
 from marbctl.model.condition import And, Compare, Condition, Const, Sensor
 from marbctl.model.wire import state_size, transition_size
 
@@ -223,15 +223,35 @@ class Pool:
         if known is not None:
             return known[1]
         states = a.states
-        # Mostly known states: look them all up at C speed, compile only if one is new.
-        indices = list(map(self._by_state.get, map(id, states)))
-        if None in indices:
-            for i, index in enumerate(indices):
-                if index is None:
-                    indices[i] = self.state(states[i])
-        packed = array("q", (len(states),))
-        packed.extend(map(_STATE_ID, states))
-        packed.extend(indices)  # type: ignore[arg-type]
+        edit = take_edit(a)
+        source = None if edit is None else self._by_automaton.get(id(edit[0]))
+        if source is not None:
+            # A mutation's result (its source loaded before): the source's entry with the state
+            # at one position new.
+            i = edit[1]  # type: ignore[index]
+            s = states[i]
+            old = source[1].packed
+            n = old[0]
+            if i < n:
+                packed = array("q", old)
+                packed[1 + i] = s.id
+                packed[1 + n + i] = self.state(s)
+            else:
+                packed = array("q", (n + 1,))
+                packed += old[1 : 1 + n]
+                packed.append(s.id)
+                packed += old[1 + n :]
+                packed.append(self.state(s))
+        else:
+            # Mostly known states: look them all up at C speed, compile only if one is new.
+            indices = list(map(self._by_state.get, map(id, states)))
+            if None in indices:
+                for i, index in enumerate(indices):
+                    if index is None:
+                        indices[i] = self.state(states[i])
+            packed = array("q", (len(states),))
+            packed.extend(map(_STATE_ID, states))
+            packed.extend(indices)  # type: ignore[arg-type]
         entry = Entry(packed)
         # Automata come back (a neighbour's genome cloned, a Memory Genome restored) but most are
         # seen once: a bounded cache, emptied when full, keeps the memory of a run flat.

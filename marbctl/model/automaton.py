@@ -227,12 +227,13 @@ class Automaton(_Frozen):
     ``Automaton(states, initial)`` (checked) or :meth:`from_json`.
     """
 
-    __slots__ = ("states", "initial", "_derived", "_shape", "_index")
+    __slots__ = ("states", "initial", "_derived", "_shape", "_index", "_edit")
     states: tuple[State, ...]
     initial: int | None
     _derived: dict[str, Any] | None
     _shape: Shape | None
     _index: dict[str, Any] | None
+    _edit: tuple[Automaton, int] | None
 
     def __init__(self, states: Iterable[State] = (), initial: int | None = None) -> None:
         states = tuple(states)
@@ -394,20 +395,29 @@ _set_initial = _setter(Automaton, "initial")
 _set_derived = _setter(Automaton, "_derived")
 _set_shape = _setter(Automaton, "_shape")
 _set_index = _setter(Automaton, "_index")
+_set_edit = _setter(Automaton, "_edit")
 
 
 def _init_automaton(
-    a: Automaton, states: tuple[State, ...], initial: int | None, shape: Shape | None = None
+    a: Automaton,
+    states: tuple[State, ...],
+    initial: int | None,
+    shape: Shape | None = None,
+    edit: tuple[Automaton, int] | None = None,
 ) -> None:
     _set_states(a, states)
     _set_initial(a, initial)
     _set_derived(a, None)
     _set_shape(a, shape)
     _set_index(a, None)
+    _set_edit(a, edit)
 
 
 def new_automaton(
-    states: tuple[State, ...], initial: int | None, shape: Shape | None = None
+    states: tuple[State, ...],
+    initial: int | None,
+    shape: Shape | None = None,
+    edit: tuple[Automaton, int] | None = None,
 ) -> Automaton:
     """Build an automaton without checking it (for operators that keep automata valid).
 
@@ -416,10 +426,24 @@ def new_automaton(
         initial: q0's id, None iff there are no states.
         shape: the result's :class:`Shape` if the caller knows it (e.g. the shape of an automaton
             with the same state ids and transition targets in the same order), to share it.
+        edit: ``(source, i)`` if ``states`` are ``source.states`` with only the state at
+            position i new (replaced, or appended if i is ``len(source.states)``): what was
+            derived from ``source`` can then be derived for the result by that one change (see
+            :func:`take_edit`). The mutation operators give it.
     """
     a = _new(Automaton)
-    _init_automaton(a, states, initial, shape)
+    _init_automaton(a, states, initial, shape, edit)
     return a
+
+
+def take_edit(a: Automaton) -> tuple[Automaton, int] | None:
+    """The ``edit`` that :func:`new_automaton` was given for ``a``, once: it is forgotten here,
+    so that an automaton holds its source only until a cache has used it (a chain of sources
+    would keep a robot's whole lineage alive)."""
+    edit = a._edit
+    if edit is not None:
+        _set_edit(a, None)
+    return edit
 
 
 EMPTY: Final = new_automaton((), None)

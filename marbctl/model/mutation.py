@@ -151,7 +151,7 @@ _FreshDraw = Callable[[int], tuple[int, Operand, Operand]]
 def _with_state(a: Automaton, i: int, s: State, new_shape: Shape | None) -> Automaton:
     """Replace the state at position i; ``new_shape`` is the result's shape index if known."""
     states = a.states
-    return new_automaton(states[:i] + (s,) + states[i + 1 :], a.initial, new_shape)
+    return new_automaton(states[:i] + (s,) + states[i + 1 :], a.initial, new_shape, (a, i))
 
 
 def _with_condition(a: Automaton, i: int, j: int, cond: Condition) -> Automaton:
@@ -379,7 +379,8 @@ def _m1_insert_state(a: Automaton, x: int) -> Automaton:
     new_shape = Shape({**ids, new_id: len(states)}, [*starts, starts[-1]])
     if old.incoming is not None:
         new_shape.incoming = {**old.incoming, new_id: 0}
-    return new_automaton(states + (s,), new_id if a.initial is None else a.initial, new_shape)
+    initial = new_id if a.initial is None else a.initial
+    return new_automaton(states + (s,), initial, new_shape, (a, len(states)))
 
 
 def _m2_remove_unreferenced_state(a: Automaton, x: int) -> Automaton:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
 from marbctl.engine.compile import Pool
-from marbctl.model import Automaton, Condition, State, Transition
+from marbctl.model import Automaton, Condition, State, Transition, mutate
 from marbctl.model.condition import parse_condition
 from marbctl.model.wire import encode, transition_size
 from tests.model.strategies import automata, conditions, few_examples
@@ -21,7 +22,6 @@ def test_the_engines_pool_counts_the_same_size(genomes: list[Automaton]) -> None
     for a in genomes:
         fresh = Automaton(a.states, a.initial)  # no size kept on it yet
         assert pool.wire_size(fresh) == len(encode(a))
-
 
 
 @given(st.lists(conditions, min_size=2, max_size=6))
@@ -55,3 +55,22 @@ def test_structures_tell_and_from_or_and_the_operands_apart() -> None:
     pool = Pool()
     structures = [pool.condition(parse_condition(text))[2] for text in texts]
     assert len(set(structures)) == len(texts)
+
+
+@few_examples
+@given(automata(max_states=6), st.integers(0, 2**32 - 1), st.lists(st.booleans(), max_size=12))
+def test_a_mutants_entry_derived_from_its_sources_is_the_entry_of_its_states(
+    a: Automaton, seed: int, loaded: list[bool]
+) -> None:
+    # A mutation's result carries its source (take_edit); a pool that loaded the source derives
+    # the entry from it, one that did not builds it from the states: the same either way.
+    pool = Pool()
+    pool.automaton(a)
+    rng = np.random.default_rng(seed)
+    for load in loaded:
+        a, _, _ = mutate(a, rng)
+        if load:
+            entry = pool.automaton(a)
+            assert a._edit is None
+            assert entry.ids.tolist() == [s.id for s in a.states]
+            assert entry.indices.tolist() == [pool.state(s) for s in a.states]

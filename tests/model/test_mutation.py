@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import pickle
 from collections import Counter
 from collections.abc import Callable
 
@@ -31,7 +32,7 @@ from marbctl.model import (
     Transition,
     mutate,
 )
-from marbctl.model.automaton import index, positions, shape, transition_starts
+from marbctl.model.automaton import index, positions, shape, take_edit, transition_starts
 from marbctl.model.mutation import (
     FRESH_OPERANDS,
     FreshOperands,
@@ -788,3 +789,21 @@ def test_the_operators_are_complete(start: Automaton, target: Automaton, seed: i
         for j, t in enumerate(s.transitions):
             builder.condition(i, j, (), t.cond)
     assert builder.a == target
+
+
+@few_examples
+@given(automata(max_states=6), st.integers(0, 2**32 - 1))
+def test_a_mutants_edit_names_its_source_and_the_one_new_state(a: Automaton, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        b, _, applied = mutate(a, rng)
+        edit = take_edit(b)
+        if edit is not None:
+            source, i = edit
+            assert applied and source is a
+            assert len(b.states) in (len(a.states), len(a.states) + 1)
+            kept = [j for j in range(len(a.states)) if j != i]
+            assert all(b.states[j] is a.states[j] for j in kept)
+            assert take_edit(b) is None  # told once
+        assert take_edit(pickle.loads(pickle.dumps(b))) is None
+        a = b
