@@ -30,7 +30,7 @@ import numpy as np
 from marbctl.engine import kernel as k
 from marbctl.model.automaton import Automaton, Command, State, take_edit
 from marbctl.model.condition import And, Compare, Condition, Const, Sensor
-from marbctl.model.wire import state_size, transition_size
+from marbctl.model.wire import condition_size, state_size
 
 _COMMANDS = {
     Command.Move: k.MOVE,
@@ -69,8 +69,9 @@ class Entry(NamedTuple):
 
 
 _STATE_ID = attrgetter("id")
-# A compiled condition node: (node, first word, words, constant value or -1, structure).
-_Compiled = tuple[Condition, int, int, int, int]
+# A compiled condition node: (node, first word, words, constant value or -1, structure, the wire
+# bytes of a transition with this condition).
+_Compiled = tuple[Condition, int, int, int, int, int]
 _AUTOMATON_CACHE = 2048
 
 
@@ -104,14 +105,14 @@ class Pool:
         self._states = array("i")
         # Each state's size in the wire encoding (marbctl.model.wire), -1 until asked for.
         self._wire = array("i")
+        # The compiled states by index; holding them keeps their ids theirs while the pool lives
+        # (conditions are held by _by_condition).
         self._compiled: list[State] = []
         self._transitions = array("i")
         self._words = array("i")
         self._flushed = (0, 0, 0)
-        # Compiled objects by id; _alive holds them, so that no id is reused while the pool lives.
-        self._alive: list[object] = []
         self._by_state: dict[int, int] = {}
-        # Every condition node seen: (node, first word, words, constant value or -1, structure).
+        # Every condition node seen (_Compiled).
         self._by_condition: dict[int, _Compiled] = {}
         # A number per distinct condition tree: a leaf by its word, a node by its kind and its
         # operands' structures.
@@ -168,7 +169,9 @@ class Pool:
             value = -1
             word = (_OPCODES[node.op], _operand(node.left), _operand(node.right))  # type: ignore[attr-defined]
         words.extend(word)
-        return (node, start, 1, value, self._structure((0, *word)) if self.cross else 0)
+        if not self.cross:
+            return (node, start, 1, value, 0, 0)
+        return (node, start, 1, value, self._structure((0, *word)), 1 + condition_size(node))
 
     def _binary(
         self,
@@ -177,22 +180,23 @@ class Pool:
         left: _Compiled,
         right: _Compiled,
     ) -> _Compiled:
-        structure = (
-            self._structure((1, 1 if conjunction else 0, left[4], right[4])) if self.cross else 0
-        )
+        structure = size = 0
+        if self.cross:
+            structure = self._structure((1, 1 if conjunction else 0, left[4], right[4]))
+            size = 1 + condition_size(node)
         # The absorbing constant (false for AND, true for OR) wins; the neutral one vanishes.
         absorbing = 0 if conjunction else 1
         for side, other in ((left, right), (right, left)):
             if side[3] == absorbing:
-                return (node, side[1], side[2], absorbing, structure)
+                return (node, side[1], side[2], absorbing, structure, size)
             if side[3] == 1 - absorbing:
-                return (node, other[1], other[2], other[3], structure)
+                return (node, other[1], other[2], other[3], structure, size)
         words = self._words
         start = len(words) // 3
         words.extend(words[3 * left[1] : 3 * (left[1] + left[2])])
         words.extend(words[3 * right[1] : 3 * (right[1] + right[2])])
         words.extend((k.OP_AND if conjunction else k.OP_OR, 0, 0))
-        return (node, start, left[2] + right[2] + 1, -1, structure)
+        return (node, start, left[2] + right[2] + 1, -1, structure, size)
 
     def state(self, s: State) -> int:
         """The pool index of a state, compiling it on first sight."""
@@ -202,19 +206,17 @@ class Pool:
         rows = self._transitions
         first = len(rows) // 5
         conditions = self._by_condition
-        cross = self.cross
         for t in s.transitions:
             known = conditions.get(id(t.cond))
             if known is None:
                 self.condition(t.cond)
                 known = conditions[id(t.cond)]
-            rows.extend((t.to, known[1], known[2], known[4], transition_size(t) if cross else 0))
+            rows.extend((t.to, known[1], known[2], known[4], known[5]))
         index = len(self._states) // 5
         self._states.extend((_COMMANDS[s.op], s.par, first, len(s.transitions), 0))
         self._wire.append(-1)
         self._compiled.append(s)
         self._by_state[id(s)] = index
-        self._alive.append(s)
         return index
 
     def automaton(self, a: Automaton) -> Entry:

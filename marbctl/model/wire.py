@@ -59,18 +59,22 @@ def _varint_size(value: int) -> int:
     return size
 
 
-def transition_size(t: Transition) -> int:
-    """The bytes of one transition in :func:`encode`'s output."""
-    # The target, then one byte per node of the condition plus one per operand of each
-    # comparison (the counts every condition node carries: nodes, numbers, sensors, ...).
-    nodes, numbers, sensors, _ = t.cond._counts
-    return 1 + nodes + numbers + sensors
+def condition_size(c: Condition) -> int:
+    """The bytes of one condition in :func:`encode`'s output."""
+    # One byte per node plus one per operand of each comparison (the counts every condition node
+    # carries: nodes, numbers, sensors, ...).
+    nodes, numbers, sensors, _ = c._counts
+    return nodes + numbers + sensors
+
+
+def _transition_size(t: Transition) -> int:
+    return 1 + condition_size(t.cond)  # the target, then the condition
 
 
 def state_size(s: State) -> int:
     """The bytes of one state and its transitions in :func:`encode`'s output."""
     transitions = s.transitions
-    return 3 + _varint_size(len(transitions)) + sum(map(transition_size, transitions))
+    return 3 + _varint_size(len(transitions)) + sum(map(_transition_size, transitions))
 
 
 def wire_size(a: Automaton) -> int:

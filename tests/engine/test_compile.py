@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from marbctl.engine.compile import Pool
 from marbctl.model import Automaton, Condition, State, Transition, mutate
 from marbctl.model.condition import parse_condition
-from marbctl.model.wire import encode, transition_size
+from marbctl.model.wire import condition_size, encode
 from tests.model.strategies import automata, conditions, few_examples
 
 
@@ -44,7 +44,7 @@ def test_a_pool_for_trivial_reproduction_leaves_structures_and_bytes_out() -> No
     for pool in (crossing, trivial):
         pool.automaton(a)
         pool.flush()
-    assert crossing.transitions[0, 4] == transition_size(a.states[0].transitions[0])
+    assert crossing.transitions[0, 4] == 1 + condition_size(cond)
     assert trivial.transitions[0, 3:].tolist() == [0, 0]
     assert trivial.transitions[0, :3].tolist() == crossing.transitions[0, :3].tolist()
 
