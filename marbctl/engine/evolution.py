@@ -32,7 +32,7 @@ from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
-from marbctl.model.mutation import mutate
+from marbctl.model.mutation import mutate, mutated
 from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
@@ -379,6 +379,15 @@ class _Run:
         redraw = self.redraw
         streams = self.streams if self.encounter else None
         rng = self.rng
+        if streams is None and not drawn and not redraw:
+            # Under the clock: every robot's value from the run's generator, in robot order.
+            for i, x in zip(
+                robots, rng.bit_generator.random_raw(len(robots)).tolist(), strict=True
+            ):
+                child = mutated(genomes[i], x, fresh)
+                if child is not genomes[i]:
+                    swarm.set_genome(i, child)
+            return
         for i in robots:
             if drawn and i in drawn:
                 ahead = drawn.pop(i)

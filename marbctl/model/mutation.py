@@ -63,6 +63,7 @@ __all__ = [
     "FreshOperands",
     "MutationKind",
     "mutate",
+    "mutated",
 ]
 
 MutationKind = str
@@ -600,3 +601,15 @@ def mutate(
             raise ValueError(f"unknown mutation {kind!r} (expected one of {', '.join(MUTATIONS)})")
         result = op(automaton, x)
     return result, kind, result is not automaton
+
+
+def mutated(automaton: Automaton, x: int, fresh_operands: FreshOperands = "balanced") -> Automaton:
+    """The result of ``mutate(automaton, rng, fresh_operands=...)`` for the rng whose next 64-bit
+    value is ``x`` (``automaton`` itself where the mutation has no effect): for callers that draw
+    the values of many mutations at once (``rng.bit_generator.random_raw(n)``).
+
+    Raises:
+        KeyError: ``fresh_operands`` is not one of ``FRESH_OPERANDS``.
+    """
+    x, r = divmod(x, _TOTAL_WEIGHT)
+    return _ATOMIC_OF_DIGIT_BY_FRESH[fresh_operands][r](automaton, x)

@@ -38,6 +38,7 @@ from marbctl.model.mutation import (
     FreshOperands,
     _fresh_operands_balanced,
     _incoming,
+    mutated,
 )
 from tests.model.strategies import automata, few_examples, sensor_values
 
@@ -806,4 +807,18 @@ def test_a_mutants_edit_names_its_source_and_the_one_new_state(a: Automaton, see
             assert all(b.states[j] is a.states[j] for j in kept)
             assert take_edit(b) is None  # told once
         assert take_edit(pickle.loads(pickle.dumps(b))) is None
+        a = b
+
+
+@few_examples
+@given(automata(max_states=6), st.integers(0, 2**32 - 1), st.sampled_from(FRESH_OPERANDS))
+def test_mutated_is_mutate_given_the_drawn_value(
+    a: Automaton, seed: int, fresh: FreshOperands
+) -> None:
+    rng = np.random.default_rng(seed)
+    values = np.random.default_rng(seed).bit_generator.random_raw(10).tolist()
+    for x in values:
+        b, _, applied = mutate(a, rng, fresh_operands=fresh)
+        c = mutated(a, x, fresh)
+        assert c == b and (c is a) == (not applied)
         a = b
