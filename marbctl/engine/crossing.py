@@ -15,10 +15,11 @@ object for object (``tests/engine/test_crossing.py``).
 from __future__ import annotations
 
 from array import array
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 
 from marbctl.engine.compile import Pool
 from marbctl.model.automaton import Automaton
@@ -54,32 +55,31 @@ def _kth(transitions: np.ndarray, first: int, count: int, target: int, k: int) -
 def genome_sizes(
     entries: np.ndarray, entry_start: np.ndarray, states: np.ndarray, transitions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per robot with an entry (``entry_start`` >= 0; others get -1): the number of states plus
-    transitions of its genome (what cross_parent draws from), and the genome's bytes in the
-    wire encoding (marbctl.model.wire.wire_size)."""
-    n_robots = entry_start.shape[0]
-    totals = np.full(n_robots, -1, dtype=np.int64)
-    wire = np.full(n_robots, -1, dtype=np.int64)
-    for r in range(n_robots):
+    """Per robot with an entry (``entry_start`` >= 0; -1 for the others): its genome's number of
+    states plus transitions (the draws cross_parent takes) and its bytes in the wire encoding
+    (marbctl.model.wire.wire_size)."""
+    totals = np.full(entry_start.shape[0], -1, dtype=np.int64)
+    wire = np.full(entry_start.shape[0], -1, dtype=np.int64)
+    for r in range(entry_start.shape[0]):
         e = entry_start[r]
         if e < 0:
             continue
         n = entries[e]
-        total = n
         size = 2
+        total = n
         for i in range(n):
             q = entries[e + 1 + n + i]
             count = states[q, 3]
             total += count
-            size += 4  # id, command, par, and the transition count's first byte
+            size += 4  # id, command, par, and the first byte of the transition count
             rest = count >> 7
             while rest > 0:
                 size += 1
                 rest >>= 7
             for j in range(states[q, 2], states[q, 2] + count):
                 size += transitions[j, 4]
-        totals[r] = total
         wire[r] = size
+        totals[r] = total
     return totals, wire
 
 
@@ -103,13 +103,14 @@ def cross_plans(
         values: (G, pmax) the parents' fitness values.
         u: the uniform draws of all groups; group g's (cross_parent's ``u``) from ``u_start[g]``.
         entries, entry_start: the packed pool entries (marbctl.engine.compile.Entry) of the
-            robots' genomes, robot r's from ``entry_start[r]``.
+            robots' genomes, robot r's from ``entry_start[r]`` (-1: a robot in no group).
         states, transitions: the pool's arrays.
 
     Returns:
         ``(topology, changes, donors)``: each group's topology parent (a position in the group);
-        one row (group, state position, operation donor, first donor row or -1) per state of a
-        child that differs from its topology parent's, by group and position; and, from a
+        one row (group, state position, operation donor, first donor row or -1, then the
+        state's position in each parent) per state of a child that differs from its topology
+        parent's, by group and position; and, from a
         change's first donor row, one row per transition of that state: (donor, the position of
         the donated transition in the donor's version) or (-1, -1) where it keeps its own.
     """
@@ -131,7 +132,7 @@ def cross_plans(
         rows += most_states
         links += most_transitions
     topology = np.zeros(n_groups, dtype=np.int64)
-    changes = np.empty((rows, 4), dtype=np.int64)
+    changes = np.empty((rows, 4 + pmax), dtype=np.int64)
     donors = np.empty((links, 2), dtype=np.int64)
     n_changes = 0
     n_donors = 0
@@ -246,8 +247,23 @@ def cross_plans(
                 changes[n_changes, 1] = i
                 changes[n_changes, 2] = donor
                 changes[n_changes, 3] = donated_from
+                for d in range(p):
+                    changes[n_changes, 4 + d] = position[d, sid]
                 n_changes += 1
     return topology, changes[:n_changes], donors[:n_donors]
+
+
+_TYPED: dict[str, Callable[..., Any]] = {}
+
+
+def _typed(function: Any, args: tuple[Any, ...]) -> Callable[..., Any]:
+    """``function``'s machine code for arguments of the types of ``args``, compiled (or loaded
+    from numba's cache) on first use: calling it skips the dispatcher's typing of the arguments.
+    Every call of cross_groups passes the same types."""
+    typed = _TYPED.get(function.__name__)
+    if typed is None:
+        typed = _TYPED[function.__name__] = function.compile(tuple(typeof(a) for a in args))
+    return typed
 
 
 def cross_groups(
@@ -283,40 +299,40 @@ def cross_groups(
     pool.flush()
     entries = np.frombuffer(packed, dtype=np.int64)
     starts = np.array(entry_start, dtype=np.int64)
-    totals, wire = genome_sizes(entries, starts, pool.states, pool.transitions)
+    sized = (entries, starts, pool.states, pool.transitions)
+    totals, wire = _typed(genome_sizes, sized)(*sized)
     total = totals.tolist()
     n_groups = len(groups)
-    pmax = max(map(len, groups))
+    sizes = [len(group) for group in groups]
+    pmax = max(sizes)
     group_array = np.zeros((n_groups, pmax), dtype=np.int64)
     value_array = np.zeros((n_groups, pmax))
-    sizes = np.empty(n_groups, dtype=np.int64)
-    u_start = np.zeros(n_groups, dtype=np.int64)
     draws = [1 + max(map(total.__getitem__, group)) if len(group) > 1 else 0 for group in groups]
     u = np.empty(sum(draws))
+    u_start = [0] * n_groups
     at = 0
     for g, group in enumerate(groups):
-        p = len(group)
-        sizes[g] = p
-        group_array[g, :p] = group
-        value_array[g, :p] = values[g]
+        group_array[g, : sizes[g]] = group
+        value_array[g, : sizes[g]] = values[g]
         u_start[g] = at
         if draws[g]:
             rngs[g].random(out=u[at : at + draws[g]])
             at += draws[g]
-    topology, changes, donors = cross_plans(
+    planned = (
         group_array,
-        sizes,
+        np.array(sizes, dtype=np.int64),
         value_array,
         u,
-        u_start,
+        np.array(u_start, dtype=np.int64),
         entries,
         starts,
         pool.states,
         pool.transitions,
     )
-    by_group: list[list[tuple[int, int, int]]] = [[] for _ in groups]
-    for g, i, donor, first in changes.tolist():
-        by_group[g].append((i, donor, first))
+    topology, changes, donors = _typed(cross_plans, planned)(*planned)
+    by_group: list[list[tuple[int, int, int, list[int]]]] = [[] for _ in groups]
+    for g, i, donor, first, *positions in changes.tolist():
+        by_group[g].append((i, donor, first, positions))
     links: list[list[int]] = donors.tolist()
     children = []
     for g, (group, t) in enumerate(zip(groups, topology.tolist(), strict=True)):

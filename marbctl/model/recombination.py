@@ -212,7 +212,7 @@ def cross_parent(
 def crossed_child(
     parents: Sequence[Automaton],
     t: int,
-    changes: Sequence[tuple[int, int, int]],
+    changes: Sequence[tuple[int, int, int, Sequence[int]]],
     links: Sequence[Sequence[int]],
 ) -> Automaton:
     """The Cross child with topology ``parents[t]``, built from the decisions that differ from it.
@@ -226,21 +226,20 @@ def crossed_child(
         t: the topology parent's position in ``parents``.
         changes: per state of the topology that the child changes, ascending: (its position,
             the position in ``parents`` of the donor of its operation, the row of ``links``
-            where its transitions' donors begin, or -1 if it keeps its transitions).
+            where its transitions' donors begin or -1 if it keeps its transitions, and the
+            position of the state's id in each parent).
         links: per transition from such a row: (d, k), the k-th transition of parent d's version
             of the state, or (-1, -1) where the transition is the topology's own.
     """
     topology = parents[t]
     states = topology.states
-    maps = [_by_id(a) for a in parents]
     changed = list(states)
-    for i, donor_position, first in changes:
+    for i, donor_position, first, positions in changes:
         s = states[i]
-        sid = s.id
-        donor = maps[donor_position][sid]
+        versions = [a.states[k] for a, k in zip(parents, positions, strict=False)]
+        donor = versions[donor_position]
         ts = s.transitions
         if ts:
-            versions = [m[sid] for m in maps]
             if first >= 0:
                 replaced = list(ts)
                 for j in range(len(ts)):
@@ -257,7 +256,7 @@ def crossed_child(
                 changed[i] = v
                 break
         else:
-            changed[i] = new_state(sid, op, par, ts)
+            changed[i] = new_state(s.id, op, par, ts)
     return new_automaton(tuple(changed), topology.initial, topology._shape or shape(topology))
 
 
