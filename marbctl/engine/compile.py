@@ -52,10 +52,12 @@ _OPCODES = {
 
 
 class Entry(NamedTuple):
-    """An automaton in the pool, packed as the swarm hands it to kernel.load_maps: its number of
-    states n, its n state ids, then the pool index of each state."""
+    """An automaton in the pool, packed as the swarm hands it to kernel.load_maps (its number of
+    states n, its n state ids, then the pool index of each state), and its number of states plus
+    transitions (what Cross draws for)."""
 
     packed: array[int]
+    size: int
 
     @property
     def ids(self) -> array[int]:
@@ -69,6 +71,7 @@ class Entry(NamedTuple):
 
 
 _STATE_ID = attrgetter("id")
+_TRANSITIONS = attrgetter("transitions")
 # A compiled condition node: (node, first word, words, constant value or -1, structure, the wire
 # bytes of a transition with this condition).
 _Compiled = tuple[Condition, int, int, int, int, int]
@@ -234,16 +237,19 @@ class Pool:
             s = states[i]
             old = source[1].packed
             n = old[0]
+            size = source[1].size + len(s.transitions)
             if i < n:
                 packed = array("q", old)
                 packed[1 + i] = s.id
                 packed[1 + n + i] = self.state(s)
+                size -= len(edit[0].states[i].transitions)  # type: ignore[index]
             else:
                 packed = array("q", (n + 1,))
                 packed += old[1 : 1 + n]
                 packed.append(s.id)
                 packed += old[1 + n :]
                 packed.append(self.state(s))
+                size += 1
         else:
             # Mostly known states: look them all up at C speed, compile only if one is new.
             indices = list(map(self._by_state.get, map(id, states)))
@@ -254,7 +260,8 @@ class Pool:
             packed = array("q", (len(states),))
             packed.extend(map(_STATE_ID, states))
             packed.extend(indices)  # type: ignore[arg-type]
-        entry = Entry(packed)
+            size = len(states) + sum(map(len, map(_TRANSITIONS, states)))
+        entry = Entry(packed, size)
         # Automata come back (a neighbour's genome cloned, a Memory Genome restored) but most are
         # seen once: a bounded cache, emptied when full, keeps the memory of a run flat.
         if len(self._by_automaton) >= _AUTOMATON_CACHE:

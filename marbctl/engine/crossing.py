@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from array import array
 from collections.abc import Callable, Sequence
+from itertools import accumulate
 from typing import Any
 
 import numpy as np
@@ -52,38 +53,6 @@ def _kth(transitions: np.ndarray, first: int, count: int, target: int, k: int) -
 
 
 @njit(cache=True)
-def genome_sizes(
-    entries: np.ndarray, entry_start: np.ndarray, states: np.ndarray, transitions: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per robot with an entry (``entry_start`` >= 0; -1 for the others): its genome's number of
-    states plus transitions (the draws cross_parent takes) and its bytes in the wire encoding
-    (marbctl.model.wire.wire_size)."""
-    totals = np.full(entry_start.shape[0], -1, dtype=np.int64)
-    wire = np.full(entry_start.shape[0], -1, dtype=np.int64)
-    for r in range(entry_start.shape[0]):
-        e = entry_start[r]
-        if e < 0:
-            continue
-        n = entries[e]
-        size = 2
-        total = n
-        for i in range(n):
-            q = entries[e + 1 + n + i]
-            count = states[q, 3]
-            total += count
-            size += 4  # id, command, par, and the first byte of the transition count
-            rest = count >> 7
-            while rest > 0:
-                size += 1
-                rest >>= 7
-            for j in range(states[q, 2], states[q, 2] + count):
-                size += transitions[j, 4]
-        wire[r] = size
-        totals[r] = total
-    return totals, wire
-
-
-@njit(cache=True)
 def cross_plans(
     groups: np.ndarray,
     sizes: np.ndarray,
@@ -94,8 +63,9 @@ def cross_plans(
     entry_start: np.ndarray,
     states: np.ndarray,
     transitions: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cross's decisions (docs/spec.md §6, as cross_parent takes them) for every group.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cross's decisions (docs/spec.md §6, as cross_parent takes them) for every group, and the
+    size of each genome in the wire encoding.
 
     Args:
         groups: (G, pmax) robots; group g is ``groups[g, :sizes[g]]``, the receiver first.
@@ -107,13 +77,33 @@ def cross_plans(
         states, transitions: the pool's arrays.
 
     Returns:
-        ``(topology, changes, donors)``: each group's topology parent (a position in the group);
+        ``(topology, changes, donors, wire)``: each group's topology parent (a position in it);
         one row (group, state position, operation donor, first donor row or -1, then the
         state's position in each parent) per state of a child that differs from its topology
         parent's, by group and position; and, from a
         change's first donor row, one row per transition of that state: (donor, the position of
-        the donated transition in the donor's version) or (-1, -1) where it keeps its own.
+        the donated transition in the donor's version) or (-1, -1) where it keeps its own; and
+        per robot, its genome's bytes in the wire encoding (marbctl.model.wire.wire_size), -1
+        for a robot in no group.
     """
+    wire = np.full(entry_start.shape[0], -1, dtype=np.int64)
+    for r in range(entry_start.shape[0]):
+        e = entry_start[r]
+        if e < 0:
+            continue
+        n = entries[e]
+        size = 2
+        for i in range(n):
+            q = entries[e + 1 + n + i]
+            count = states[q, 3]
+            size += 4  # id, command, par, and the first byte of the transition count
+            rest = count >> 7
+            while rest > 0:
+                size += 1
+                rest >>= 7
+            for j in range(states[q, 2], states[q, 2] + count):
+                size += transitions[j, 4]
+        wire[r] = size
     n_groups = groups.shape[0]
     pmax = groups.shape[1]
     rows = 0
@@ -250,7 +240,7 @@ def cross_plans(
                 for d in range(p):
                     changes[n_changes, 4 + d] = position[d, sid]
                 n_changes += 1
-    return topology, changes[:n_changes], donors[:n_donors]
+    return topology, changes[:n_changes], donors[:n_donors], wire
 
 
 _TYPED: dict[str, Callable[..., Any]] = {}
@@ -289,47 +279,45 @@ def cross_groups(
         robot, its genome's wire size (marbctl.model.wire.wire_size), -1 for a robot in no group.
     """
     entry_start = [-1] * len(genomes)
+    total = [0] * len(genomes)  # states plus transitions: what cross_parent draws for
     packed = array("q")
     automaton = pool.automaton
     for group in groups:
         for r in group:
             if entry_start[r] < 0:
+                entry = automaton(genomes[r])
                 entry_start[r] = len(packed)
-                packed.extend(automaton(genomes[r]).packed)
+                packed.extend(entry.packed)
+                total[r] = entry.size
     pool.flush()
-    entries = np.frombuffer(packed, dtype=np.int64)
-    starts = np.array(entry_start, dtype=np.int64)
-    sized = (entries, starts, pool.states, pool.transitions)
-    totals, wire = _typed(genome_sizes, sized)(*sized)
-    total = totals.tolist()
-    n_groups = len(groups)
-    sizes = [len(group) for group in groups]
+    sizes = list(map(len, groups))
     pmax = max(sizes)
-    group_array = np.zeros((n_groups, pmax), dtype=np.int64)
-    value_array = np.zeros((n_groups, pmax))
-    draws = [1 + max(map(total.__getitem__, group)) if len(group) > 1 else 0 for group in groups]
-    u = np.empty(sum(draws))
-    u_start = [0] * n_groups
-    at = 0
-    for g, group in enumerate(groups):
-        group_array[g, : sizes[g]] = group
-        value_array[g, : sizes[g]] = values[g]
-        u_start[g] = at
-        if draws[g]:
-            rngs[g].random(out=u[at : at + draws[g]])
-            at += draws[g]
+    draws = [
+        1 + max(map(total.__getitem__, group)) if p > 1 else 0
+        for group, p in zip(groups, sizes, strict=True)
+    ]
+    if all(rng is rngs[0] for rng in rngs):
+        u = rngs[0].random(sum(draws))  # the groups' draws in turn, as one
+    else:
+        u = np.concatenate([rng.random(n) for rng, n in zip(rngs, draws, strict=True)])
     planned = (
-        group_array,
+        np.array(
+            [[*group, *[0] * (pmax - p)] for group, p in zip(groups, sizes, strict=True)],
+            dtype=np.int64,
+        ),
         np.array(sizes, dtype=np.int64),
-        value_array,
+        np.array(
+            [[*v, *[0.0] * (pmax - p)] for v, p in zip(values, sizes, strict=True)],
+            dtype=np.float64,
+        ),
         u,
-        np.array(u_start, dtype=np.int64),
-        entries,
-        starts,
+        np.array(list(accumulate(draws, initial=0)), dtype=np.int64),
+        np.frombuffer(packed, dtype=np.int64),
+        np.array(entry_start, dtype=np.int64),
         pool.states,
         pool.transitions,
     )
-    topology, changes, donors = _typed(cross_plans, planned)(*planned)
+    topology, changes, donors, wire = _typed(cross_plans, planned)(*planned)
     by_group: list[list[tuple[int, int, int, list[int]]]] = [[] for _ in groups]
     for g, i, donor, first, *positions in changes.tolist():
         by_group[g].append((i, donor, first, positions))
