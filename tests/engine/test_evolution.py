@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from typing import Any
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from marbctl.engine.evolution import _Run, parent_groups, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
-from marbctl.model.mutation import mutate
+from marbctl.model.mutation import FreshOperands, mutated
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -134,11 +133,11 @@ def test_a_run_places_and_mutates_with_its_settings(monkeypatch: pytest.MonkeyPa
     np.testing.assert_array_equal(_Run(settings, 4, None).swarm.poses, expected)
     seen = []
 
-    def recording_mutate(*args: Any, **kwargs: Any) -> Any:
-        seen.append(kwargs.get("fresh_operands"))
-        return mutate(*args, **kwargs)
+    def recording_mutated(a: Automaton, x: int, fresh_operands: FreshOperands) -> Automaton:
+        seen.append(fresh_operands)
+        return mutated(a, x, fresh_operands)
 
-    monkeypatch.setattr("marbctl.engine.evolution.mutate", recording_mutate)
+    monkeypatch.setattr("marbctl.engine.evolution.mutated", recording_mutated)
     run_simulation(settings.model_copy(update={"cycles": 200}), 4)
     assert seen == ["balanced"] * 20
 
