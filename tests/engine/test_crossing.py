@@ -8,26 +8,17 @@ from hypothesis import strategies as st
 
 from marbctl.engine.compile import Pool
 from marbctl.engine.crossing import cross_groups
-from marbctl.model import Automaton, Compare, Sensor, State, Transition, cross_parent, mutate
+from marbctl.model import Automaton, Compare, Sensor, State, Transition, cross_parent
 from marbctl.model.automaton import EMPTY
 from marbctl.model.wire import encode
-from tests.model.strategies import automata
+from tests.model.strategies import relatives
 
 
 @st.composite
 def populations(draw: st.DrawFn) -> list[Automaton]:
     """4-8 genomes: relatives of one ancestor a few mutations apart (sharing objects and state
     ids, as neighbours do), sometimes a stranger or the empty genome."""
-    ancestor = draw(automata(min_states=2, max_states=6))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    population = []
-    for _ in range(draw(st.integers(4, 8))):
-        a = ancestor
-        for _ in range(draw(st.integers(1, 10))):
-            a, _, _ = mutate(a, rng)
-        population.append(a)
-    if draw(st.booleans()):
-        population[-1] = draw(automata(max_states=3))
+    population = draw(relatives(genomes=(4, 8), ancestor_states=(2, 6), mutations=(1, 10)))
     if draw(st.integers(0, 4)) == 0:
         population[0] = EMPTY
     return population

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from hypothesis import settings
 from hypothesis import strategies as st
 
@@ -17,6 +18,7 @@ from marbctl.model import (
     Or,
     State,
     Transition,
+    mutate,
 )
 from marbctl.model.condition import OPERATORS
 
@@ -52,6 +54,28 @@ def automata(draw: st.DrawFn, max_states: int = 5, min_states: int = 0) -> Autom
         states.append(State(sid, op, draw(st.integers(1, 255)), transitions))
     initial = draw(st.sampled_from(ids)) if ids else None
     return Automaton(states, initial)
+
+
+@st.composite
+def relatives(
+    draw: st.DrawFn,
+    genomes: tuple[int, int],
+    ancestor_states: tuple[int, int],
+    mutations: tuple[int, int],
+) -> list[Automaton]:
+    """Genomes a few mutations from one ancestor, as neighbours in a swarm are (they share state
+    objects and ids), the last sometimes a stranger; each bound pair is (least, most)."""
+    ancestor = draw(automata(min_states=ancestor_states[0], max_states=ancestor_states[1]))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    family = []
+    for _ in range(draw(st.integers(*genomes))):
+        a = ancestor
+        for _ in range(draw(st.integers(*mutations))):
+            a, _, _ = mutate(a, rng)
+        family.append(a)
+    if draw(st.booleans()):
+        family[-1] = draw(automata(max_states=3))
+    return family
 
 
 few_examples = settings(max_examples=40, deadline=None)

@@ -23,9 +23,8 @@ from marbctl.model import (
     clone_best,
     cross,
     cross_parent,
-    mutate,
 )
-from tests.model.strategies import automata, few_examples
+from tests.model.strategies import few_examples, relatives
 from tests.model.test_mutation import check_valid
 
 Shape = tuple[int | None, tuple[tuple[int, tuple[int, ...]], ...]]
@@ -67,20 +66,9 @@ def explained_by(child: Automaton, topology: Automaton, parents: list[Automaton]
     return True
 
 
-@st.composite
-def families(draw: st.DrawFn) -> list[Automaton]:
+def families() -> st.SearchStrategy[list[Automaton]]:
     """2-5 parents: relatives of one ancestor (a few mutations apart), sometimes a stranger."""
-    ancestor = draw(automata(min_states=1, max_states=4))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    parents = []
-    for _ in range(draw(st.integers(2, 5))):
-        a = ancestor
-        for _ in range(draw(st.integers(0, 6))):
-            a, _, _ = mutate(a, rng)
-        parents.append(a)
-    if draw(st.booleans()):
-        parents[-1] = draw(automata(max_states=3))
-    return parents
+    return relatives(genomes=(2, 5), ancestor_states=(1, 4), mutations=(0, 6))
 
 
 fitness_values = st.integers(-5, 10)
