@@ -1,4 +1,5 @@
-"""Median time per ``mutate`` and per ``cross`` (4 parents) on automata of evolved sizes.
+"""Median time per ``mutate`` and per ``cross`` (4 parents) on automata of evolved sizes, and
+per child of the engine's Cross (marbctl.engine.crossing) on the same groups and draws.
 
 Run: ``.venv/bin/python benchmarks/bench_genome.py [--quick]``
 
@@ -9,7 +10,10 @@ Two situations are timed:
   fitness. One population per size L = 1..10: genomes are grown from the empty one by mutation
   to L states, and a later result is kept only if it has L - 1 to L states, at most 2
   transitions per state and conditions of at most 15 nodes (else discarded after timing).
-  Relatives share state objects, as they do in a run.
+  Relatives share state objects, as they do in a run. The engine's Cross takes the same groups
+  with the same draws (copies of the generator), all 26 in one call as under the clock and one
+  group a call as under mating by encounter, its genomes compiled beforehand as a run's are;
+  every child is checked equal to ``cross``'s.
 - Fresh genomes: every call gets automata that share nothing with any other (a pickle round
   trip), so nothing cached or shared helps: the worst case.
 
@@ -21,12 +25,15 @@ processes still does).
 from __future__ import annotations
 
 import argparse
+import copy
 import pickle
 import statistics
 import time
 
 import numpy as np
 
+from marbctl.engine.compile import Pool
+from marbctl.engine.crossing import cross_groups
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.model.mutation import mutate
 from marbctl.model.recombination import cross
@@ -107,13 +114,18 @@ def calibration() -> float:
 
 def population(
     rng: np.random.Generator, size: int, rounds: int, warmup: int
-) -> tuple[list[float], list[float], list[Automaton]]:
-    """Evolve one population; returns per-call µs of mutate and cross after warm-up, and genomes."""
+) -> tuple[list[float], list[float], list[float], list[float], list[Automaton]]:
+    """Evolve one population; returns per-call µs after warm-up of mutate, of cross, and of the
+    engine's Cross per child (all groups in one call, and one group per call), and genomes."""
     clock = CLOCK
     limits = [size] * ROBOTS
     genomes = [grown(rng, size) for _ in range(ROBOTS)]
+    pool = Pool()  # the engine's, as a swarm keeps one
+    groups = [[(i + d) % ROBOTS for d in (0, 1, -1, 2)] for i in range(ROBOTS)]
     t_mutate: list[float] = []
     t_cross: list[float] = []
+    t_batched: list[float] = []
+    t_single: list[float] = []
     seen: list[Automaton] = []
     for r in range(rounds):
         for _ in range(2):  # two mutations per reproduction
@@ -126,20 +138,34 @@ def population(
                 if within_bounds(b, limits[i]):
                     genomes[i] = b
         fitness = rng.integers(-10, 20, ROBOTS).tolist()
+        values = [[fitness[j] for j in group] for group in groups]
+        # The engine's Cross from the same draws: the genomes are compiled already in a run (the
+        # kernel runs them), so here too before the clock starts.
+        for a in genomes:
+            pool.automaton(a)
+        batched_rng, single_rng = copy.deepcopy(rng), copy.deepcopy(rng)
+        t0 = clock()
+        batched, _ = cross_groups(pool, genomes, groups, values, [batched_rng] * ROBOTS)
+        t1 = clock()
+        if r >= warmup:
+            t_batched.append((t1 - t0 - CLOCK_COST) / 1000 / ROBOTS)
         children = []
-        for i in range(ROBOTS):
-            group = [genomes[(i + d) % ROBOTS] for d in (0, 1, -1, 2)]
-            f = [fitness[(i + d) % ROBOTS] for d in (0, 1, -1, 2)]
+        for i, group in enumerate(groups):
             t0 = clock()
-            child = cross(group, f, rng)
+            child = cross([genomes[j] for j in group], values[i], rng)
             t1 = clock()
+            ((single, _),), _ = cross_groups(pool, genomes, [group], [values[i]], [single_rng])
+            t2 = clock()
             if r >= warmup:
                 t_cross.append((t1 - t0 - CLOCK_COST) / 1000)
+                t_single.append((t2 - t1 - CLOCK_COST) / 1000)
+            if not child == batched[i][0] == single:
+                raise AssertionError("the engine's Cross differs from cross")
             children.append(child if within_bounds(child, limits[i]) else genomes[i])
         genomes = children
         if r >= warmup and r % 5 == 0:
             seen.extend(genomes)
-    return t_mutate, t_cross, seen
+    return t_mutate, t_cross, t_batched, t_single, seen
 
 
 def main() -> None:
@@ -152,12 +178,16 @@ def main() -> None:
     rng = np.random.default_rng(2009)
     t_mutate: list[float] = []
     t_cross: list[float] = []
+    t_batched: list[float] = []
+    t_single: list[float] = []
     genomes: list[Automaton] = []
     by_size: list[str] = []
     for size in range(1, MAX_STATES + 1):
-        m, c, g = population(rng, size, rounds, warmup)
+        m, c, batched, single, g = population(rng, size, rounds, warmup)
         t_mutate += m
         t_cross += c
+        t_batched += batched
+        t_single += single
         genomes += g
         by_size.append(f"{size}: {statistics.median(m):.1f} / {statistics.median(c):.1f}")
     genomes = [a for a in genomes if a.states]
@@ -171,6 +201,8 @@ def main() -> None:
     )
     print(summary("mutate (population)", t_mutate))
     print(summary(f"cross, {PARENTS} parents (population)", t_cross))
+    print(summary(f"engine's Cross, {ROBOTS} groups a call, per child", t_batched))
+    print(summary("engine's Cross, one group a call", t_single))
     print("median µs mutate / cross by population size (states):", ", ".join(by_size))
 
     clock = CLOCK
