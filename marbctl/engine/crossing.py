@@ -2,14 +2,15 @@
 
 :func:`marbctl.model.recombination.cross_parent` decides, for every state of the topology parent
 and every transition of it, which parent donates it, comparing the parents' versions of the
-state object by object: some 30 µs a child in Python, the largest share of a Cross run. Every
+state object by object: some 35 µs a child in Python, the largest share of a Cross run. Every
 genome of a group is compiled in the swarm's :class:`~marbctl.engine.compile.Pool` anyway, with
 each transition's target and its condition's structure (equal structures iff equal condition
 trees), which is all the decisions read. So :func:`cross_groups` decides the children of all
 groups in one compiled call (:func:`cross_plans`) from the same draws, and builds in Python only
-the states that change (usually one or two), with
-:func:`marbctl.model.recombination.crossed_child`. The children are those of ``cross_parent``,
-object for object (``tests/engine/test_crossing.py``).
+the states that change (a few), with :func:`marbctl.model.recombination.crossed_child`: about
+13 µs a child when the 26 groups of the clock's reproduction share the call, 40 µs for a group
+alone (``benchmarks/bench_genome.py``). The children are those of ``cross_parent``, object for
+object (``tests/engine/test_crossing.py``).
 """
 
 from __future__ import annotations
@@ -278,6 +279,8 @@ def cross_groups(
         Per group, the child and the position in the group of its topology parent; and per
         robot, its genome's wire size (marbctl.model.wire.wire_size), -1 for a robot in no group.
     """
+    if not groups:
+        return [], [-1] * len(genomes)
     entry_start = [-1] * len(genomes)
     total = [0] * len(genomes)  # states plus transitions: what cross_parent draws for
     packed = array("q")

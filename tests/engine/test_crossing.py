@@ -133,3 +133,7 @@ def test_a_group_of_one_keeps_its_genome_and_draws_nothing() -> None:
     ((child, t),), _ = cross_groups(Pool(), [a], [[0]], [[1.0]], [rng])
     assert child is a and t == 0
     assert rng.bit_generator.state == before
+
+
+def test_no_groups_no_children() -> None:
+    assert cross_groups(Pool(), [EMPTY, EMPTY], [], [], []) == ([], [-1, -1])
