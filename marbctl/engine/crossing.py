@@ -278,7 +278,14 @@ def cross_groups(
     Returns:
         Per group, the child and the position in the group of its topology parent; and per
         robot, its genome's wire size (marbctl.model.wire.wire_size), -1 for a robot in no group.
+
+    Raises:
+        ValueError: the pool leaves the structures out (``Pool(cross=False)``).
     """
+    if not pool.cross:
+        raise ValueError(
+            "Cross reads the conditions' structures: the pool must be Pool(cross=True)"
+        )
     if not groups:
         return [], [-1] * len(genomes)
     entry_start = [-1] * len(genomes)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -137,3 +138,8 @@ def test_a_group_of_one_keeps_its_genome_and_draws_nothing() -> None:
 
 def test_no_groups_no_children() -> None:
     assert cross_groups(Pool(), [EMPTY, EMPTY], [], [], []) == ([], [-1, -1])
+
+
+def test_a_pool_without_structures_is_refused() -> None:
+    with pytest.raises(ValueError, match="cross=True"):
+        cross_groups(Pool(cross=False), [EMPTY], [[0]], [[1.0]], [np.random.default_rng(0)])
