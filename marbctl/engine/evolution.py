@@ -375,31 +375,24 @@ class _Run:
         swarm = self.swarm
         genomes = swarm.genomes
         fresh = self.settings.fresh_operands
-        drawn = self.scheduled
-        redraw = self.redraw
-        streams = self.streams if self.encounter else None
-        rng = self.rng
-        if streams is None and not drawn and not redraw:
+        if not self.encounter:
             # Under the clock: every robot's value from the run's generator, in robot order.
-            for i, x in zip(
-                robots, rng.bit_generator.random_raw(len(robots)).tolist(), strict=True
-            ):
+            values = self.rng.bit_generator.random_raw(len(robots)).tolist()
+            for i, x in zip(robots, values, strict=True):
                 child = mutated(genomes[i], x, fresh)
                 if child is not genomes[i]:
                     swarm.set_genome(i, child)
             return
+        drawn = self.scheduled
         for i in robots:
-            if drawn and i in drawn:
+            if i in drawn:
                 ahead = drawn.pop(i)
                 swarm.cancel(i)
                 if ahead.child is not None:
                     swarm.set_genome(i, ahead.child)
                 continue
-            if redraw:
-                redraw.discard(i)
-            if streams is not None:
-                rng = streams[i]
-            child, _, applied = mutate(genomes[i], rng, fresh_operands=fresh)
+            self.redraw.discard(i)
+            child, _, applied = mutate(genomes[i], self.streams[i], fresh_operands=fresh)
             if applied:
                 swarm.set_genome(i, child)
 
