@@ -88,6 +88,7 @@ def cross_plans(
         for a robot in no group.
     """
     wire = np.full(entry_start.shape[0], -1, dtype=np.int64)
+    transition_counts = np.zeros(entry_start.shape[0], dtype=np.int64)
     for r in range(entry_start.shape[0]):
         e = entry_start[r]
         if e < 0:
@@ -97,6 +98,7 @@ def cross_plans(
         for i in range(n):
             q = entries[e + 1 + n + i]
             count = states[q, 3]
+            transition_counts[r] += count
             size += 4  # id, command, par, and the first byte of the transition count
             rest = count >> 7
             while rest > 0:
@@ -107,19 +109,16 @@ def cross_plans(
         wire[r] = size
     n_groups = groups.shape[0]
     pmax = groups.shape[1]
+    # At most one change per state and one donor row per transition of a group's topology.
     rows = 0
     links = 0
     for g in range(n_groups):
         most_states = 0
         most_transitions = 0
         for d in range(sizes[g]):
-            e = entry_start[groups[g, d]]
-            n = entries[e]
-            most_states = max(most_states, n)
-            total = 0
-            for i in range(n):
-                total += states[entries[e + 1 + n + i], 3]
-            most_transitions = max(most_transitions, total)
+            r = groups[g, d]
+            most_states = max(most_states, entries[entry_start[r]])
+            most_transitions = max(most_transitions, transition_counts[r])
         rows += most_states
         links += most_transitions
     topology = np.zeros(n_groups, dtype=np.int64)
