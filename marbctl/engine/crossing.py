@@ -80,8 +80,8 @@ def cross_plans(
     Returns:
         ``(topology, changes, donors, wire)``: each group's topology parent (a position in it);
         one row (group, state position, operation donor, first donor row or -1, then the
-        state's position in each parent) per state of a child that differs from its topology
-        parent's, by group and position; and, from a
+        state's position in each of the group's p parents, in the row's next p columns) per state
+        of a child that differs from its topology parent's, by group and position; and, from a
         change's first donor row, one row per transition of that state: (donor, the position of
         the donated transition in the donor's version) or (-1, -1) where it keeps its own; and
         per robot, its genome's bytes in the wire encoding (marbctl.model.wire.wire_size), -1
@@ -329,7 +329,7 @@ def cross_groups(
     topology, changes, donors, wire = _typed(cross_plans, planned)(*planned)
     by_group: list[list[tuple[int, int, int, list[int]]]] = [[] for _ in groups]
     for g, i, donor, first, *positions in changes.tolist():
-        by_group[g].append((i, donor, first, positions))
+        by_group[g].append((i, donor, first, positions[: sizes[g]]))
     links: list[list[int]] = donors.tolist()
     children = []
     for g, (group, t) in enumerate(zip(groups, topology.tolist(), strict=True)):

@@ -236,7 +236,7 @@ def crossed_child(
     changed = list(states)
     for i, donor_position, first, positions in changes:
         s = states[i]
-        versions = [a.states[k] for a, k in zip(parents, positions, strict=False)]
+        versions = [a.states[k] for a, k in zip(parents, positions, strict=True)]
         donor = versions[donor_position]
         ts = s.transitions
         if ts:
