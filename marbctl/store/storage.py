@@ -114,7 +114,7 @@ def file_revision(path: Path) -> str | None:
 
     Raises:
         NotAStoreError: not a SQLite file, or a SQLite file without marbctl's schema.
-        DatabaseFileError: a truncated or unreadable file.
+        DatabaseFileError: a truncated, unreadable or damaged file.
     """
     if path.is_dir():
         raise StoreError(f"{path} is a directory; --db takes a database file")
@@ -146,7 +146,18 @@ def file_revision(path: Path) -> str | None:
     engine = create_engine("sqlite://", creator=lambda: sqlite3.connect(uri, uri=True))
     try:
         with engine.connect() as connection:
-            return current_revision(connection)
+            try:
+                return current_revision(connection)
+            except NotAStoreError:
+                # A damaged page can read as a revision table holding nothing: tell a damaged
+                # store from a foreign database by SQLite's own check of the pages.
+                problems = [row[0] for row in connection.exec_driver_sql("PRAGMA quick_check")]
+                if problems != ["ok"]:
+                    damage = sqlite3.DatabaseError(
+                        f"database disk image is malformed ({problems[0]})"
+                    )
+                    raise database_error(path, damage) from None
+                raise
     except DBAPIError as error:
         raise database_error(path, error) from None
     finally:

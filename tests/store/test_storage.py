@@ -497,3 +497,23 @@ def test_a_path_with_uri_and_ini_characters_is_the_file_named(tmp_path: Path) ->
     with Storage(path, create=False) as store:
         assert [p.total for p in store.progress()] == [8]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a b?c#d%e"]
+
+
+def test_a_damaged_store_whose_revision_reads_empty_is_damaged_not_foreign(tmp_path: Path) -> None:
+    # A damaged page can read as a revision table with nothing in it; the other pages tell.
+    store_path = finished_store(tmp_path)
+    with sqlite3.connect(store_path) as shell:
+        shell.execute("DELETE FROM alembic_version")
+        (page,) = shell.execute("SELECT rootpage FROM sqlite_schema WHERE name = 'runs'").fetchone()
+    damaged = bytearray(store_path.read_bytes())
+    start = (page - 1) * 4096
+    damaged[start + 8 : start + 4000] = b"\xff" * 3992
+    path = tmp_path / "damaged.db"
+    path.write_bytes(bytes(damaged))
+    with pytest.raises(DatabaseFileError) as caught:
+        Storage(path, create=False)
+    assert "database disk image is malformed" in str(caught.value)
+    assert ".recover" in str(caught.value)
+    # Whole pages without a revision are a database of someone else's.
+    with pytest.raises(NotAStoreError):
+        Storage(store_path, create=False)
