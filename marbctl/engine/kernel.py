@@ -334,7 +334,10 @@ class Recording(NamedTuple):
     states: np.ndarray
 
 
-@njit(cache=True)
+# The kernel's per-step functions are inlined into run_cycles by numba (inline="always"): a
+# compiled call with array arguments increments and decrements each array's reference count, two
+# atomic operations per array, and per transition evaluated that was a third of the kernel's time.
+@njit(cache=True, inline="always")
 def evaluate(
     code: np.ndarray, start: int, length: int, v: np.ndarray, i: int, stack: np.ndarray
 ) -> bool:
@@ -390,7 +393,7 @@ def evaluate(
     return stack[0] != 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def delta(
     states: np.ndarray,
     transitions: np.ndarray,
