@@ -15,10 +15,11 @@ between the two, so that the load of a shared machine hits both alike. Measured:
 2. The paper's study (docs/spec.md §9) projected from one run of each of the eight sets at p = 1, 5
    and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
-   simulation with numba's cache warm, as the CPU seconds of the whole process (how a Dask
-   worker starts); and how a worker of ``marbctl run``'s local executor starts: forked from
-   the fork server that imported the engine and loaded its kernel once (marbctl.worker_preload),
-   as wall seconds from a new pool to its first result, and the server's own start.
+   simulation with numba's cache warm, as the CPU seconds of the whole process, started as a
+   Dask nanny starts its worker (numpy's thread pools of one thread, bytecode compiled); and
+   how a worker of ``marbctl run``'s local executor starts: forked from the fork server that
+   imported the engine and loaded its kernel once (marbctl.worker_preload), as wall seconds
+   from a new pool to its first result, and the server's own start.
 4. Peak resident memory of a worker process that runs the paper cell.
 
 ``--mating encounter`` takes 1, 2 and 4 under mating by encounter (the default range): the same
@@ -177,15 +178,16 @@ class Engine:
         answer: dict[str, float] = json.loads(self.process.stdout.readline())
         return answer
 
-    def child_cpu(self, script: str) -> tuple[float, str]:
-        """CPU seconds of a fresh interpreter running ``script`` with this engine, its output."""
+    def child_cpu(self, script: str, env: dict[str, str] | None = None) -> tuple[float, str]:
+        """CPU seconds of a fresh interpreter running ``script`` with this engine (in ``env``,
+        default this engine's), its output."""
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         out = subprocess.run(
             [sys.executable, "-c", script],
             check=True,
             capture_output=True,
             text=True,
-            env=self.env,
+            env=self.env if env is None else env,
             cwd=self.root,
         ).stdout
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -268,12 +270,32 @@ def study(engines: list[Engine], cycles: int, mating: dict[str, str]) -> None:
         print(f"  ratio: {total[engines[1].name] / total[engines[0].name]:.2f}x")
 
 
+def worker_env(e: Engine) -> dict[str, str]:
+    """The environment of a Dask worker process for engine ``e``, as its nanny starts it: the
+    nanny's ``distributed.nanny.pre-spawn-environ`` (its default) gives numpy's thread pools
+    one thread, whose start is otherwise a tenth of a CPU second; and an installed package has
+    its bytecode compiled (this benchmark compiles both trees' first), whatever this shell's
+    PYTHONDONTWRITEBYTECODE says."""
+    env = {k: v for k, v in e.env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env.update({"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
+    return env
+
+
 def cold_start(engines: list[Engine]) -> None:
+    for e in engines:
+        subprocess.run(
+            [sys.executable, "-m", "compileall", "-q", str(e.root / "marbctl")],
+            check=True,
+            env=worker_env(e),
+        )
     cpu: dict[str, list[float]] = {e.name: [] for e in engines}
     for round_ in range(4):
         for e in alternating(engines, round_):
-            cpu[e.name].append(e.child_cpu(_START)[0])
-    print("\ncold worker start (fresh interpreter to a first result, numba cache warm), CPU-s:")
+            cpu[e.name].append(e.child_cpu(_START, worker_env(e))[0])
+    print(
+        "\ncold worker start (fresh interpreter to a first result, numba cache warm, in a Dask "
+        "worker's environment), CPU-s:"
+    )
     for e in engines:
         print(
             f"  {e.name:>10}: best {min(cpu[e.name]):.2f}, median of 4 {sorted(cpu[e.name])[1]:.2f}"
