@@ -288,34 +288,33 @@ class Pool:
     def flush(self) -> None:
         """Bring the arrays up to date with everything compiled so far."""
         done = self._flushed
-        self.states = _append(self.states, self._states, done[0])
-        self.transitions = _append(self.transitions, self._transitions, done[1])
-        self.code = _append(self.code, self._words, done[2])
-        end = len(self._states) // 5
-        if end > done[0]:
-            k.sensor_masks(self.states[:end], self.transitions, self.code, done[0])
-        self._flushed = (end, len(self._transitions) // 5, len(self._words) // 3)
+        end = (len(self._states) // 5, len(self._transitions) // 5, len(self._words) // 3)
+        if end == done:
+            return
+        self.states = _room(self.states, end[0], done[0])
+        self.transitions = _room(self.transitions, end[1], done[1])
+        self.code = _room(self.code, end[2], done[2])
+        k.flush_pool(
+            self.states,
+            self._states,
+            self.transitions,
+            self._transitions,
+            self.code,
+            self._words,
+            *done,
+        )
+        self._flushed = end
 
 
-def _append(target: np.ndarray, flat: array[int], done: int) -> np.ndarray:
-    """Copy the rows of ``flat`` after the first ``done`` into ``target`` (rows of its width).
-
-    The capacity doubles when they do not fit, so a run copies each row only a few times; rows
-    beyond the used ones are zeros.
-    """
-    width = target.shape[1]
-    end = len(flat) // width
-    if end == done:
+def _room(target: np.ndarray, end: int, done: int) -> np.ndarray:
+    """``target`` if it has ``end`` rows, else a copy of its first ``done`` rows in an array of
+    twice its rows (at least ``end``), so that a run copies each row only a few times; rows
+    beyond the used ones are zeros."""
+    if end <= target.shape[0]:
         return target
-    if end > target.shape[0]:
-        grown = np.zeros((max(2 * target.shape[0], end, 256), width), np.int32)
-        grown[:done] = target[:done]
-        target = grown
-    # A copy of the tail, not a view of ``flat``: a view exports its buffer for as long as
-    # anything holds it (a sampling profiler holding this frame, as Dask's does), and ``flat``
-    # could not grow meanwhile.
-    target[done:end] = np.frombuffer(flat[width * done :], dtype=np.int32).reshape(-1, width)
-    return target
+    grown = np.zeros((max(2 * target.shape[0], end, 256), target.shape[1]), np.int32)
+    grown[:done] = target[:done]
+    return grown
 
 
 def reachable_count(a: Automaton) -> int:

@@ -484,10 +484,12 @@ def first_overlap(
 
 
 @njit(cache=True)
-def sensor_masks(states: np.ndarray, transitions: np.ndarray, code: np.ndarray, first: int) -> None:
-    """Write column 4 of the pool states from ``first`` on: the bit set of the sensors their
-    conditions read (bit k - 1 for h_k), 0 for a state without transitions."""
-    for p in range(first, states.shape[0]):
+def sensor_masks(
+    states: np.ndarray, transitions: np.ndarray, code: np.ndarray, first: int, end: int
+) -> None:
+    """Write column 4 of the pool states ``first`` to ``end`` - 1: the bit set of the sensors
+    their conditions read (bit k - 1 for h_k), 0 for a state without transitions."""
+    for p in range(first, end):
         mask = 0
         t0 = states[p, 2]
         for t in range(t0, t0 + states[p, 3]):
@@ -499,6 +501,35 @@ def sensor_masks(states: np.ndarray, transitions: np.ndarray, code: np.ndarray, 
                     if code[w, 2] < 0:
                         mask |= 1 << (-code[w, 2] - 1)
         states[p, 4] = mask
+
+
+@njit(cache=True)
+def _copy_rows(target: np.ndarray, flat: Any, done: int) -> None:
+    width = target.shape[1]
+    for r in range(done, len(flat) // width):
+        for c in range(width):
+            target[r, c] = flat[r * width + c]
+
+
+@njit(cache=True)
+def flush_pool(
+    states: np.ndarray,
+    flat_states: Any,
+    transitions: np.ndarray,
+    flat_transitions: Any,
+    code: np.ndarray,
+    flat_code: Any,
+    done_states: int,
+    done_transitions: int,
+    done_code: int,
+) -> None:
+    """Copy the rows that the pool's flat buffers (``array("i")``, read only during the call)
+    hold beyond the first ``done_*`` into its arrays, which have room for them, and write the
+    new states' sensor masks (marbctl.engine.compile.Pool.flush)."""
+    _copy_rows(states, flat_states, done_states)
+    _copy_rows(transitions, flat_transitions, done_transitions)
+    _copy_rows(code, flat_code, done_code)
+    sensor_masks(states, transitions, code, done_states, len(flat_states) // 5)
 
 
 @njit(cache=True)
