@@ -425,17 +425,17 @@ def delta(
 
 
 @njit(cache=True)
-def load_maps(rmap: np.ndarray, robots: np.ndarray, packed: np.ndarray) -> None:
+def load_maps(rmap: np.ndarray, robots: Any, packed: Any) -> None:
     """Rewrite the id -> pool index rows of some robots.
 
     Args:
         rmap: (robots, 256) int32, updated.
-        robots: (m,) the robots to rewrite.
-        packed: their automata one after the other, each as its number of states n, its n state
-            ids and their n pool indices (marbctl.engine.compile.Entry).
+        robots: (m,) int64 (an ``array("q")``) the robots to rewrite.
+        packed: their automata one after the other (an ``array("q")``), each as its number of
+            states n, its n state ids and their n pool indices (marbctl.engine.compile.Entry).
     """
     at = 0
-    for r in range(robots.shape[0]):
+    for r in range(len(robots)):
         row = robots[r]
         n = packed[at]
         for q in range(256):

@@ -222,9 +222,7 @@ class Swarm:
         automaton = self.pool.automaton
         for a in genomes:
             packed.extend(automaton(a).packed)
-        k.load_maps(
-            self._maps, np.array(rows, dtype=np.int64), np.frombuffer(packed, dtype=np.int64)
-        )
+        k.load_maps(self._maps, array("q", rows), packed)
 
     def run(
         self,
