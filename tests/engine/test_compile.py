@@ -74,3 +74,60 @@ def test_a_mutants_entry_derived_from_its_sources_is_the_entry_of_its_states(
             assert a._edit is None
             assert entry.ids.tolist() == [s.id for s in a.states]
             assert entry.indices.tolist() == [pool.state(s) for s in a.states]
+
+
+def _rows(table: np.ndarray, rows: int) -> list[list[int]]:
+    # The first ``rows`` rows, zeros where the array ends before: rows beyond the used are zeros.
+    padded = np.zeros((max(rows, table.shape[0]), table.shape[1]), dtype=table.dtype)
+    padded[: table.shape[0]] = table
+    return padded[:rows].tolist()
+
+
+def _same_arrays(a: Pool, b: Pool) -> None:
+    for name in ("states", "transitions", "code"):
+        x, y = getattr(a, name), getattr(b, name)
+        rows = max(x.shape[0], y.shape[0])
+        assert _rows(x, rows) == _rows(y, rows), name
+
+
+@few_examples
+@given(st.lists(automata(max_states=6), min_size=1, max_size=6), st.data())
+def test_flushing_in_rounds_gives_the_arrays_of_one_flush(
+    genomes: list[Automaton], data: st.DataObject
+) -> None:
+    # The rows, their sensor masks and the zeros beyond them, whichever blocks they reached the
+    # arrays in.
+    cuts = data.draw(st.sets(st.integers(0, len(genomes) - 1)))
+    rounds, once = Pool(), Pool()
+    for k, a in enumerate(genomes):
+        if k in cuts:
+            rounds.flush()
+        rounds.automaton(a)
+        once.automaton(a)
+    rounds.flush()
+    rounds.flush()  # nothing new: unchanged
+    once.flush()
+    _same_arrays(rounds, once)
+
+
+def test_arrays_that_grow_keep_their_rows() -> None:
+    # Hundreds of mutants, flushed one by one, take the arrays past their first capacity.
+    rng = np.random.default_rng(5)
+    a = Automaton([], None)
+    rounds, once = Pool(), Pool()
+    capacities = set()
+    for _ in range(600):
+        a, _, _ = mutate(a, rng)
+        rounds.automaton(a)
+        once.automaton(a)
+        rounds.flush()
+        capacities.add(rounds.states.shape[0])
+        for state in a.states:
+            # The last genome's states read back from the arrays as they were compiled.
+            _, par, first, count, _ = rounds.states[rounds.state(state)].tolist()
+            assert (par, count) == (state.par, len(state.transitions))
+            targets = rounds.transitions[first : first + count, 0].tolist()
+            assert targets == [t.to for t in state.transitions]
+    once.flush()
+    assert len(capacities) > 1
+    _same_arrays(rounds, once)
