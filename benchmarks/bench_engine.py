@@ -1,7 +1,7 @@
 """Speed and memory of the engine, side by side with another git revision's engine.
 
 Run: ``.venv/bin/python benchmarks/bench_engine.py [--against REV] [--seeds N] [--quick]
-[--mating encounter]``
+[--mating encounter] [--pairs N]``
 
 Both engines run in their own long-lived worker process (this working tree's package, and the
 package of ``REV`` extracted with ``git archive`` into a directory of the system's temporary
@@ -25,6 +25,9 @@ between the two, so that the load of a shared machine hits both alike. Measured:
 ``--mating encounter`` takes 1, 2 and 4 under mating by encounter (the default range): the same
 runs in both engines where the revision has the setting, so the ratio is the engine's speed alone.
 
+``--pairs N`` measures instead only the four cells, in N fresh pairs of workers, and prints the
+median of the pairs' ratios: the resolution a change of a few per cent needs (see paired).
+
 CPU time, not wall time, is the figure to compare when the machine is shared: other processes
 inflate the wall time of everything.
 """
@@ -41,7 +44,7 @@ import sys
 import tarfile
 import tempfile
 from pathlib import Path
-from statistics import mean
+from statistics import mean, median
 from typing import Any
 
 REPOSITORY = Path(__file__).resolve().parents[1]
@@ -228,6 +231,55 @@ def cells(engines: list[Engine], cycles: int, seeds: int, mating: dict[str, str]
         print(line)
 
 
+def paired(against: str, pairs: int, cycles: int, mating: dict[str, str]) -> None:
+    """Each cell's ratio of ``against``'s CPU time to this tree's, over fresh pairs of workers.
+
+    A process's speed differs from the next one's by a few per cent on a shared machine (its
+    memory layout, its hash seed), which a single pair of workers cannot tell from a change of
+    2 %. Every pair here is started anew and runs the four cells once (seed 1), the two engines
+    alternating which goes first; the median of the pairs' ratios, with their range, is the
+    figure. An engine against itself gave medians of 1.00 (ranges 0.99-1.04) in a quiet hour of
+    this 2-core machine and 1.01-1.03 (ranges 0.94-1.14) in a busy one: repeat a comparison
+    before trusting a difference of 2 %.
+    """
+    base = revision_package(against)
+    ratios: dict[str, list[tuple[float, float, float]]] = {name: [] for name in CELLS}
+    totals: list[float] = []
+    for k in range(pairs):
+        engines = [Engine("this", REPOSITORY), Engine(against[:10], base)]
+        spent = [0.0, 0.0]
+        try:
+            for c, (name, cell) in enumerate(CELLS.items()):
+                settings = {**PAPER, **cell, **mating, "cycles": cycles}
+                runs = {e.name: e.run(settings, 1) for e in alternating(engines, k + c)}
+                this, other = runs["this"], runs[engines[1].name]
+                ratios[name].append(
+                    (
+                        other["cpu"] / this["cpu"],
+                        other["kernel"] / this["kernel"],
+                        (other["cpu"] - other["kernel"]) / (this["cpu"] - this["kernel"]),
+                    )
+                )
+                spent[0] += this["cpu"]
+                spent[1] += other["cpu"]
+        finally:
+            for e in engines:
+                e.close()
+        totals.append(spent[1] / spent[0])
+    print(
+        f"\n{against} against this tree in {pairs} fresh pairs of workers ({cycles:,} cycles, "
+        "seed 1): the median of the pairs' ratios of CPU time, above 1 where this is faster"
+    )
+    print(f"  {'cell':<30}{'run':>8} {'(range)':<14}{'kernel':>8}{'genome':>8}")
+    for name, values in ratios.items():
+        run, kernel, genome = (sorted(column) for column in zip(*values, strict=True))
+        print(
+            f"  {name:<30}{median(run):>8.3f} ({run[0]:.3f}-{run[-1]:.3f}) "
+            f"{median(kernel):>7.3f}{median(genome):>8.3f}"
+        )
+    print(f"  {'the four cells':<30}{median(totals):>8.3f} ({min(totals):.3f}-{max(totals):.3f})")
+
+
 def study(engines: list[Engine], cycles: int, mating: dict[str, str]) -> None:
     # One run per set at p = 1, 5, 10; p = 2..10 take about the time of p = 5 and p = 10
     # (reproduction costs the same for every p > 1 but the group size), so weight p = 1 once,
@@ -336,11 +388,21 @@ def main() -> None:
         default="clock",
         help="the runs' mating (default: clock, the paper's)",
     )
+    parser.add_argument(
+        "--pairs",
+        type=int,
+        default=0,
+        help="only compare the four cells with --against over this many fresh pairs of workers",
+    )
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
     # Under the clock the setting is left out, so that revisions without it run too.
     mating = {} if args.mating == "clock" else {"mating": args.mating}
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
+    if args.pairs:
+        paired(args.against, args.pairs, cycles, mating)
+        print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
+        return
     engines = [Engine("this", REPOSITORY)]
     if not args.alone:
         engines.append(Engine(args.against[:10], revision_package(args.against)))
