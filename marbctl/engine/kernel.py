@@ -37,6 +37,8 @@ from marbctl.world.sensors import (
 )
 
 if TYPE_CHECKING:
+    from array import array
+
     from marbctl.engine.settings import Settings
     from marbctl.world.field import Field
 
@@ -425,7 +427,7 @@ def delta(
 
 
 @njit(cache=True)
-def load_maps(rmap: np.ndarray, robots: Any, packed: Any) -> None:
+def load_maps(rmap: np.ndarray, robots: array[int], packed: array[int]) -> None:
     """Rewrite the id -> pool index rows of some robots.
 
     Args:
@@ -504,7 +506,7 @@ def sensor_masks(
 
 
 @njit(cache=True)
-def _copy_rows(target: np.ndarray, flat: Any, done: int) -> None:
+def _copy_rows(target: np.ndarray, flat: array[int], done: int) -> None:
     width = target.shape[1]
     for r in range(done, len(flat) // width):
         for c in range(width):
@@ -514,11 +516,11 @@ def _copy_rows(target: np.ndarray, flat: Any, done: int) -> None:
 @njit(cache=True)
 def flush_pool(
     states: np.ndarray,
-    flat_states: Any,
+    flat_states: array[int],
     transitions: np.ndarray,
-    flat_transitions: Any,
+    flat_transitions: array[int],
     code: np.ndarray,
-    flat_code: Any,
+    flat_code: array[int],
     done_states: int,
     done_transitions: int,
     done_code: int,
