@@ -30,7 +30,7 @@ import numpy as np
 from marbctl.engine import kernel as k
 from marbctl.model.automaton import Automaton, Command, State, take_edit
 from marbctl.model.condition import And, Compare, Condition, Const, Sensor
-from marbctl.model.wire import condition_size, state_size
+from marbctl.model.wire import state_size, transition_size
 
 _COMMANDS = {
     Command.Move: k.MOVE,
@@ -174,7 +174,7 @@ class Pool:
         words.extend(word)
         if not self.cross:
             return (node, start, 1, value, 0, 0)
-        return (node, start, 1, value, self._structure((0, *word)), 1 + condition_size(node))
+        return (node, start, 1, value, self._structure((0, *word)), transition_size(node))
 
     def _binary(
         self,
@@ -186,7 +186,7 @@ class Pool:
         structure = size = 0
         if self.cross:
             structure = self._structure((1, 1 if conjunction else 0, left[4], right[4]))
-            size = 1 + condition_size(node)
+            size = transition_size(node)
         # The absorbing constant (false for AND, true for OR) wins; the neutral one vanishes.
         absorbing = 0 if conjunction else 1
         for side, other in ((left, right), (right, left)):

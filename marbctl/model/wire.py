@@ -67,8 +67,14 @@ def condition_size(c: Condition) -> int:
     return nodes + numbers + sensors
 
 
+def transition_size(cond: Condition) -> int:
+    """The bytes in :func:`encode`'s output of a transition with condition ``cond``: its target,
+    then the condition."""
+    return 1 + condition_size(cond)
+
+
 def _transition_size(t: Transition) -> int:
-    return 1 + condition_size(t.cond)  # the target, then the condition
+    return transition_size(t.cond)
 
 
 def state_size(s: State) -> int:
