@@ -336,9 +336,12 @@ class Recording(NamedTuple):
     states: np.ndarray
 
 
-# The kernel's per-step functions are inlined into run_cycles by numba (inline="always"): a
-# compiled call with array arguments increments and decrements each array's reference count, two
-# atomic operations per array, and per transition evaluated that was a third of the kernel's time.
+# Condition evaluation is inlined into run_cycles by numba (inline="always"): a compiled call
+# with array arguments increments and decrements each array's reference count, two atomic
+# operations per array, and per transition evaluated that was a third of the kernel's time. The
+# loop over a state's transitions around it (δ) is written out in run_cycles itself: numba gives
+# an inlined function's array parameters references of their own, taken before its loop and
+# dropped after it, eight atomic operations per robot-step that cost the kernel 8 %.
 @njit(cache=True, inline="always")
 def evaluate(
     code: np.ndarray, start: int, length: int, v: np.ndarray, i: int, stack: np.ndarray
@@ -393,37 +396,6 @@ def evaluate(
             sp -= 1
             stack[sp - 1] = stack[sp - 1] | stack[sp]
     return stack[0] != 0
-
-
-@njit(cache=True, inline="always")
-def delta(
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    p: int,
-    initial: int,
-    v: np.ndarray,
-    i: int,
-    stack: np.ndarray,
-) -> int:
-    """δ(q, v): the target id of the first true transition of pool state ``p``, else q0's id.
-
-    Args:
-        states, transitions, code: the pool (marbctl.engine.compile), (S, 5), (T, 5), (W, 3).
-        p: pool index of the current state.
-        initial: id of q0.
-        v: (robots, 7) sensor readings.
-        i: the robot whose readings row is used.
-        stack: evaluation scratch.
-
-    Returns:
-        The id of the next state.
-    """
-    first = states[p, 2]
-    for t in range(first, first + states[p, 3]):
-        if evaluate(code, transitions[t, 1], transitions[t, 2], v, i, stack):
-            return transitions[t, 0]
-    return initial
 
 
 @njit(cache=True)
@@ -730,7 +702,16 @@ def run_cycles(
             # robot is the same as stepping all, then moving all).
             if initial[i] > 0:
                 q = state[i]
-                new = delta(states, transitions, code, rmap[i, q], initial[i], sensors, i, stack)
+                # δ(q, v): the target of the first transition whose condition holds, else q0.
+                p = rmap[i, q]
+                new = initial[i]
+                first = states[p, 2]
+                for t_row in range(first, first + states[p, 3]):
+                    if evaluate(
+                        code, transitions[t_row, 1], transitions[t_row, 2], sensors, i, stack
+                    ):
+                        new = transitions[t_row, 0]
+                        break
                 changed = fresh[i] or new != q
                 fresh[i] = False
                 state[i] = new

@@ -55,24 +55,25 @@ def random_automaton(seed: int, mutations: int) -> Automaton:
     st.integers(1, 400),
     st.lists(st.lists(st.integers(0, 255), min_size=7, max_size=7), min_size=1, max_size=8),
 )
-def test_compiled_step_equals_automaton_step(
+def test_a_compiled_condition_evaluates_as_the_condition(
     seed: int, mutations: int, readings: list[list[int]]
 ) -> None:
+    # The kernel's δ takes the first transition whose compiled condition holds; the engines'
+    # agreement (tests/engine/test_reference.py) holds that loop against the Python step.
     a = random_automaton(seed, mutations)
     if not a.states:
         return
     pool = Pool()
-    entry = pool.automaton(a)
+    pool.automaton(a)
     pool.flush()
-    index = dict(zip(entry.ids, entry.indices, strict=True))
     v = np.array(readings, dtype=np.int64)
     stack = np.empty(max(pool.code.shape[0], 1), dtype=np.int8)
     for row in range(v.shape[0]):
         for s in a.states:
-            got = kernel.delta(
-                pool.states, pool.transitions, pool.code, index[s.id], a.initial, v, row, stack
-            )
-            assert got == a.step(s.id, readings[row])
+            for t in s.transitions:
+                start, length, _ = pool.condition(t.cond)
+                got = kernel.evaluate(pool.code, start, length, v, row, stack)
+                assert got == t.cond.evaluate(readings[row])
 
 
 def one(pose: tuple[float, float, float], a: Automaton, cycles: int, **change: object):
