@@ -274,6 +274,9 @@ class Sensing(NamedTuple):
         movers, from_x, from_y: (robots,) the robots that moved in the last cycle and where
             from, the first ``n_movers[0]`` entries.
         n_movers: (1,) int64.
+        settled: (robots,) bool, the robot's last step kept its state and none of its readings
+            was taken since, so its next step keeps it too (δ is a function of the state and the
+            readings): the step skips the evaluation. A genome change unsettles the robot.
     """
 
     sensors: np.ndarray
@@ -285,6 +288,7 @@ class Sensing(NamedTuple):
     from_x: np.ndarray
     from_y: np.ndarray
     n_movers: np.ndarray
+    settled: np.ndarray
 
 
 def new_sensing(n: int) -> Sensing:
@@ -299,6 +303,7 @@ def new_sensing(n: int) -> Sensing:
         from_x=np.empty(n),
         from_y=np.empty(n),
         n_movers=np.zeros(1, dtype=np.int64),
+        settled=np.zeros(n, dtype=np.bool_),
     )
 
 
@@ -648,6 +653,7 @@ def run_cycles(
     from_x = sensing.from_x
     from_y = sensing.from_y
     n_movers = sensing.n_movers[0]
+    settled = sensing.settled
     for t in range(t_start, t_end + 1):
         for i in range(n):
             if valid[i] != 0:
@@ -694,6 +700,7 @@ def run_cycles(
                     sensors,
                 )
                 valid[i] |= missing
+                settled[i] = False
                 reach[i] = max(reach[i], bound)
                 reach2[i] = (reach[i] + radius + 1.0) * (reach[i] + radius + 1.0)
         n_movers = 0
@@ -702,16 +709,21 @@ def run_cycles(
             # robot is the same as stepping all, then moving all).
             if initial[i] > 0:
                 q = state[i]
-                # δ(q, v): the target of the first transition whose condition holds, else q0.
-                p = rmap[i, q]
-                new = initial[i]
-                first = states[p, 2]
-                for t_row in range(first, first + states[p, 3]):
-                    if evaluate(
-                        code, transitions[t_row, 1], transitions[t_row, 2], sensors, i, stack
-                    ):
-                        new = transitions[t_row, 0]
-                        break
+                # δ(q, v): the target of the first transition whose condition holds, else q0;
+                # a settled robot's is q (Sensing.settled).
+                if settled[i]:
+                    new = q
+                else:
+                    p = rmap[i, q]
+                    new = initial[i]
+                    first = states[p, 2]
+                    for t_row in range(first, first + states[p, 3]):
+                        if evaluate(
+                            code, transitions[t_row, 1], transitions[t_row, 2], sensors, i, stack
+                        ):
+                            new = transitions[t_row, 0]
+                            break
+                    settled[i] = new == q
                 changed = fresh[i] or new != q
                 fresh[i] = False
                 state[i] = new
@@ -946,6 +958,7 @@ def run_cycles(
                 if switch_at[i] == t:
                     switch_at[i] = 0
                     has_switched[i] = True
+                    settled[i] = False
                     switched[n_switched[0]] = i
                     n_switched[0] += 1
                     for q in range(256):

@@ -170,6 +170,7 @@ class Swarm:
         if a is self.genomes[robot]:
             return
         self.genomes[robot] = a
+        self.sensing.settled[robot] = False
         # Compiling waits for the next kernel call: a genome replaced again in the same cycle
         # (reproduction, then restore, then mutation) is never compiled.
         self._dirty.add(robot)

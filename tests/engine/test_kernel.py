@@ -255,6 +255,20 @@ def test_genome_change_keeps_an_existing_state_and_otherwise_restarts_in_q0() ->
     np.testing.assert_array_equal(swarm.poses[0], x)
 
 
+def test_a_settled_step_is_taken_again_after_a_genome_change_that_keeps_the_state() -> None:
+    # A robot whose step kept its state skips the next evaluation while its readings stand
+    # (Sensing.settled); a new genome with the same state id must be evaluated.
+    stays = automaton((1, "Stop", 1, [("false", 2)]), (2, "TurnLeft", 10, []))
+    swarm = Swarm(EMPTY_FIELD, np.array([[500.0, 490.0, 0.0]]), DEFAULTS, [stays])
+    swarm.run(1, 3)
+    assert swarm.state[0] == 1 and swarm.sensing.settled[0]
+    leaves = automaton((1, "Stop", 1, [("true", 2)]), (2, "TurnLeft", 10, []))
+    swarm.set_genome(0, leaves)
+    assert swarm.state[0] == 1 and not swarm.sensing.settled[0]
+    swarm.run(4, 4)
+    assert swarm.state[0] == 2 and swarm.poses[0, 2] == 10.0
+
+
 @pytest.mark.parametrize("mode", ["cone", "rays"])
 def test_kernel_readings_equal_sense_of_the_recorded_poses(mode: str) -> None:
     # The kernel re-reads only robots whose pose or neighbourhood changed; every recorded reading
