@@ -1,7 +1,7 @@
 """What mating by encounter costs beside the clock: the same cells and seeds, side by side.
 
 Run: ``.venv/bin/python benchmarks/bench_mating.py [--seeds N] [--repeat R] [--quick]
-[--parents P]``
+[--parents P] [--parts]``
 
 One process runs every cell of the paper's eight sets (Memory Genome x task x recombination) at
 p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range), seed after seed,
@@ -18,6 +18,12 @@ The two modes evolve different swarms (a robot that drives costs the kernel more
 stands still), so the ratio of whole runs mixes what the encounters cost with what evolves: the
 kernel's time per robot-step and the time outside it (per kernel call) separate the two, and each
 cell's line gives the share of robot-steps in which its robots drove in both modes.
+
+``--parts`` instead splits one cell's runs (Gate Passing, Cross, Memory Genome, p = 5, over the
+seeds) into what takes their time in each mode: the kernel, the mutation operator, Cross's
+decisions and children, and compiling and loading the new genomes, each with its calls per run;
+the rest is the schedule's own bookkeeping. Each part is timed around its calls (about half a
+microsecond each added to the run).
 """
 
 from __future__ import annotations
@@ -31,9 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from marbctl.engine import kernel
+from marbctl.engine import evolution, kernel
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
+from marbctl.engine.swarm import Swarm
 
 CYCLES = 80_000
 MODES = ("clock", "encounter")
@@ -70,6 +77,80 @@ def run(settings: Settings, seed: int) -> dict[str, float]:
     }
 
 
+# The parts of --parts: the functions each one's time is taken around (none calls another).
+PARTS: dict[str, list[tuple[Any, str]]] = {
+    "mutation": [(evolution, "mutate"), (evolution, "mutated")],
+    "Cross": [(evolution, "cross_groups")],
+    "compiling, maps": [(Swarm, "_load_maps")],
+}
+
+
+def timed_parts() -> dict[str, list[float]]:
+    """Wrap every part's functions so that their CPU time and calls add up, per part, in the
+    returned ``{part: [seconds, calls]}`` (the wrappers stay for the process)."""
+    spent: dict[str, list[float]] = {part: [0.0, 0] for part in PARTS}
+    for part, functions in PARTS.items():
+        for owner, name in functions:
+            original = getattr(owner, name)
+
+            def wrapped(
+                *args: Any,
+                _f: Callable[..., Any] = original,
+                _t: list[float] = spent[part],
+                **kw: Any,
+            ) -> Any:
+                start = time.process_time()
+                try:
+                    return _f(*args, **kw)
+                finally:
+                    _t[0] += time.process_time() - start
+                    _t[1] += 1
+
+            setattr(owner, name, wrapped)
+    return spent
+
+
+def parts(seeds: int, parents: int, cycles: int) -> None:
+    """Print where each mode's time goes in the Gate Passing Cross Memory Genome cell."""
+    spent = timed_parts()
+    totals = {m: {"run": 0.0, "kernel": 0.0, "kernel calls": 0.0} for m in MODES}
+    by_part = {m: {part: [0.0, 0.0] for part in PARTS} for m in MODES}
+    for seed in range(1, seeds + 1):
+        for mode in MODES if seed % 2 else MODES[::-1]:
+            for t in spent.values():
+                t[0] = t[1] = 0
+            settings = Settings(
+                memory_genome=True,
+                task="gate_passing",
+                recombination="cross",
+                parents=parents,
+                cycles=cycles,
+                mating=mode,
+            )
+            r = run(settings, seed)
+            totals[mode]["run"] += r["cpu"] / seeds
+            totals[mode]["kernel"] += r["kernel"] / seeds
+            totals[mode]["kernel calls"] += r["calls"] / seeds
+            for part, (seconds, calls) in spent.items():
+                by_part[mode][part][0] += seconds / seeds
+                by_part[mode][part][1] += calls / seeds
+    print(
+        f"\nwhere the time goes: gate passing, Cross, Memory Genome, p = {parents}, "
+        f"seeds 1..{seeds}, {cycles:,} cycles (CPU-s per run, calls per run):"
+    )
+    print(f"  {'part':<18}" + "".join(f"{m:>20}" for m in MODES))
+    rows = [("kernel", [(totals[m]["kernel"], totals[m]["kernel calls"]) for m in MODES])]
+    rows += [(part, [tuple(by_part[m][part]) for m in MODES]) for part in PARTS]
+    for name, cells in rows:
+        print(f"  {name:<18}" + "".join(f"{f'{t:.3f} ({n:,.0f})':>20}" for t, n in cells))
+    rest = [
+        totals[m]["run"] - totals[m]["kernel"] - sum(by_part[m][part][0] for part in PARTS)
+        for m in MODES
+    ]
+    print(f"  {'the rest':<18}" + "".join(f"{x:>20.3f}" for x in rest))
+    print(f"  {'the run':<18}" + "".join(f"{totals[m]['run']:>20.3f}" for m in MODES))
+
+
 def ratio_interval(
     clock: list[float], encounter: list[float], rng: np.random.Generator, resamples: int = 2000
 ) -> tuple[float, float]:
@@ -90,11 +171,18 @@ def main() -> None:
         "--repeat", type=int, default=1, help="runs of each run, the cheapest kept (default: 1)"
     )
     parser.add_argument("--quick", action="store_true", help="shorter runs (20,000 cycles)")
+    parser.add_argument(
+        "--parts", action="store_true", help="where one cell's time goes in each mode, instead"
+    )
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
     kernel.compiled_run_cycles = timing
     run_simulation(Settings(cycles=500, mating="encounter"), 0)
     print(f"cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.1f}")
+    if args.parts:
+        parts(args.seeds, args.parents, cycles)
+        print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
+        return
     cells: dict[str, dict[str, list[dict[str, float]]]] = {}
     round_ = 0
     for memory in (False, True):
