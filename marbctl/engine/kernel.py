@@ -346,7 +346,7 @@ class Recording(NamedTuple):
 # operations per array, and per transition evaluated that was a third of the kernel's time. The
 # loop over a state's transitions around it (δ) is written out in run_cycles itself: numba gives
 # an inlined function's array parameters references of their own, taken before its loop and
-# dropped after it, eight atomic operations per robot-step that cost the kernel 8 %.
+# dropped after it: eight atomic operations per robot-step, 8-28 % of the kernel's time.
 @njit(cache=True, inline="always")
 def evaluate(
     code: np.ndarray, start: int, length: int, v: np.ndarray, i: int, stack: np.ndarray
