@@ -14,6 +14,8 @@ and lets a waiting writer use the busy timeout instead of failing with SQLITE_BU
 from __future__ import annotations
 
 import os
+import sqlite3
+import time
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +69,29 @@ def uses_wal(path: Path) -> bool:
     return file_system_type(path) not in NETWORK_FILE_SYSTEMS
 
 
+def switch_to_wal(dbapi_connection: sqlite3.Connection) -> None:
+    """Put the file of ``dbapi_connection`` in WAL mode, waiting out other processes doing it.
+
+    The switch needs the file to itself, and SQLite does not call the busy handler for it: two
+    processes opening one new file at once would see one of them fail at once with "database is
+    locked". A file already in WAL mode (every open after the first) takes no lock here; otherwise
+    the switch is retried, with backoff, for as long as the busy timeout.
+    """
+    if dbapi_connection.execute("PRAGMA journal_mode").fetchone()[0] == "wal":
+        return
+    deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1000
+    pause = 0.001
+    while True:
+        try:
+            dbapi_connection.execute("PRAGMA journal_mode = WAL").fetchone()
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() + pause > deadline:
+                raise
+        time.sleep(pause)
+        pause = min(2 * pause, 0.1)
+
+
 def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
     """An engine on the SQLite file ``path`` with the store's connection settings.
 
@@ -92,7 +117,7 @@ def make_engine(path: Path, *, foreign_keys: bool = True) -> Engine:
         cursor.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
         cursor.execute(f"PRAGMA foreign_keys = {'ON' if foreign_keys else 'OFF'}")
         if wal:
-            cursor.execute("PRAGMA journal_mode = WAL")
+            switch_to_wal(dbapi_connection)
             # In WAL mode NORMAL is safe against corruption; a power cut may lose the last
             # transactions, which the runner then repeats.
             cursor.execute("PRAGMA synchronous = NORMAL")
