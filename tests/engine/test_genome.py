@@ -1,0 +1,99 @@
+"""Automata as arrays: the round trip, and the compiled mutation against the model's, exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from marbctl.engine.genome import (
+    KIND_COMPARE,
+    KIND_FALSE,
+    Genome,
+    from_genome,
+    mutated_genome,
+    to_genome,
+)
+from marbctl.model import COMMANDS, FALSE, SENSORS, Automaton, Compare, Or, State, Transition
+from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
+from tests.model.strategies import automata
+
+values = st.integers(0, 2**64 - 1)
+fresh = st.sampled_from(FRESH_OPERANDS)
+# The digit of the kind's draw comes first: x = digit + 49 * rest chooses the atomic mutation.
+TOTAL = sum(MUTATION_WEIGHTS.values())
+
+
+def assert_agrees(a: Automaton, x: int, fresh_operands: str) -> Genome:
+    g = to_genome(a)
+    expected = mutated(a, x, fresh_operands)  # type: ignore[arg-type]
+    got, changed = mutated_genome(g, x, fresh_operands)  # type: ignore[arg-type]
+    assert changed == (expected is not a)
+    assert from_genome(got) == expected
+    if not changed:
+        assert got is g
+    return got
+
+
+def test_the_layout_of_a_small_automaton() -> None:
+    a = Automaton(
+        [
+            State(3, COMMANDS[4], 7, [Transition(Or(Compare("<", SENSORS[1], 30), FALSE), 5)]),
+            State(5, COMMANDS[0], 1, []),
+        ],
+        3,
+    )
+    g = to_genome(a)
+    assert g.states.tolist() == [[3, 4, 7], [5, 0, 1]]
+    assert g.first.tolist() == [0, 1, 1]
+    assert g.targets.tolist() == [5]
+    assert g.starts.tolist() == [0, 3]
+    assert g.nodes.tolist() == [[3, 0, 0], [KIND_COMPARE, -2, 30], [KIND_FALSE, 0, 0]]
+    assert g.initial == 3
+    empty = to_genome(Automaton())
+    assert (empty.states.shape, empty.nodes.shape, empty.initial) == ((0, 3), (0, 3), 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(automata(max_states=8))
+def test_an_automaton_survives_the_round_trip(a: Automaton) -> None:
+    assert from_genome(to_genome(a)) == a
+
+
+@settings(max_examples=400, deadline=None)
+@given(automata(max_states=6), values, fresh)
+def test_the_compiled_mutation_is_the_models(a: Automaton, x: int, fresh_operands: str) -> None:
+    assert_agrees(a, x, fresh_operands)
+
+
+@settings(max_examples=400, deadline=None)
+@given(automata(max_states=6, min_states=1), st.integers(0, TOTAL - 1), values, fresh)
+def test_every_atomic_mutation_agrees(
+    a: Automaton, digit: int, rest: int, fresh_operands: str
+) -> None:
+    assert_agrees(a, digit + TOTAL * (rest % (2**64 // TOTAL)), fresh_operands)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), fresh)
+def test_a_lineage_of_mutants_agrees_step_by_step(seed: int, fresh_operands: str) -> None:
+    a = Automaton()
+    g = to_genome(a)
+    for x in np.random.default_rng(seed).bit_generator.random_raw(300).tolist():
+        expected = mutated(a, x, fresh_operands)  # type: ignore[arg-type]
+        g, changed = mutated_genome(g, x, fresh_operands)  # type: ignore[arg-type]
+        assert changed == (expected is not a)
+        a = expected
+    assert from_genome(g) == a
+
+
+def test_a_full_automaton_gets_no_new_state() -> None:
+    full = Automaton([State(i, COMMANDS[0], 1, []) for i in range(1, 256)], 1)
+    m1 = 0  # the first digit draws M1
+    g, changed = mutated_genome(to_genome(full), m1)
+    assert not changed
+    assert mutated(full, m1) is full
+    one_less = Automaton(full.states[:17] + full.states[18:], 1)
+    grown, changed = mutated_genome(to_genome(one_less), m1)
+    assert changed
+    assert from_genome(grown).states[-1].id == 18
