@@ -17,6 +17,9 @@ Layout of a :class:`Genome` (S states, T transitions, N condition nodes in all):
   number 1..255 or ``-k`` for the sensor h_k (0 in a row that has none).
 - ``initial``: the initial state's id, 0 for the automaton without states.
 
+A parent group for Cross is a :class:`Group`: its genomes' arrays stacked, with absolute indices
+(``stack``), so that one compiled call reads them all.
+
 Preorder makes every random choice of the mutations a scan: the k-th node, leaf, number or sensor
 variable of a condition in preorder (what ``mutation._complexify`` and its kin walk to) is the
 k-th one met reading the rows in order, and a subtree is a run of rows.
@@ -637,3 +640,194 @@ def mutated_genome(
     whether it differs from ``g`` (``g`` itself where it does not)."""
     s, f, t, st, n, initial, changed = mutate_arrays(*g, np.uint64(x), fresh_operands == "balanced")
     return (Genome(s, f, t, st, n, int(initial)), True) if changed else (g, False)
+
+
+# Cross over arrays -------------------------------------------------------------------------------
+
+
+class Group(NamedTuple):
+    """A parent group's genomes stacked (``stack``): parent d's states are rows
+    ``offsets[d]:offsets[d + 1]`` of ``states``, state row r's transitions are
+    ``transitions[r, 0]:transitions[r, 1]`` of ``targets``, and transition j's condition is rows
+    ``conditions[j, 0]:conditions[j, 1]`` of ``nodes``; ``sizes[d]`` is parent d's number of states
+    plus transitions."""
+
+    states: np.ndarray
+    offsets: np.ndarray
+    transitions: np.ndarray
+    targets: np.ndarray
+    conditions: np.ndarray
+    nodes: np.ndarray
+    sizes: np.ndarray
+
+
+def stack(genomes: list[Genome]) -> Group:
+    """The parent group of these genomes, in this order."""
+    offsets = np.cumsum([0] + [len(g.states) for g in genomes]).astype(np.int32)
+    t0 = np.cumsum([0] + [len(g.targets) for g in genomes])
+    n0 = np.cumsum([0] + [len(g.nodes) for g in genomes])
+    transitions = np.concatenate(
+        [np.stack([g.first[:-1], g.first[1:]], axis=1) + t0[d] for d, g in enumerate(genomes)]
+    ).astype(np.int32)
+    conditions = np.concatenate(
+        [np.stack([g.starts[:-1], g.starts[1:]], axis=1) + n0[d] for d, g in enumerate(genomes)]
+    ).astype(np.int32)
+    return Group(
+        np.concatenate([g.states for g in genomes]).astype(np.int32).reshape(-1, 3),
+        offsets,
+        transitions.reshape(-1, 2),
+        np.concatenate([g.targets for g in genomes]).astype(np.int32),
+        conditions.reshape(-1, 2),
+        np.concatenate([g.nodes for g in genomes]).astype(np.int32).reshape(-1, 3),
+        np.array([len(g.states) + len(g.targets) for g in genomes], dtype=np.int64),
+    )
+
+
+@njit(cache=True)
+def _pick(shares: np.ndarray, x: float) -> int:
+    # bisect.bisect_right(shares, x): the first parent whose cumulative share exceeds x.
+    lo = 0
+    hi = len(shares)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < shares[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True)
+def _same_targets(targets: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the transition ranges a and b have the same targets in the same order."""
+    count = a[1] - a[0]
+    if b[1] - b[0] != count:
+        return False
+    j = 0
+    while j < count and targets[a[0] + j] == targets[b[0] + j]:
+        j += 1
+    return j == count
+
+
+@njit(cache=True)
+def _keyed(targets: np.ndarray, span: np.ndarray, key: int) -> int:
+    """The transition of the range ``span`` that has ``key`` (its target + 256 * k for the
+    k-th to that target, automaton.keyed_transitions), -1 if none."""
+    target = key % 256
+    k = key // 256
+    for j in range(span[0], span[1]):
+        if targets[j] == target:
+            if k == 0:
+                return j
+            k -= 1
+    return -1
+
+
+@njit(cache=True)
+def cross_arrays(
+    states: np.ndarray,
+    offsets: np.ndarray,
+    transitions: np.ndarray,
+    targets: np.ndarray,
+    conditions: np.ndarray,
+    nodes: np.ndarray,
+    fitness: np.ndarray,
+    u: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """``recombination.cross_parent`` over a stacked group (:class:`Group`) and its draws ``u``
+    (``rng.random(1 + max(sizes))``): the child's states, first, targets, starts and nodes
+    (:class:`Genome`'s layout) and the topology parent's position."""
+    p = len(offsets) - 1
+    weights = np.maximum(fitness, 0.0)
+    if not np.any(weights):
+        weights = np.ones(p)
+    cum = np.cumsum(weights)
+    shares = cum / cum[-1]
+    shares[-1] = np.inf
+    t = _pick(shares, u[0]) if p > 1 else 0
+    top = offsets[t]
+    n = offsets[t + 1] - top
+    # Each parent's state row of every id, -1 where it has none.
+    rows = np.full((p, 256), -1, dtype=np.int64)
+    for d in range(p):
+        for r in range(offsets[d], offsets[d + 1]):
+            rows[d, states[r, 0]] = r
+    child_states = states[top : top + n].copy()
+    # The parent transition whose condition each of the topology's transitions takes.
+    first_transition = transitions[top, 0] if n else 0
+    n_transitions = (transitions[top + n - 1, 1] - first_transition) if n else 0
+    source = np.arange(first_transition, first_transition + n_transitions)
+    base = 1 + n
+    for i in range(n if p > 1 else 0):
+        r = top + i
+        sid = states[r, 0]
+        common = True
+        for d in range(p):
+            if rows[d, sid] < 0:
+                common = False
+                break
+        own = transitions[r]
+        here = base + own[0] - first_transition
+        if not common:
+            continue
+        donor = rows[_pick(shares, u[1 + i]), sid]
+        child_states[i, 1] = states[donor, 1]
+        child_states[i, 2] = states[donor, 2]
+        count = own[1] - own[0]
+        if count == 0:
+            continue
+        positional = True
+        for d in range(p):
+            if not _same_targets(targets, transitions[rows[d, sid]], own):
+                positional = False
+                break
+        for j in range(count):
+            if not positional:
+                # Matched by key (target + 256 * k), and only where every version whose
+                # targets differ from the topology's has that key; elsewhere the topology's own.
+                key = targets[own[0] + j]
+                for jj in range(own[0], own[0] + j):
+                    if targets[jj] == targets[own[0] + j]:
+                        key += 256
+                shared = True
+                for d in range(p):
+                    v = transitions[rows[d, sid]]
+                    if not _same_targets(targets, v, own) and _keyed(targets, v, key) < 0:
+                        shared = False
+                        break
+                if not shared:
+                    continue
+            # (In a version with the topology's targets the key finds the j-th transition.)
+            version = transitions[rows[_pick(shares, u[here + j]), sid]]
+            if positional:
+                source[own[0] - first_transition + j] = version[0] + j
+            else:
+                source[own[0] - first_transition + j] = _keyed(targets, version, key)
+    child_first = np.empty(n + 1, dtype=np.int32)
+    for i in range(n):
+        child_first[i] = transitions[top + i, 0] - first_transition
+    child_first[n] = n_transitions
+    child_targets = targets[first_transition : first_transition + n_transitions].copy()
+    child_starts = np.empty(n_transitions + 1, dtype=np.int32)
+    child_starts[0] = 0
+    for j in range(n_transitions):
+        span = conditions[source[j]]
+        child_starts[j + 1] = child_starts[j] + span[1] - span[0]
+    child_nodes = np.empty((child_starts[n_transitions], 3), dtype=np.int32)
+    for j in range(n_transitions):
+        span = conditions[source[j]]
+        child_nodes[child_starts[j] : child_starts[j + 1]] = nodes[span[0] : span[1]]
+    return child_states, child_first, child_targets, child_starts, child_nodes, t
+
+
+def crossed_genome(
+    genomes: list[Genome], fitness: list[float] | list[int], rng: np.random.Generator
+) -> tuple[Genome, int]:
+    """``recombination.cross_parent`` over arrays: the child and its topology parent's position,
+    drawing from ``rng`` as ``cross_parent`` does."""
+    if len(genomes) == 1:
+        return genomes[0], 0  # cross_parent draws nothing for a group of one
+    group = stack(genomes)
+    u = rng.random(1 + int(group.sizes.max()))
+    s, f, t, st, n, top = cross_arrays(*group[:-1], np.asarray(fitness, dtype=np.float64), u)
+    return Genome(s, f, t, st, n, genomes[top].initial), int(top)

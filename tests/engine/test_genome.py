@@ -1,4 +1,4 @@
-"""Automata as arrays: the round trip, and the compiled mutation against the model's, exactly."""
+"""Automata as arrays: the round trip, and the compiled operators against the model's, exactly."""
 
 from __future__ import annotations
 
@@ -10,13 +10,15 @@ from marbctl.engine.genome import (
     KIND_COMPARE,
     KIND_FALSE,
     Genome,
+    crossed_genome,
     from_genome,
     mutated_genome,
     to_genome,
 )
 from marbctl.model import COMMANDS, FALSE, SENSORS, Automaton, Compare, Or, State, Transition
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
-from tests.model.strategies import automata
+from marbctl.model.recombination import cross_parent
+from tests.model.strategies import automata, relatives, small_conditions
 
 values = st.integers(0, 2**64 - 1)
 fresh = st.sampled_from(FRESH_OPERANDS)
@@ -97,3 +99,63 @@ def test_a_full_automaton_gets_no_new_state() -> None:
     grown, changed = mutated_genome(to_genome(one_less), m1)
     assert changed
     assert from_genome(grown).states[-1].id == 18
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    relatives(genomes=(1, 6), ancestor_states=(0, 5), mutations=(0, 12)),
+    st.lists(st.one_of(st.floats(-50, 50), st.integers(-3, 3)), min_size=6, max_size=6),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_compiled_cross_is_the_models(
+    parents: list[Automaton], values: list[float], seed: int
+) -> None:
+    fitness = values[: len(parents)]
+    expected, top = cross_parent(parents, fitness, np.random.default_rng(seed))
+    got, got_top = crossed_genome(
+        [to_genome(a) for a in parents], fitness, np.random.default_rng(seed)
+    )
+    assert got_top == top
+    assert from_genome(got) == expected
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(automata(max_states=4), min_size=2, max_size=4), st.integers(0, 2**32 - 1))
+def test_the_compiled_cross_of_strangers_is_the_models(parents: list[Automaton], seed: int) -> None:
+    fitness = [float(i) for i in range(len(parents))]
+    expected, top = cross_parent(parents, fitness, np.random.default_rng(seed))
+    got, got_top = crossed_genome(
+        [to_genome(a) for a in parents], fitness, np.random.default_rng(seed)
+    )
+    assert (got_top, from_genome(got)) == (top, expected)
+
+
+@st.composite
+def siblings(draw: st.DrawFn) -> list[Automaton]:
+    """Genomes with one set of state ids whose operations, conditions and transitions differ:
+    each state keeps, drops, reorders or adds transitions, so Cross matches some by position
+    and some by key."""
+    ids = draw(st.lists(st.integers(1, 20), min_size=1, max_size=4, unique=True))
+    family = []
+    for _ in range(draw(st.integers(2, 5))):
+        states = []
+        for sid in draw(st.permutations(ids)):
+            targets = draw(st.lists(st.sampled_from(ids), max_size=4))
+            transitions = [Transition(draw(small_conditions), to) for to in targets]
+            op = draw(st.sampled_from(COMMANDS[:2]))
+            states.append(State(sid, op, draw(st.integers(1, 3)), transitions))
+        family.append(Automaton(states, states[0].id))
+    return family
+
+
+@settings(max_examples=300, deadline=None)
+@given(siblings(), st.lists(st.integers(-2, 4), min_size=5, max_size=5), st.integers(0, 2**32 - 1))
+def test_the_compiled_cross_of_siblings_is_the_models(
+    parents: list[Automaton], values: list[int], seed: int
+) -> None:
+    fitness = values[: len(parents)]
+    expected, top = cross_parent(parents, fitness, np.random.default_rng(seed))
+    got, got_top = crossed_genome(
+        [to_genome(a) for a in parents], fitness, np.random.default_rng(seed)
+    )
+    assert (got_top, from_genome(got)) == (top, expected)
