@@ -1,0 +1,162 @@
+"""The operators over array genomes (marbctl.engine.genome) beside the model's, on evolved genomes.
+
+Run: ``.venv/bin/python benchmarks/bench_genome_arrays.py [--seeds N] [--cycles C]``
+
+The genomes are a run's final population (Gate Passing, Cross, Memory Genome, p = 5, 26 robots,
+C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
+
+- a mutation: ``model.mutation.mutated`` on the automata; ``engine.genome.mutate_arrays`` called
+  from compiled code, as an engine with array genomes would call it; and ``mutated_genome``, the
+  same compiled function called from Python (what every call pays for its arguments' boxing);
+- a Cross child of a group of 5 ring neighbours: ``recombination.cross_parent``, and
+  ``cross_arrays`` from compiled code and through ``crossed_genome`` from Python.
+
+Every result is checked against the model's before the timing. The ratio that matters is the
+compiled loop's against the model's: called from Python, the compiled operators gain nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit
+
+from marbctl.engine.evolution import run_simulation
+from marbctl.engine.genome import (
+    cross_arrays,
+    crossed_genome,
+    from_genome,
+    mutate_arrays,
+    mutated_genome,
+    stack,
+    to_genome,
+)
+from marbctl.engine.settings import Settings
+from marbctl.model.mutation import mutated
+from marbctl.model.recombination import cross_parent
+
+PARENTS = 5
+
+
+@njit(cache=True)
+def _mutations(g: tuple, xs: np.ndarray) -> int:  # type: ignore[type-arg]
+    changed = 0
+    for x in xs:
+        changed += mutate_arrays(g[0], g[1], g[2], g[3], g[4], g[5], x, True)[6]
+    return changed
+
+
+@njit(cache=True)
+def _children(group: tuple, fitness: np.ndarray, u: np.ndarray, repeats: int) -> int:  # type: ignore[type-arg]
+    states = 0
+    for _ in range(repeats):
+        child = cross_arrays(group[0], group[1], group[2], group[3], group[4], group[5], fitness, u)
+        states += len(child[0])
+    return states
+
+
+def per_call(work: Callable[[], object], calls: int) -> float:
+    """Microseconds of CPU time per call of ``work()``, which makes ``calls`` calls: the best of
+    three, so that the model's caches (each automaton's shape and index) are warm, as a run's
+    are."""
+    best = float("inf")
+    for _ in range(3):
+        start = time.process_time()
+        work()
+        best = min(best, time.process_time() - start)
+    return best / calls * 1e6
+
+
+def measure(seed: int, cycles: int) -> str:
+    """The figures of one seed's population, as a line per operator."""
+    settings = Settings(
+        task="gate_passing",
+        recombination="cross",
+        memory_genome=True,
+        parents=PARENTS,
+        cycles=cycles,
+    )
+    result = run_simulation(settings, seed)
+    automata = list(result.genomes)
+    genomes = [to_genome(a) for a in automata]
+    n = len(automata)
+    xs = np.random.default_rng(seed).bit_generator.random_raw(20_000)
+    values = xs.tolist()
+    for k, x in enumerate(values[:2_000]):
+        got, changed = mutated_genome(genomes[k % n], x)
+        expected = mutated(automata[k % n], x)
+        assert from_genome(got) == expected and changed == (expected is not automata[k % n])
+
+    def model_mutations() -> None:
+        for k, x in enumerate(values):
+            mutated(automata[k % n], x)
+
+    def compiled_mutations() -> None:
+        for g in genomes:
+            _mutations(tuple(g), xs[:2_000])
+
+    def boxed_mutations() -> None:
+        for k, x in enumerate(values):
+            mutated_genome(genomes[k % n], x)
+
+    model = per_call(model_mutations, 20_000)
+    loop = per_call(compiled_mutations, 2_000 * n)
+    boxed = per_call(boxed_mutations, 20_000)
+
+    fitness = result.fitness.tolist()
+    groups = [[(i + d) % n for d in range(PARENTS)] for i in range(n)]
+    stacked = [stack([genomes[j] for j in g]) for g in groups]
+    weights = [np.array([fitness[j] for j in g]) for g in groups]
+    draws = [np.random.default_rng(seed).random(1 + int(s.sizes.max())) for s in stacked]
+    for g in groups:
+        parents = [automata[j] for j in g]
+        f = [fitness[j] for j in g]
+        expected, top = cross_parent(parents, f, np.random.default_rng(seed))
+        got, got_top = crossed_genome([genomes[j] for j in g], f, np.random.default_rng(seed))
+        assert (got_top, from_genome(got)) == (top, expected)
+
+    def model_cross() -> None:
+        rng = np.random.default_rng(seed)
+        for _ in range(20):
+            for g in groups:
+                cross_parent([automata[j] for j in g], [fitness[j] for j in g], rng)
+
+    def compiled_cross() -> None:
+        for s, w, u in zip(stacked, weights, draws, strict=True):
+            _children(tuple(s[:-1]), w, u, 200)
+
+    def boxed_cross() -> None:
+        rng = np.random.default_rng(seed)
+        for _ in range(20):
+            for g in groups:
+                crossed_genome([genomes[j] for j in g], [fitness[j] for j in g], rng)
+
+    cross_model = per_call(model_cross, 20 * n)
+    cross_loop = per_call(compiled_cross, 200 * n)
+    cross_boxed = per_call(boxed_cross, 20 * n)
+    states = np.mean([len(a.states) for a in automata])
+    transitions = np.mean([a.n_transitions for a in automata])
+    return (
+        f"seed {seed}: {states:.1f} states, {transitions:.1f} transitions a genome\n"
+        f"  mutation, us a call: model {model:.2f}, compiled loop {loop:.2f} "
+        f"({model / loop:.1f}x), compiled from Python {boxed:.2f}\n"
+        f"  Cross child (p = {PARENTS}), us: model {cross_model:.1f}, compiled loop "
+        f"{cross_loop:.2f} ({cross_model / cross_loop:.1f}x), compiled from Python "
+        f"{cross_boxed:.1f}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--cycles", type=int, default=20_000)
+    args = parser.parse_args()
+    for seed in range(1, args.seeds + 1):
+        print(measure(seed, args.cycles))
+
+
+if __name__ == "__main__":
+    main()
