@@ -1,0 +1,113 @@
+"""The genome arena: genomes read back as added, mutants as the model's, shared rows, compaction."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from marbctl.engine.arena import Arena
+from marbctl.engine.genome import from_genome, to_genome
+from marbctl.model import Automaton
+from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
+from tests.model.strategies import automata
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(automata(max_states=6), min_size=1, max_size=6))
+def test_every_genome_reads_back_as_it_was_added(family: list[Automaton]) -> None:
+    arena = Arena(rows=2)  # grows on the way
+    ids = [arena.add(to_genome(a)) for a in family]
+    assert [from_genome(arena.genome(g)) for g in ids] == family
+
+
+@settings(max_examples=100, deadline=None)
+@given(automata(max_states=6))
+def test_a_genome_added_again_from_itself_shares_every_row(a: Automaton) -> None:
+    arena = Arena()
+    g = arena.add(to_genome(a))
+    before = arena.used
+    again = arena.add(to_genome(a), sources=[g])
+    assert from_genome(arena.genome(again)) == a
+    # One more genome and its members; no state, transition or condition row.
+    assert arena.used[2:] == before[2:]
+    assert arena.used[:2] == (before[0] + 1, before[1] + len(a.states))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(FRESH_OPERANDS), st.integers(1, 8))
+def test_robots_mutated_in_the_arena_carry_the_models_mutants(
+    seed: int, fresh_operands: str, robots: int
+) -> None:
+    arena = Arena(rows=4)
+    empty = arena.add(to_genome(Automaton()))
+    held = np.full(robots, empty, dtype=np.int64)
+    model = [Automaton()] * robots
+    rng = np.random.default_rng(seed)
+    order = np.arange(robots)
+    for _ in range(60):
+        xs = rng.bit_generator.random_raw(robots)
+        before = arena.used[2]
+        arena.mutate(held, order, xs, fresh_operands)  # type: ignore[arg-type]
+        model = [mutated(a, int(x), fresh_operands) for a, x in zip(model, xs, strict=True)]  # type: ignore[arg-type]
+        # A mutant adds at most one state row, but M3's (which changes the states into the one
+        # it removes): at most a robot's states per robot.
+        assert arena.used[2] - before <= sum(max(1, len(a.states)) for a in model)
+    assert [from_genome(arena.genome(g)) for g in held] == model
+
+
+KIND_OF_DIGIT = [k for k, w in MUTATION_WEIGHTS.items() for _ in range(w)]
+# The most rows of nodes a mutant adds, where its kind bounds them: its changed state reuses every
+# condition it keeps (M4's false transition needs a row unless the state has one already).
+NEW_NODE_ROWS = {"M1": 0, "M2": 0, "M3": 0, "M4": 1, "M5": 0, "M6": 0}
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_a_mutant_shares_the_rows_of_what_it_keeps(seed: int) -> None:
+    arena = Arena()
+    held = np.array([arena.add(to_genome(Automaton()))], dtype=np.int64)
+    a = Automaton()
+    for x in np.random.default_rng(seed).bit_generator.random_raw(200).tolist():
+        before = arena.used
+        arena.mutate(held, np.arange(1), np.array([x], dtype=np.uint64))
+        b = mutated(a, x)
+        added = [after - was for after, was in zip(arena.used, before, strict=True)]
+        kind = KIND_OF_DIGIT[x % len(KIND_OF_DIGIT)]
+        if b is a:
+            assert added == [0, 0, 0, 0, 0]
+        else:
+            assert added[:2] == [1, len(b.states)]
+            if kind != "M3":
+                assert added[2] == (0 if kind == "M2" else 1)
+            if kind in NEW_NODE_ROWS:
+                assert added[4] <= NEW_NODE_ROWS[kind]
+        a = b
+    assert from_genome(arena.genome(int(held[0]))) == a
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.data())
+def test_compaction_keeps_the_genomes_asked_for_and_drops_the_rest(
+    seed: int, data: st.DataObject
+) -> None:
+    arena = Arena()
+    held = np.zeros(4, dtype=np.int64)
+    held[:] = arena.add(to_genome(Automaton()))
+    rng = np.random.default_rng(seed)
+    lineage = [int(held[0])]
+    for _ in range(40):
+        arena.mutate(held, np.arange(4), rng.bit_generator.random_raw(4))
+        lineage.append(int(held[0]))
+    kept = data.draw(st.lists(st.sampled_from(lineage + held.tolist()), min_size=1, unique=True))
+    expected = {g: from_genome(arena.genome(g)) for g in kept}
+    before = arena.used
+    renumbered = arena.compact(np.array(kept))
+    assert {g: from_genome(arena.genome(int(renumbered[g]))) for g in kept} == expected
+    assert arena.used[0] == len(kept)
+    assert all(after <= was for after, was in zip(arena.used, before, strict=True))
+    # Mutating after compaction goes on from the renumbered genomes.
+    g = int(renumbered[kept[0]])
+    held = np.array([g], dtype=np.int64)
+    arena.mutate(held, np.arange(1), np.array([123456789], dtype=np.uint64))
+    assert from_genome(arena.genome(int(held[0]))) == mutated(expected[kept[0]], 123456789)
