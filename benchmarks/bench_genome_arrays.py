@@ -9,7 +9,11 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
   from compiled code, as an engine with array genomes would call it; and ``mutated_genome``, the
   same compiled function called from Python (what every call pays for its arguments' boxing);
 - a Cross child of a group of 5 ring neighbours: ``recombination.cross_parent``, and
-  ``cross_arrays`` from compiled code and through ``crossed_genome`` from Python.
+  ``cross_arrays`` from compiled code and through ``crossed_genome`` from Python;
+- the clock's mutation event, 200 times over: every robot mutated, as today's engine does it
+  (``mutated``, then the swarm's ``Pool`` compiling and packing each changed genome for the
+  kernel) and in the genome arena (``engine.arena.Arena.mutate``: one compiled call for the 26
+  robots).
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -24,6 +28,8 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from marbctl.engine.arena import Arena
+from marbctl.engine.compile import Pool
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.genome import (
     cross_arrays,
@@ -134,6 +140,31 @@ def measure(seed: int, cycles: int) -> str:
             for g in groups:
                 crossed_genome([genomes[j] for j in g], [fitness[j] for j in g], rng)
 
+    events = np.random.default_rng(seed).bit_generator.random_raw((200, n))
+    robots = np.arange(n)
+    arena = Arena()
+    start = np.array([arena.add(g) for g in genomes], dtype=np.int64)
+
+    def model_events() -> None:
+        pool = Pool(cross=True)
+        population = list(automata)
+        for a in population:
+            pool.automaton(a)
+        for xs_event in events.tolist():
+            for r, x in enumerate(xs_event):
+                child = mutated(population[r], x)
+                if child is not population[r]:
+                    population[r] = child
+                    pool.automaton(child)
+            pool.flush()
+
+    def arena_events() -> None:
+        held = start.copy()
+        for xs_event in events:
+            arena.mutate(held, robots, xs_event)
+
+    event_model = per_call(model_events, 200)
+    event_arena = per_call(arena_events, 200)
     cross_model = per_call(model_cross, 20 * n)
     cross_loop = per_call(compiled_cross, 200 * n)
     cross_boxed = per_call(boxed_cross, 20 * n)
@@ -145,7 +176,9 @@ def measure(seed: int, cycles: int) -> str:
         f"({model / loop:.1f}x), compiled from Python {boxed:.2f}\n"
         f"  Cross child (p = {PARENTS}), us: model {cross_model:.1f}, compiled loop "
         f"{cross_loop:.2f} ({cross_model / cross_loop:.1f}x), compiled from Python "
-        f"{cross_boxed:.1f}"
+        f"{cross_boxed:.1f}\n"
+        f"  the clock's mutation event ({n} robots), us: mutation and compiling {event_model:.0f}, "
+        f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)"
     )
 
 
