@@ -7,11 +7,19 @@ genomes share rows as the model's automata share objects:
 - ``genomes`` (G, 3) int32: first row of ``members``, number of states, initial state id (0 for
   the genome without states).
 - ``members``: the genome's states, rows of ``states``, in the automaton's order.
-- ``states`` (S, 5) int32: id, command, par, first row of ``transitions``, number of transitions.
-- ``transitions`` (T, 3) int32: target id, first row of ``nodes``, number of rows: the condition
-  in preorder, as in :mod:`marbctl.engine.genome`.
-- ``nodes`` (N, 3) int32: condition rows (:mod:`marbctl.engine.genome`).
-- ``used`` (5,) int64: the rows in use of each of the five arrays, in that order.
+- ``states`` (S, 6) int32: command, par, first row of ``transitions``, number of transitions, the
+  bit set of the sensors its conditions read (bit k - 1 for h_k), id.
+- ``transitions`` (T, 5) int32: target id, first row of ``code``, number of code rows, first row
+  of ``nodes``, number of node rows.
+- ``code`` (C, 3) int32: each condition compiled for the kernel, in postfix with its constant
+  operands folded away, the words of :class:`marbctl.engine.compile.Pool`.
+- ``nodes`` (N, 3) int32: each condition in preorder (:mod:`marbctl.engine.genome`), what the
+  operators read.
+- ``used`` (6,) int64: the rows in use of each of the six arrays, in that order.
+
+The first five columns of ``states`` and the first three of ``transitions``, with ``code``, are
+the layout of the kernel's pool (:mod:`marbctl.engine.compile`), so the kernel can read the arena
+as its pool, a robot's map from state id to pool row pointing into ``states``.
 
 An appended genome reuses the state rows of the genomes it came from (a mutant's source, a Cross
 child's parents) for every state equal to one of theirs with its id, and a new state reuses the
@@ -30,10 +38,22 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from marbctl.engine.genome import Genome, mutate_arrays
+from marbctl.engine import kernel as k
+from marbctl.engine.genome import (
+    KIND_AND,
+    KIND_COMPARE,
+    KIND_OR,
+    KIND_TRUE,
+    Genome,
+    mutate_arrays,
+)
 from marbctl.model.mutation import FreshOperands
 
-_GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _NODES = range(5)
+# Rows in use, by array (``used``).
+_GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _CODE, _NODES = range(6)
+# Columns of ``states`` and ``transitions``.
+_COMMAND, _PAR, _FIRST, _COUNT, _MASK, _ID = range(6)
+_TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
 
 
 class Arrays(NamedTuple):
@@ -43,6 +63,7 @@ class Arrays(NamedTuple):
     members: np.ndarray
     states: np.ndarray
     transitions: np.ndarray
+    code: np.ndarray
     nodes: np.ndarray
     used: np.ndarray
 
@@ -52,27 +73,29 @@ def empty(rows: int = 64) -> Arrays:
     return Arrays(
         np.zeros((rows, 3), dtype=np.int32),
         np.zeros(rows, dtype=np.int32),
+        np.zeros((rows, 6), dtype=np.int32),
         np.zeros((rows, 5), dtype=np.int32),
         np.zeros((rows, 3), dtype=np.int32),
         np.zeros((rows, 3), dtype=np.int32),
-        np.zeros(5, dtype=np.int64),
+        np.zeros(6, dtype=np.int64),
     )
+
+
+def _twice(x: np.ndarray) -> np.ndarray:
+    out = np.zeros((2 * len(x), *x.shape[1:]), dtype=x.dtype)
+    out[: len(x)] = x
+    return out
 
 
 def grown(a: Arrays) -> Arrays:
     """The arena with twice the room of each kind of row, its rows as they were."""
-
-    def twice(x: np.ndarray) -> np.ndarray:
-        out = np.zeros((2 * len(x), *x.shape[1:]), dtype=x.dtype)
-        out[: len(x)] = x
-        return out
-
     return Arrays(
-        twice(a.genomes),
-        twice(a.members),
-        twice(a.states),
-        twice(a.transitions),
-        twice(a.nodes),
+        _twice(a.genomes),
+        _twice(a.members),
+        _twice(a.states),
+        _twice(a.transitions),
+        _twice(a.code),
+        _twice(a.nodes),
         a.used.copy(),
     )
 
@@ -94,45 +117,46 @@ def extract(
     n_nodes = 0
     for i in range(n):
         s = members[lo + i]
-        n_transitions += states[s, 4]
-        for t in range(states[s, 3], states[s, 3] + states[s, 4]):
-            n_nodes += transitions[t, 2]
+        n_transitions += states[s, _COUNT]
+        for t in range(states[s, _FIRST], states[s, _FIRST] + states[s, _COUNT]):
+            n_nodes += transitions[t, _NODE_ROWS]
     out_states = np.empty((n, 3), dtype=np.int32)
     first = np.empty(n + 1, dtype=np.int32)
     targets = np.empty(n_transitions, dtype=np.int32)
     starts = np.empty(n_transitions + 1, dtype=np.int32)
     out_nodes = np.empty((n_nodes, 3), dtype=np.int32)
     j = 0
-    k = 0
+    m = 0
     first[0] = 0
     starts[0] = 0
     for i in range(n):
         s = members[lo + i]
-        out_states[i, 0] = states[s, 0]
-        out_states[i, 1] = states[s, 1]
-        out_states[i, 2] = states[s, 2]
-        for t in range(states[s, 3], states[s, 3] + states[s, 4]):
-            targets[j] = transitions[t, 0]
-            size = transitions[t, 2]
-            out_nodes[k : k + size] = nodes[transitions[t, 1] : transitions[t, 1] + size]
-            k += size
+        out_states[i, 0] = states[s, _ID]
+        out_states[i, 1] = states[s, _COMMAND]
+        out_states[i, 2] = states[s, _PAR]
+        for t in range(states[s, _FIRST], states[s, _FIRST] + states[s, _COUNT]):
+            targets[j] = transitions[t, _TARGET]
+            size = transitions[t, _NODE_ROWS]
+            at = transitions[t, _NODES_AT]
+            out_nodes[m : m + size] = nodes[at : at + size]
+            m += size
             j += 1
-            starts[j] = k
+            starts[j] = m
         first[i + 1] = j
     return out_states, first, targets, starts, out_nodes, genomes[g, 2]
 
 
 @njit(cache=True)
 def _same_rows(a: np.ndarray, a_lo: int, b: np.ndarray, b_lo: int, size: int) -> bool:
-    k = 0
+    r = 0
     while (
-        k < size
-        and a[a_lo + k, 0] == b[b_lo + k, 0]
-        and a[a_lo + k, 1] == b[b_lo + k, 1]
-        and a[a_lo + k, 2] == b[b_lo + k, 2]
+        r < size
+        and a[a_lo + r, 0] == b[b_lo + r, 0]
+        and a[a_lo + r, 1] == b[b_lo + r, 1]
+        and a[a_lo + r, 2] == b[b_lo + r, 2]
     ):
-        k += 1
-    return k == size
+        r += 1
+    return r == size
 
 
 @njit(cache=True)
@@ -151,19 +175,19 @@ def _same_state(
     """Whether state row ``row`` of the arena is state i of the genome arrays."""
     count = first[i + 1] - first[i]
     if (
-        states[row, 0] != g_states[i, 0]
-        or states[row, 1] != g_states[i, 1]
-        or states[row, 2] != g_states[i, 2]
-        or states[row, 4] != count
+        states[row, _ID] != g_states[i, 0]
+        or states[row, _COMMAND] != g_states[i, 1]
+        or states[row, _PAR] != g_states[i, 2]
+        or states[row, _COUNT] != count
     ):
         return False
     for j in range(count):
-        t = states[row, 3] + j
+        t = states[row, _FIRST] + j
         jj = first[i] + j
         size = starts[jj + 1] - starts[jj]
-        if transitions[t, 0] != targets[jj] or transitions[t, 2] != size:
+        if transitions[t, _TARGET] != targets[jj] or transitions[t, _NODE_ROWS] != size:
             return False
-        if not _same_rows(nodes, transitions[t, 1], g_nodes, starts[jj], size):
+        if not _same_rows(nodes, transitions[t, _NODES_AT], g_nodes, starts[jj], size):
             return False
     return True
 
@@ -181,11 +205,86 @@ def _equal_condition(
 ) -> int:
     """A transition row of ``first:first + count`` whose condition is rows ``lo:lo + size`` of
     ``g_nodes``, the j-th first (where a mutant keeps it), -1 if none."""
-    for k in range(count):
-        t = first + (j + k) % count
-        if transitions[t, 2] == size and _same_rows(nodes, transitions[t, 1], g_nodes, lo, size):
+    for r in range(count):
+        t = first + (j + r) % count
+        if transitions[t, _NODE_ROWS] == size and _same_rows(
+            nodes, transitions[t, _NODES_AT], g_nodes, lo, size
+        ):
             return t
     return -1
+
+
+@njit(cache=True)
+def _compile(g_nodes: np.ndarray, lo: int, size: int, code: np.ndarray, at: int) -> int:
+    """Write the condition of preorder rows ``lo:lo + size`` at row ``at`` of ``code`` as the
+    pool compiles it (compile.Pool.condition: postfix, children before their AND/OR, constant
+    operands folded away); the number of rows written."""
+    # Reverse preorder: a node meets its left operand's result on top of the stack and its right
+    # operand's below. Each result is (first row of its words in scratch, words, value: 0 or 1
+    # for a constant, -1 otherwise); a node's words are its operands' copied, then its own.
+    scratch = np.empty((size * size + 1, 3), dtype=np.int32)
+    used = 0
+    stack = np.empty((size, 3), dtype=np.int64)
+    top = 0
+    for p in range(lo + size - 1, lo - 1, -1):
+        kind = g_nodes[p, 0]
+        if kind != KIND_AND and kind != KIND_OR:
+            if kind <= KIND_TRUE:
+                scratch[used, 0] = k.OP_TRUE if kind == KIND_TRUE else k.OP_FALSE
+                scratch[used, 1] = 0
+                scratch[used, 2] = 0
+                value = kind
+            else:
+                scratch[used, 0] = k.OP_LT + kind - KIND_COMPARE  # both in OPERATORS order
+                scratch[used, 1] = g_nodes[p, 1]
+                scratch[used, 2] = g_nodes[p, 2]
+                value = -1
+            stack[top, 0] = used
+            stack[top, 1] = 1
+            stack[top, 2] = value
+            top += 1
+            used += 1
+            continue
+        top -= 1
+        left = stack[top].copy()
+        right = stack[top - 1].copy()
+        top -= 1
+        absorbing = 0 if kind == KIND_AND else 1
+        if left[2] == absorbing:
+            result = left
+        elif left[2] == 1 - absorbing or right[2] == absorbing:
+            result = right
+        elif right[2] == 1 - absorbing:
+            result = left
+        else:
+            start = used
+            scratch[used : used + left[1]] = scratch[left[0] : left[0] + left[1]]
+            used += left[1]
+            scratch[used : used + right[1]] = scratch[right[0] : right[0] + right[1]]
+            used += right[1]
+            scratch[used, 0] = k.OP_AND if kind == KIND_AND else k.OP_OR
+            scratch[used, 1] = 0
+            scratch[used, 2] = 0
+            used += 1
+            result = np.array([start, used - start, -1], dtype=np.int64)
+        stack[top] = result
+        top += 1
+    words = stack[0, 1]
+    code[at : at + words] = scratch[stack[0, 0] : stack[0, 0] + words]
+    return words
+
+
+@njit(cache=True)
+def _mask(code: np.ndarray, at: int, words: int) -> int:
+    """The bit set of the sensors that code rows ``at:at + words`` read (kernel.sensor_masks)."""
+    mask = 0
+    for w in range(at, at + words):
+        if code[w, 0] >= k.OP_LT and code[w, 0] <= k.OP_DISSIM:
+            if code[w, 1] < 0:
+                mask |= 1 << (-code[w, 1] - 1)
+            if code[w, 2] < 0:
+                mask |= 1 << (-code[w, 2] - 1)
+    return mask
 
 
 @njit(cache=True)
@@ -194,6 +293,7 @@ def append(
     members: np.ndarray,
     states: np.ndarray,
     transitions: np.ndarray,
+    code: np.ndarray,
     nodes: np.ndarray,
     used: np.ndarray,
     g_states: np.ndarray,
@@ -207,8 +307,8 @@ def append(
     """Append the genome of these arrays, reusing the rows of the genomes ``sources`` (module
     docstring); its id, or -1 (nothing written) if some array lacks room."""
     n = len(g_states)
-    # Per state: the row reused (>= 0), or -1 - (the source row whose conditions may be reused,
-    # or -1 - (-1) = 0 for none) for a new row.
+    # Per state: the row reused (>= 0), or -2 - the source row whose conditions a new row may
+    # reuse (-1 for none).
     rows = np.empty(n, dtype=np.int64)
     new_states = 0
     new_transitions = 0
@@ -221,7 +321,7 @@ def append(
             lo = genomes[sources[d], 0]
             for m in range(genomes[sources[d], 1]):
                 row = members[lo + m]
-                if states[row, 0] != sid:
+                if states[row, _ID] != sid:
                     continue
                 if _same_state(
                     states, transitions, nodes, row, g_states, first, targets, starts, g_nodes, i
@@ -240,11 +340,13 @@ def append(
         new_transitions += first[i + 1] - first[i]
         for jj in range(first[i], first[i + 1]):
             new_nodes += starts[jj + 1] - starts[jj]
+    # A condition of s nodes compiles to at most s words.
     if (
         used[_GENOMES] + 1 > len(genomes)
         or used[_MEMBERS] + n > len(members)
         or used[_STATES] + new_states > len(states)
         or used[_TRANSITIONS] + new_transitions > len(transitions)
+        or used[_CODE] + new_nodes > len(code)
         or used[_NODES] + new_nodes > len(nodes)
     ):
         return -1
@@ -252,35 +354,39 @@ def append(
         if rows[i] >= 0:
             continue
         similar = -2 - rows[i]
-        similar_first = states[similar, 3] if similar >= 0 else 0
-        similar_count = states[similar, 4] if similar >= 0 else 0
+        similar_first = states[similar, _FIRST] if similar >= 0 else 0
+        similar_count = states[similar, _COUNT] if similar >= 0 else 0
         row = used[_STATES]
         used[_STATES] += 1
-        states[row, 0] = g_states[i, 0]
-        states[row, 1] = g_states[i, 1]
-        states[row, 2] = g_states[i, 2]
-        states[row, 3] = used[_TRANSITIONS]
-        states[row, 4] = first[i + 1] - first[i]
+        states[row, _ID] = g_states[i, 0]
+        states[row, _COMMAND] = g_states[i, 1]
+        states[row, _PAR] = g_states[i, 2]
+        states[row, _FIRST] = used[_TRANSITIONS]
+        states[row, _COUNT] = first[i + 1] - first[i]
+        mask = 0
         for j in range(first[i + 1] - first[i]):
             jj = first[i] + j
             size = starts[jj + 1] - starts[jj]
             t = used[_TRANSITIONS]
             used[_TRANSITIONS] += 1
-            transitions[t, 0] = targets[jj]
-            transitions[t, 2] = size
-            shared = (
-                -1
-                if similar < 0
-                else _equal_condition(
+            transitions[t, _TARGET] = targets[jj]
+            transitions[t, _NODE_ROWS] = size
+            shared = -1
+            if similar >= 0:
+                shared = _equal_condition(
                     transitions, nodes, similar_first, similar_count, j, g_nodes, starts[jj], size
                 )
-            )
             if shared >= 0:
-                transitions[t, 1] = transitions[shared, 1]
+                transitions[t, 1:] = transitions[shared, 1:]
             else:
-                transitions[t, 1] = used[_NODES]
+                transitions[t, _NODES_AT] = used[_NODES]
                 nodes[used[_NODES] : used[_NODES] + size] = g_nodes[starts[jj] : starts[jj + 1]]
                 used[_NODES] += size
+                transitions[t, _CODE_AT] = used[_CODE]
+                transitions[t, _CODE_ROWS] = _compile(g_nodes, starts[jj], size, code, used[_CODE])
+                used[_CODE] += transitions[t, _CODE_ROWS]
+            mask |= _mask(code, transitions[t, _CODE_AT], transitions[t, _CODE_ROWS])
+        states[row, _MASK] = mask
         rows[i] = row
     g = used[_GENOMES]
     used[_GENOMES] += 1
@@ -299,6 +405,7 @@ def mutate_robots(
     members: np.ndarray,
     states: np.ndarray,
     transitions: np.ndarray,
+    code: np.ndarray,
     nodes: np.ndarray,
     used: np.ndarray,
     held: np.ndarray,
@@ -311,20 +418,33 @@ def mutate_robots(
     of ``xs`` (``model.mutation.mutated``), writing the mutant's id into ``held``; the number of
     robots done, fewer than all if the arena lacked room for the next one's mutant."""
     sources = np.empty(1, dtype=np.int64)
-    for k in range(done, len(robots)):
-        r = robots[k]
-        g = held[r]
+    for r in range(done, len(robots)):
+        robot = robots[r]
+        g = held[robot]
         s, f, t, st, n, initial = extract(genomes, members, states, transitions, nodes, g)
-        s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, xs[k], balanced)
+        s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, xs[r], balanced)
         if not changed:
             continue
         sources[0] = g
         mutant = append(
-            genomes, members, states, transitions, nodes, used, s, f, t, st, n, initial, sources
+            genomes,
+            members,
+            states,
+            transitions,
+            code,
+            nodes,
+            used,
+            s,
+            f,
+            t,
+            st,
+            n,
+            initial,
+            sources,
         )
         if mutant < 0:
-            return k
-        held[r] = mutant
+            return r
+        held[robot] = mutant
     return len(robots)
 
 
@@ -334,6 +454,7 @@ def compact(
     members: np.ndarray,
     states: np.ndarray,
     transitions: np.ndarray,
+    code: np.ndarray,
     nodes: np.ndarray,
     used: np.ndarray,
     keep: np.ndarray,
@@ -341,6 +462,7 @@ def compact(
     out_members: np.ndarray,
     out_states: np.ndarray,
     out_transitions: np.ndarray,
+    out_code: np.ndarray,
     out_nodes: np.ndarray,
     out_used: np.ndarray,
 ) -> None:
@@ -348,11 +470,12 @@ def compact(
     the empty ``out`` arrays, which have room for them."""
     state_row = np.full(used[_STATES], -1, dtype=np.int64)
     node_row = np.full(used[_NODES], -1, dtype=np.int64)
-    for k in range(len(keep)):
-        g = keep[k]
-        out_genomes[k, 0] = out_used[_MEMBERS]
-        out_genomes[k, 1] = genomes[g, 1]
-        out_genomes[k, 2] = genomes[g, 2]
+    code_row = np.full(used[_NODES], -1, dtype=np.int64)  # by the condition's first node row
+    for r in range(len(keep)):
+        g = keep[r]
+        out_genomes[r, 0] = out_used[_MEMBERS]
+        out_genomes[r, 1] = genomes[g, 1]
+        out_genomes[r, 2] = genomes[g, 2]
         for m in range(genomes[g, 1]):
             s = members[genomes[g, 0] + m]
             if state_row[s] < 0:
@@ -360,20 +483,26 @@ def compact(
                 out_used[_STATES] += 1
                 state_row[s] = row
                 out_states[row] = states[s]
-                out_states[row, 3] = out_used[_TRANSITIONS]
-                for t in range(states[s, 3], states[s, 3] + states[s, 4]):
+                out_states[row, _FIRST] = out_used[_TRANSITIONS]
+                for t in range(states[s, _FIRST], states[s, _FIRST] + states[s, _COUNT]):
                     tt = out_used[_TRANSITIONS]
                     out_used[_TRANSITIONS] += 1
                     out_transitions[tt] = transitions[t]
-                    lo = transitions[t, 1]
-                    if node_row[lo] < 0:
-                        node_row[lo] = out_used[_NODES]
-                        size = transitions[t, 2]
+                    at = transitions[t, _NODES_AT]
+                    if node_row[at] < 0:
+                        size = transitions[t, _NODE_ROWS]
+                        node_row[at] = out_used[_NODES]
                         out_nodes[out_used[_NODES] : out_used[_NODES] + size] = nodes[
-                            lo : lo + size
+                            at : at + size
                         ]
                         out_used[_NODES] += size
-                    out_transitions[tt, 1] = node_row[lo]
+                        words = transitions[t, _CODE_ROWS]
+                        w = transitions[t, _CODE_AT]
+                        code_row[at] = out_used[_CODE]
+                        out_code[out_used[_CODE] : out_used[_CODE] + words] = code[w : w + words]
+                        out_used[_CODE] += words
+                    out_transitions[tt, _NODES_AT] = node_row[at]
+                    out_transitions[tt, _CODE_AT] = code_row[at]
             out_members[out_used[_MEMBERS]] = state_row[s]
             out_used[_MEMBERS] += 1
     out_used[_GENOMES] = len(keep)
@@ -387,7 +516,7 @@ class Arena:
 
     @property
     def used(self) -> tuple[int, ...]:
-        """The rows in use of genomes, members, states, transitions and nodes."""
+        """The rows in use of genomes, members, states, transitions, code and nodes."""
         return tuple(int(n) for n in self.arrays.used)
 
     def add(self, g: Genome, sources: Sequence[int] = ()) -> int:
@@ -395,14 +524,17 @@ class Arena:
         keys = np.array(sources, dtype=np.int64)
         while True:
             a = self.arrays
-            added = append(*a, *g[:5], g.initial, keys)
+            added = append(*a, g.states, g.first, g.targets, g.starts, g.nodes, g.initial, keys)
             if added >= 0:
                 return int(added)
             self.arrays = grown(a)
 
     def genome(self, g: int) -> Genome:
         """Genome g as arrays."""
-        states, first, targets, starts, nodes, initial = extract(*self.arrays[:5], g)
+        a = self.arrays
+        states, first, targets, starts, nodes, initial = extract(
+            a.genomes, a.members, a.states, a.transitions, a.nodes, g
+        )
         return Genome(states, first, targets, starts, nodes, int(initial))
 
     def mutate(
@@ -427,8 +559,7 @@ class Arena:
         others)."""
         keep = np.unique(keep)
         a = self.arrays
-        rows = max(64, *(int(n) for n in a.used))
-        out = empty(rows)
+        out = empty(max(64, *(int(n) for n in a.used)))
         compact(*a, keep.astype(np.int64), *out)
         self.arrays = out
         renumbered = np.full(len(a.genomes), -1, dtype=np.int64)

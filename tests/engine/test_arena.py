@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine.arena import Arena
+from marbctl.engine.compile import Pool
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model import Automaton
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
@@ -75,13 +76,13 @@ def test_a_mutant_shares_the_rows_of_what_it_keeps(seed: int) -> None:
         added = [after - was for after, was in zip(arena.used, before, strict=True)]
         kind = KIND_OF_DIGIT[x % len(KIND_OF_DIGIT)]
         if b is a:
-            assert added == [0, 0, 0, 0, 0]
+            assert added == [0, 0, 0, 0, 0, 0]
         else:
             assert added[:2] == [1, len(b.states)]
             if kind != "M3":
                 assert added[2] == (0 if kind == "M2" else 1)
             if kind in NEW_NODE_ROWS:
-                assert added[4] <= NEW_NODE_ROWS[kind]
+                assert added[5] <= NEW_NODE_ROWS[kind]
         a = b
     assert from_genome(arena.genome(int(held[0]))) == a
 
@@ -111,3 +112,33 @@ def test_compaction_keeps_the_genomes_asked_for_and_drops_the_rest(
     held = np.array([g], dtype=np.int64)
     arena.mutate(held, np.arange(1), np.array([123456789], dtype=np.uint64))
     assert from_genome(arena.genome(int(held[0]))) == mutated(expected[kept[0]], 123456789)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(automata(max_states=5), min_size=1, max_size=4))
+def test_the_kernels_rows_are_the_pools(family: list[Automaton]) -> None:
+    arena = Arena(rows=2)
+    ids = [arena.add(to_genome(a)) for a in family]
+    pool = Pool(cross=False)
+    for a in family:
+        pool.automaton(a)
+    pool.flush()
+    a = arena.arrays
+    for g, automaton in zip(ids, family, strict=True):
+        first, n = a.genomes[g, 0], a.genomes[g, 1]
+        rows = a.members[first : first + n]
+        indices = pool.automaton(automaton).indices
+        # Command, par, number of transitions and sensor mask of each state.
+        assert (
+            a.states[rows][:, [0, 1, 3, 4]].tolist()
+            == pool.states[indices][:, [0, 1, 3, 4]].tolist()
+        )
+        for row, index in zip(rows, indices, strict=True):
+            for j in range(a.states[row, 3]):
+                t, u = a.states[row, 2] + j, pool.states[index, 2] + j
+                assert a.transitions[t, 0] == pool.transitions[u, 0]
+                words = a.code[a.transitions[t, 1] : a.transitions[t, 1] + a.transitions[t, 2]]
+                expected = pool.code[
+                    pool.transitions[u, 1] : pool.transitions[u, 1] + pool.transitions[u, 2]
+                ]
+                assert words.tolist() == expected.tolist()
