@@ -647,10 +647,11 @@ def mutated_genome(
 
 class Group(NamedTuple):
     """A parent group's genomes stacked (``stack``): parent d's states are rows
-    ``offsets[d]:offsets[d + 1]`` of ``states``, state row r's transitions are
-    ``transitions[r, 0]:transitions[r, 1]`` of ``targets``, and transition j's condition is rows
-    ``conditions[j, 0]:conditions[j, 1]`` of ``nodes``; ``sizes[d]`` is parent d's number of states
-    plus transitions."""
+    ``offsets[d]:offsets[d + 1]`` of ``states`` (id, command, par); state row r's transitions are
+    the ``transitions[r, 1]`` entries of ``targets`` and ``conditions`` from
+    ``transitions[r, 0]``; transition j's condition is the ``conditions[j, 1]`` rows of ``nodes``
+    from ``conditions[j, 0]``. ``sizes[d]`` is parent d's number of states plus transitions.
+    (A state's transitions need not follow the previous state's: a genome arena's do not.)"""
 
     states: np.ndarray
     offsets: np.ndarray
@@ -667,10 +668,13 @@ def stack(genomes: list[Genome]) -> Group:
     t0 = np.cumsum([0] + [len(g.targets) for g in genomes])
     n0 = np.cumsum([0] + [len(g.nodes) for g in genomes])
     transitions = np.concatenate(
-        [np.stack([g.first[:-1], g.first[1:]], axis=1) + t0[d] for d, g in enumerate(genomes)]
+        [np.stack([g.first[:-1] + t0[d], np.diff(g.first)], axis=1) for d, g in enumerate(genomes)]
     ).astype(np.int32)
     conditions = np.concatenate(
-        [np.stack([g.starts[:-1], g.starts[1:]], axis=1) + n0[d] for d, g in enumerate(genomes)]
+        [
+            np.stack([g.starts[:-1] + n0[d], np.diff(g.starts)], axis=1)
+            for d, g in enumerate(genomes)
+        ]
     ).astype(np.int32)
     return Group(
         np.concatenate([g.states for g in genomes]).astype(np.int32).reshape(-1, 3),
@@ -699,9 +703,9 @@ def _pick(shares: np.ndarray, x: float) -> int:
 
 @njit(cache=True)
 def _same_targets(targets: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether the transition ranges a and b have the same targets in the same order."""
-    count = a[1] - a[0]
-    if b[1] - b[0] != count:
+    """Whether the transitions (first, count) a and b have the same targets in the same order."""
+    count = a[1]
+    if b[1] != count:
         return False
     j = 0
     while j < count and targets[a[0] + j] == targets[b[0] + j]:
@@ -711,11 +715,11 @@ def _same_targets(targets: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
 
 @njit(cache=True)
 def _keyed(targets: np.ndarray, span: np.ndarray, key: int) -> int:
-    """The transition of the range ``span`` that has ``key`` (its target + 256 * k for the
+    """The transition of ``span`` (first, count) that has ``key`` (its target + 256 * k for the
     k-th to that target, automaton.keyed_transitions), -1 if none."""
     target = key % 256
     k = key // 256
-    for j in range(span[0], span[1]):
+    for j in range(span[0], span[0] + span[1]):
         if targets[j] == target:
             if k == 0:
                 return j
@@ -753,11 +757,17 @@ def cross_arrays(
         for r in range(offsets[d], offsets[d + 1]):
             rows[d, states[r, 0]] = r
     child_states = states[top : top + n].copy()
-    # The parent transition whose condition each of the topology's transitions takes.
-    first_transition = transitions[top, 0] if n else 0
-    n_transitions = (transitions[top + n - 1, 1] - first_transition) if n else 0
-    source = np.arange(first_transition, first_transition + n_transitions)
-    base = 1 + n
+    child_first = np.empty(n + 1, dtype=np.int32)
+    child_first[0] = 0
+    for i in range(n):
+        child_first[i + 1] = child_first[i] + transitions[top + i, 1]
+    n_transitions = child_first[n]
+    # The transition whose target and condition each of the child's takes: the topology's own
+    # unless a donor's replaces it.
+    source = np.empty(n_transitions, dtype=np.int64)
+    for i in range(n):
+        for j in range(transitions[top + i, 1]):
+            source[child_first[i] + j] = transitions[top + i, 0] + j
     for i in range(n if p > 1 else 0):
         r = top + i
         sid = states[r, 0]
@@ -766,14 +776,14 @@ def cross_arrays(
             if rows[d, sid] < 0:
                 common = False
                 break
-        own = transitions[r]
-        here = base + own[0] - first_transition
         if not common:
             continue
+        own = transitions[r]
+        here = 1 + n + child_first[i]
         donor = rows[_pick(shares, u[1 + i]), sid]
         child_states[i, 1] = states[donor, 1]
         child_states[i, 2] = states[donor, 2]
-        count = own[1] - own[0]
+        count = own[1]
         if count == 0:
             continue
         positional = True
@@ -782,6 +792,7 @@ def cross_arrays(
                 positional = False
                 break
         for j in range(count):
+            key = 0
             if not positional:
                 # Matched by key (target + 256 * k), and only where every version whose
                 # targets differ from the topology's has that key; elsewhere the topology's own.
@@ -800,23 +811,21 @@ def cross_arrays(
             # (In a version with the topology's targets the key finds the j-th transition.)
             version = transitions[rows[_pick(shares, u[here + j]), sid]]
             if positional:
-                source[own[0] - first_transition + j] = version[0] + j
+                source[child_first[i] + j] = version[0] + j
             else:
-                source[own[0] - first_transition + j] = _keyed(targets, version, key)
-    child_first = np.empty(n + 1, dtype=np.int32)
-    for i in range(n):
-        child_first[i] = transitions[top + i, 0] - first_transition
-    child_first[n] = n_transitions
-    child_targets = targets[first_transition : first_transition + n_transitions].copy()
+                source[child_first[i] + j] = _keyed(targets, version, key)
+    child_targets = np.empty(n_transitions, dtype=np.int32)
     child_starts = np.empty(n_transitions + 1, dtype=np.int32)
     child_starts[0] = 0
     for j in range(n_transitions):
-        span = conditions[source[j]]
-        child_starts[j + 1] = child_starts[j] + span[1] - span[0]
+        child_targets[j] = targets[source[j]]
+        child_starts[j + 1] = child_starts[j] + conditions[source[j], 1]
     child_nodes = np.empty((child_starts[n_transitions], 3), dtype=np.int32)
     for j in range(n_transitions):
-        span = conditions[source[j]]
-        child_nodes[child_starts[j] : child_starts[j + 1]] = nodes[span[0] : span[1]]
+        at = conditions[source[j], 0]
+        child_nodes[child_starts[j] : child_starts[j + 1]] = nodes[
+            at : at + conditions[source[j], 1]
+        ]
     return child_states, child_first, child_targets, child_starts, child_nodes, t
 
 
