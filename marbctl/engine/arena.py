@@ -4,11 +4,13 @@ Step 1 of docs/engine-arrays.md. A genome is an id, a row of ``genomes``; genome
 changed once appended, so a robot, its Memory Genome and its neighbours hold ids, and consecutive
 genomes share rows as the model's automata share objects:
 
-- ``genomes`` (G, 3) int32: first row of ``members``, number of states, initial state id (0 for
-  the genome without states).
+- ``genomes`` (G, 6) int32: first row of ``members``, number of states, initial state id (0 for
+  the genome without states), number of transitions, size in bytes in the wire encoding
+  (:mod:`marbctl.model.wire`), number of states reachable from the initial one.
 - ``members``: the genome's states, rows of ``states``, in the automaton's order.
-- ``states`` (S, 6) int32: command, par, first row of ``transitions``, number of transitions, the
-  bit set of the sensors its conditions read (bit k - 1 for h_k), id.
+- ``states`` (S, 7) int32: command, par, first row of ``transitions``, number of transitions, the
+  bit set of the sensors its conditions read (bit k - 1 for h_k), id, bytes in the wire
+  encoding.
 - ``transitions`` (T, 5) int32: target id, first row of ``code``, number of code rows, first row
   of ``nodes``, number of node rows.
 - ``code`` (C, 3) int32: each condition compiled for the kernel, in postfix with its constant
@@ -52,7 +54,8 @@ from marbctl.model.mutation import FreshOperands
 # Rows in use, by array (``used``).
 _GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _CODE, _NODES = range(6)
 # Columns of ``states`` and ``transitions``.
-_COMMAND, _PAR, _FIRST, _COUNT, _MASK, _ID = range(6)
+_COMMAND, _PAR, _FIRST, _COUNT, _MASK, _ID, _WIRE = range(7)
+_AT, _N_STATES, _INITIAL, _N_TRANSITIONS, _BYTES, _REACHABLE = range(6)
 _TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
 
 
@@ -71,9 +74,9 @@ class Arrays(NamedTuple):
 def empty(rows: int = 64) -> Arrays:
     """An arena without genomes, with room for ``rows`` rows of each kind."""
     return Arrays(
-        np.zeros((rows, 3), dtype=np.int32),
-        np.zeros(rows, dtype=np.int32),
         np.zeros((rows, 6), dtype=np.int32),
+        np.zeros(rows, dtype=np.int32),
+        np.zeros((rows, 7), dtype=np.int32),
         np.zeros((rows, 5), dtype=np.int32),
         np.zeros((rows, 3), dtype=np.int32),
         np.zeros((rows, 3), dtype=np.int32),
@@ -111,8 +114,8 @@ def extract(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Genome g as :class:`~marbctl.engine.genome.Genome` arrays (states, first, targets,
     starts, nodes) and its initial id."""
-    lo = genomes[g, 0]
-    n = genomes[g, 1]
+    lo = genomes[g, _AT]
+    n = genomes[g, _N_STATES]
     n_transitions = 0
     n_nodes = 0
     for i in range(n):
@@ -143,7 +146,7 @@ def extract(
             j += 1
             starts[j] = m
         first[i + 1] = j
-    return out_states, first, targets, starts, out_nodes, genomes[g, 2]
+    return out_states, first, targets, starts, out_nodes, genomes[g, _INITIAL]
 
 
 @njit(cache=True)
@@ -318,8 +321,8 @@ def append(
         reused = -1
         similar = -1
         for d in range(len(sources)):
-            lo = genomes[sources[d], 0]
-            for m in range(genomes[sources[d], 1]):
+            lo = genomes[sources[d], _AT]
+            for m in range(genomes[sources[d], _N_STATES]):
                 row = members[lo + m]
                 if states[row, _ID] != sid:
                     continue
@@ -364,9 +367,15 @@ def append(
         states[row, _FIRST] = used[_TRANSITIONS]
         states[row, _COUNT] = first[i + 1] - first[i]
         mask = 0
-        for j in range(first[i + 1] - first[i]):
+        count = first[i + 1] - first[i]
+        wire = 3 + (1 if count < 128 else 2)  # id, command, par, the count (LEB128; at most 255)
+        for j in range(count):
             jj = first[i] + j
             size = starts[jj + 1] - starts[jj]
+            wire += 1 + size  # the target, a byte per node
+            for r in range(starts[jj], starts[jj + 1]):
+                if g_nodes[r, 0] >= KIND_COMPARE:
+                    wire += 2  # and its two operands
             t = used[_TRANSITIONS]
             used[_TRANSITIONS] += 1
             transitions[t, _TARGET] = targets[jj]
@@ -387,16 +396,54 @@ def append(
                 used[_CODE] += transitions[t, _CODE_ROWS]
             mask |= _mask(code, transitions[t, _CODE_AT], transitions[t, _CODE_ROWS])
         states[row, _MASK] = mask
+        states[row, _WIRE] = wire
         rows[i] = row
     g = used[_GENOMES]
     used[_GENOMES] += 1
-    genomes[g, 0] = used[_MEMBERS]
-    genomes[g, 1] = n
-    genomes[g, 2] = initial
+    genomes[g, _AT] = used[_MEMBERS]
+    genomes[g, _N_STATES] = n
+    genomes[g, _INITIAL] = initial
+    genomes[g, _N_TRANSITIONS] = len(targets)
+    wire = 2
     for i in range(n):
         members[used[_MEMBERS] + i] = rows[i]
+        wire += states[rows[i], _WIRE]
+    genomes[g, _BYTES] = wire
+    genomes[g, _REACHABLE] = _reachable(states, transitions, rows, initial)
     used[_MEMBERS] += n
     return g
+
+
+@njit(cache=True)
+def _reachable(states: np.ndarray, transitions: np.ndarray, rows: np.ndarray, initial: int) -> int:
+    """The number of the states ``rows`` reachable from the one of id ``initial`` along
+    transitions (as :meth:`marbctl.model.Automaton.reachable`; 0 without states)."""
+    n = len(rows)
+    if n == 0:
+        return 0
+    top = 0
+    for i in range(n):
+        top = max(top, states[rows[i], _ID])
+    of_id = np.full(top + 1, -1, dtype=np.int64)
+    for i in range(n):
+        of_id[states[rows[i], _ID]] = i
+    seen = np.zeros(n, dtype=np.bool_)
+    todo = np.empty(n, dtype=np.int64)
+    todo[0] = of_id[initial]
+    seen[todo[0]] = True
+    size = 1
+    at = 0
+    while at < size:
+        row = rows[todo[at]]
+        at += 1
+        for t in range(states[row, _FIRST], states[row, _FIRST] + states[row, _COUNT]):
+            target = transitions[t, _TARGET]
+            i = of_id[target] if target <= top else -1
+            if i >= 0 and not seen[i]:
+                seen[i] = True
+                todo[size] = i
+                size += 1
+    return size
 
 
 @njit(cache=True)
@@ -473,11 +520,10 @@ def compact(
     code_row = np.full(used[_NODES], -1, dtype=np.int64)  # by the condition's first node row
     for r in range(len(keep)):
         g = keep[r]
-        out_genomes[r, 0] = out_used[_MEMBERS]
-        out_genomes[r, 1] = genomes[g, 1]
-        out_genomes[r, 2] = genomes[g, 2]
-        for m in range(genomes[g, 1]):
-            s = members[genomes[g, 0] + m]
+        out_genomes[r] = genomes[g]
+        out_genomes[r, _AT] = out_used[_MEMBERS]
+        for m in range(genomes[g, _N_STATES]):
+            s = members[genomes[g, _AT] + m]
             if state_row[s] < 0:
                 row = out_used[_STATES]
                 out_used[_STATES] += 1

@@ -7,10 +7,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine.arena import Arena
-from marbctl.engine.compile import Pool
+from marbctl.engine.compile import Pool, reachable_count, transition_count
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model import Automaton
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
+from marbctl.model.wire import encode, wire_size
 from tests.model.strategies import automata
 
 
@@ -55,6 +56,9 @@ def test_robots_mutated_in_the_arena_carry_the_models_mutants(
         # it removes): at most a robot's states per robot.
         assert arena.used[2] - before <= sum(max(1, len(a.states)) for a in model)
     assert [from_genome(arena.genome(g)) for g in held] == model
+    assert [arena.arrays.genomes[g, 3:].tolist() for g in held] == [
+        [transition_count(a), wire_size(a), reachable_count(a)] for a in model
+    ]
 
 
 KIND_OF_DIGIT = [k for k, w in MUTATION_WEIGHTS.items() for _ in range(w)]
@@ -142,3 +146,14 @@ def test_the_kernels_rows_are_the_pools(family: list[Automaton]) -> None:
                     pool.transitions[u, 1] : pool.transitions[u, 1] + pool.transitions[u, 2]
                 ]
                 assert words.tolist() == expected.tolist()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(automata(max_states=6), min_size=1, max_size=4))
+def test_each_genome_carries_the_models_counts(family: list[Automaton]) -> None:
+    arena = Arena(rows=2)
+    ids = [arena.add(to_genome(a), sources=[0] if i else []) for i, a in enumerate(family)]
+    genomes = arena.arrays.genomes
+    for g, a in zip(ids, family, strict=True):
+        assert genomes[g, 3:].tolist() == [transition_count(a), wire_size(a), reachable_count(a)]
+        assert wire_size(a) == len(encode(a))
