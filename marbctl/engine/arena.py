@@ -30,6 +30,11 @@ same position is tried first); so a mutation adds one state row at most (M3, whi
 transitions into the state it removes, changes more). Compiled functions never grow the arrays:
 one that lacks room returns -1 without writing, and :func:`grown` makes room (``Arena``'s
 methods do both). :func:`compact` keeps only the genomes asked for, renumbered.
+
+:func:`mutate_robots` and :func:`cross_robots` apply the operators to many robots in one compiled
+call, reading each operator's draws from raw 64-bit values of the run's generator
+(docs/engine-arrays.md): a mutation takes one, a Cross child of a group of p > 1 takes 1 plus the
+largest number of states and transitions of its parents, each read as ``rng.random()`` reads it.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from marbctl.engine.genome import (
     KIND_OR,
     KIND_TRUE,
     Genome,
+    cross_arrays,
     mutate_arrays,
 )
 from marbctl.model.mutation import FreshOperands
@@ -496,6 +502,143 @@ def mutate_robots(
 
 
 @njit(cache=True)
+def _uniform(raw: np.ndarray, lo: int, n: int) -> np.ndarray:
+    """``rng.random(n)`` of the n raw values from ``raw[lo]``: PCG64's double is the top 53 bits."""
+    u = np.empty(n, dtype=np.float64)
+    for i in range(n):
+        u[i] = np.float64(raw[lo + i] >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+    return u
+
+
+@njit(cache=True)
+def cross_draws(genomes: np.ndarray, held: np.ndarray, groups: np.ndarray, sizes: np.ndarray):
+    """The raw values each group's Cross child takes (module docstring), by group: 0 for a group
+    of one; ``groups`` (G, p) robot indices, the first ``sizes[g]`` of row g in use."""
+    draws = np.zeros(len(sizes), dtype=np.int64)
+    for g in range(len(sizes)):
+        if sizes[g] < 2:
+            continue
+        most = 0
+        for d in range(sizes[g]):
+            parent = held[groups[g, d]]
+            most = max(most, genomes[parent, _N_STATES] + genomes[parent, _N_TRANSITIONS])
+        draws[g] = 1 + most
+    return draws
+
+
+@njit(cache=True)
+def cross_robots(
+    genomes: np.ndarray,
+    members: np.ndarray,
+    states: np.ndarray,
+    transitions: np.ndarray,
+    code: np.ndarray,
+    nodes: np.ndarray,
+    used: np.ndarray,
+    held: np.ndarray,
+    groups: np.ndarray,
+    sizes: np.ndarray,
+    values: np.ndarray,
+    raw: np.ndarray,
+    children: np.ndarray,
+    topology: np.ndarray,
+    done: int,
+) -> int:
+    """The Cross child (``recombination.cross_parent``) of each parent group from ``done`` on:
+    group g's parents are the genomes ``held[r]`` of its robots r, ``groups[g, :sizes[g]]``, with
+    fitness ``values[g, :sizes[g]]``, its draws the next :func:`cross_draws` of ``raw`` after the
+    earlier groups'. Writes the child's id into ``children[g]`` (its topology parent's own id
+    where the child equals it) and the topology parent's position into ``topology[g]``; ``held``
+    is only read, so every group sees the genomes before any child. Returns the number of groups
+    done, fewer than all if the arena lacked room for the next one's child."""
+    draws = cross_draws(genomes, held, groups, sizes)
+    at = 0
+    for g in range(done):
+        at += draws[g]
+    for g in range(done, len(sizes)):
+        p = sizes[g]
+        if p < 2:
+            children[g] = held[groups[g, 0]]
+            topology[g] = 0
+            continue
+        n = 0
+        for d in range(p):
+            n += genomes[held[groups[g, d]], _N_STATES]
+        group_states = np.empty((n, 3), dtype=np.int32)
+        group_transitions = np.empty((n, 2), dtype=np.int32)
+        offsets = np.empty(p + 1, dtype=np.int32)
+        offsets[0] = 0
+        parents = np.empty(p, dtype=np.int64)
+        r = 0
+        for d in range(p):
+            parent = held[groups[g, d]]
+            parents[d] = parent
+            lo = genomes[parent, _AT]
+            for m in range(genomes[parent, _N_STATES]):
+                row = members[lo + m]
+                group_states[r, 0] = states[row, _ID]
+                group_states[r, 1] = states[row, _COMMAND]
+                group_states[r, 2] = states[row, _PAR]
+                group_transitions[r, 0] = states[row, _FIRST]
+                group_transitions[r, 1] = states[row, _COUNT]
+                r += 1
+            offsets[d + 1] = r
+        u = _uniform(raw, at, draws[g])
+        s, f, t, st, child_nodes, top = cross_arrays(
+            group_states,
+            offsets,
+            group_transitions,
+            transitions[:, _TARGET],
+            transitions[:, _NODES_AT : _NODES_AT + 2],
+            nodes,
+            values[g, :p].copy(),
+            u,
+        )
+        # The topology parent first: a child equal to it then reuses its rows, in its order.
+        sources = np.empty(p, dtype=np.int64)
+        sources[0] = parents[top]
+        j = 1
+        for d in range(p):
+            if d != top:
+                sources[j] = parents[d]
+                j += 1
+        initial = genomes[parents[top], _INITIAL]
+        members_before = used[_MEMBERS]
+        child = append(
+            genomes,
+            members,
+            states,
+            transitions,
+            code,
+            nodes,
+            used,
+            s,
+            f,
+            t,
+            st,
+            child_nodes,
+            initial,
+            sources,
+        )
+        if child < 0:
+            return g
+        parent = parents[top]
+        same = genomes[child, _N_STATES] == genomes[parent, _N_STATES]
+        for m in range(genomes[child, _N_STATES] if same else 0):
+            if members[genomes[child, _AT] + m] != members[genomes[parent, _AT] + m]:
+                same = False
+                break
+        if same:  # drop the copy: its rows are the parent's (append wrote only these two)
+            used[_GENOMES] -= 1
+            used[_MEMBERS] = members_before
+            child = parent
+        children[g] = child
+        topology[g] = top
+        at += draws[g]
+    return len(sizes)
+
+
+@njit(cache=True)
 def compact(
     genomes: np.ndarray,
     members: np.ndarray,
@@ -598,6 +741,30 @@ class Arena:
             done = mutate_robots(*self.arrays, held, robots, xs, done, balanced)
             if done == len(robots):
                 return
+            self.arrays = grown(self.arrays)
+
+    def cross(
+        self,
+        held: np.ndarray,
+        groups: np.ndarray,
+        sizes: np.ndarray,
+        values: np.ndarray,
+        rng: np.random.Generator,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The Cross child of each parent group (:func:`cross_robots`), the groups' draws taken
+        from ``rng`` in group order as ``cross_parent`` takes them: the children's ids and the
+        topology parents' positions in their groups."""
+        draws = cross_draws(self.arrays.genomes, held, groups, sizes)
+        raw = rng.bit_generator.random_raw(int(draws.sum()))
+        children = np.empty(len(sizes), dtype=np.int64)
+        topology = np.empty(len(sizes), dtype=np.int64)
+        done = 0
+        while True:
+            done = cross_robots(
+                *self.arrays, held, groups, sizes, values, raw, children, topology, done
+            )
+            if done == len(sizes):
+                return children, topology
             self.arrays = grown(self.arrays)
 
     def compact(self, keep: np.ndarray) -> np.ndarray:

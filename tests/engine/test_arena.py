@@ -11,8 +11,9 @@ from marbctl.engine.compile import Pool, reachable_count, transition_count
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model import Automaton
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
+from marbctl.model.recombination import cross_parent
 from marbctl.model.wire import encode, wire_size
-from tests.model.strategies import automata
+from tests.model.strategies import automata, relatives, siblings
 
 
 @settings(max_examples=100, deadline=None)
@@ -157,3 +158,52 @@ def test_each_genome_carries_the_models_counts(family: list[Automaton]) -> None:
     for g, a in zip(ids, family, strict=True):
         assert genomes[g, 3:].tolist() == [transition_count(a), wire_size(a), reachable_count(a)]
         assert wire_size(a) == len(encode(a))
+
+
+@st.composite
+def swarms(draw: st.DrawFn) -> tuple[list[Automaton], list[list[int]], list[list[float]]]:
+    """Robots' genomes (relatives or siblings, some robots sharing one), and parent groups of
+    one to five distinct robots, the receiver first, with fitness values."""
+    family = draw(
+        st.one_of(relatives(genomes=(1, 5), ancestor_states=(0, 5), mutations=(0, 10)), siblings())
+    )
+    robots = draw(st.lists(st.sampled_from(family), min_size=2, max_size=8))
+    groups = [
+        draw(st.lists(st.integers(0, len(robots) - 1), min_size=1, max_size=5, unique=True))
+        for _ in range(draw(st.integers(1, len(robots))))
+    ]
+    fitness = st.one_of(st.floats(-50, 50), st.integers(-3, 3).map(float))
+    values = [draw(st.lists(fitness, min_size=len(g), max_size=len(g))) for g in groups]
+    return robots, groups, values
+
+
+@settings(max_examples=200, deadline=None)
+@given(swarms(), st.integers(0, 2**32 - 1))
+def test_robots_crossed_in_the_arena_get_the_models_children(
+    swarm: tuple[list[Automaton], list[list[int]], list[list[float]]], seed: int
+) -> None:
+    robots, groups, values = swarm
+    arena = Arena(rows=2)
+    distinct = {id(a): arena.add(to_genome(a)) for a in robots}
+    held = np.array([distinct[id(a)] for a in robots], dtype=np.int64)
+    p = max(map(len, groups))
+    rows = np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64)
+    fitness = np.array([[*v, *[0.0] * (p - len(v))] for v in values])
+    sizes = np.array([len(g) for g in groups], dtype=np.int64)
+    before = held.copy()
+    rng = np.random.default_rng(seed)
+    children, topology = arena.cross(held, rows, sizes, fitness, rng)
+    model_rng = np.random.default_rng(seed)
+    expected = [
+        cross_parent([robots[r] for r in g], v, model_rng)
+        for g, v in zip(groups, values, strict=True)
+    ]
+    assert (held == before).all()
+    assert topology.tolist() == [t for _, t in expected]
+    assert [from_genome(arena.genome(int(c))) for c in children] == [a for a, _ in expected]
+    # A child equal to its topology parent is that parent's genome, as the model's is its object.
+    for group, child, (a, t) in zip(groups, children, expected, strict=True):
+        parent = robots[group[t]]
+        assert (child == held[group[t]]) == (a == parent)
+    # The same draws, in group order: both generators are where they would be.
+    assert rng.bit_generator.random_raw() == model_rng.bit_generator.random_raw()

@@ -18,7 +18,7 @@ from marbctl.engine.genome import (
 from marbctl.model import COMMANDS, FALSE, SENSORS, Automaton, Compare, Or, State, Transition
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
 from marbctl.model.recombination import cross_parent
-from tests.model.strategies import automata, relatives, small_conditions
+from tests.model.strategies import automata, relatives, siblings
 
 values = st.integers(0, 2**64 - 1)
 fresh = st.sampled_from(FRESH_OPERANDS)
@@ -128,24 +128,6 @@ def test_the_compiled_cross_of_strangers_is_the_models(parents: list[Automaton],
         [to_genome(a) for a in parents], fitness, np.random.default_rng(seed)
     )
     assert (got_top, from_genome(got)) == (top, expected)
-
-
-@st.composite
-def siblings(draw: st.DrawFn) -> list[Automaton]:
-    """Genomes with one set of state ids whose operations, conditions and transitions differ:
-    each state keeps, drops, reorders or adds transitions, so Cross matches some by position
-    and some by key."""
-    ids = draw(st.lists(st.integers(1, 20), min_size=1, max_size=4, unique=True))
-    family = []
-    for _ in range(draw(st.integers(2, 5))):
-        states = []
-        for sid in draw(st.permutations(ids)):
-            targets = draw(st.lists(st.sampled_from(ids), max_size=4))
-            transitions = [Transition(draw(small_conditions), to) for to in targets]
-            op = draw(st.sampled_from(COMMANDS[:2]))
-            states.append(State(sid, op, draw(st.integers(1, 3)), transitions))
-        family.append(Automaton(states, states[0].id))
-    return family
 
 
 @settings(max_examples=300, deadline=None)

@@ -80,3 +80,21 @@ def relatives(
 
 few_examples = settings(max_examples=40, deadline=None)
 """For the property tests over whole automata, which are slow to generate."""
+
+
+@st.composite
+def siblings(draw: st.DrawFn) -> list[Automaton]:
+    """Genomes with one set of state ids whose operations, conditions and transitions differ:
+    each state keeps, drops, reorders or adds transitions, so Cross matches some by position
+    and some by key."""
+    ids = draw(st.lists(st.integers(1, 20), min_size=1, max_size=4, unique=True))
+    family = []
+    for _ in range(draw(st.integers(2, 5))):
+        states = []
+        for sid in draw(st.permutations(ids)):
+            targets = draw(st.lists(st.sampled_from(ids), max_size=4))
+            transitions = [Transition(draw(small_conditions), to) for to in targets]
+            op = draw(st.sampled_from(COMMANDS[:2]))
+            states.append(State(sid, op, draw(st.integers(1, 3)), transitions))
+        family.append(Automaton(states, states[0].id))
+    return family
