@@ -13,7 +13,11 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
 - the clock's mutation event, 200 times over: every robot mutated, as today's engine does it
   (``mutated``, then the swarm's ``Pool`` compiling and packing each changed genome for the
   kernel) and in the genome arena (``engine.arena.Arena.mutate``: one compiled call for the 26
-  robots).
+  robots);
+- the clock's reproduction event under Cross, 200 times over: every robot's child of its group
+  of 5 ring neighbours, as today's engine builds them (``engine.crossing.cross_groups``: the
+  decisions in compiled code over the pool, the children built in the model) and in the arena
+  (``Arena.cross``: one compiled call for the 26 groups).
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -30,6 +34,7 @@ from numba import njit
 
 from marbctl.engine.arena import Arena
 from marbctl.engine.compile import Pool
+from marbctl.engine.crossing import cross_groups
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.genome import (
     cross_arrays,
@@ -163,7 +168,30 @@ def measure(seed: int, cycles: int) -> str:
         for xs_event in events:
             arena.mutate(held, robots, xs_event)
 
+    rows = np.array(groups, dtype=np.int64)
+    sizes = np.full(n, PARENTS, dtype=np.int64)
+    values = np.array([[fitness[j] for j in g] for g in groups])
+    group_values = values.tolist()
+    children, _ = arena.cross(start, rows, sizes, values, np.random.default_rng(seed))
+    crossed, _ = cross_groups(
+        Pool(cross=True), automata, groups, group_values, [np.random.default_rng(seed)] * n
+    )
+    assert [from_genome(arena.genome(int(c))) for c in children] == [a for a, _ in crossed]
+
+    def model_reproduction() -> None:
+        pool = Pool(cross=True)
+        rng = np.random.default_rng(seed)
+        for _ in range(200):
+            cross_groups(pool, automata, groups, group_values, [rng] * n)
+
+    def arena_reproduction() -> None:
+        rng = np.random.default_rng(seed)
+        for _ in range(200):
+            arena.cross(start, rows, sizes, values, rng)
+
     event_model = per_call(model_events, 200)
+    reproduction_model = per_call(model_reproduction, 200)
+    reproduction_arena = per_call(arena_reproduction, 200)
     event_arena = per_call(arena_events, 200)
     cross_model = per_call(model_cross, 20 * n)
     cross_loop = per_call(compiled_cross, 200 * n)
@@ -178,7 +206,9 @@ def measure(seed: int, cycles: int) -> str:
         f"{cross_loop:.2f} ({cross_model / cross_loop:.1f}x), compiled from Python "
         f"{cross_boxed:.1f}\n"
         f"  the clock's mutation event ({n} robots), us: mutation and compiling {event_model:.0f}, "
-        f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)"
+        f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)\n"
+        f"  the clock's Cross event ({n} groups), us: today's {reproduction_model:.0f}, the arena "
+        f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)"
     )
 
 
