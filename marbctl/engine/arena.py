@@ -749,13 +749,21 @@ class Arena:
         groups: np.ndarray,
         sizes: np.ndarray,
         values: np.ndarray,
-        rng: np.random.Generator,
+        rngs: np.random.Generator | Sequence[np.random.Generator],
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The Cross child of each parent group (:func:`cross_robots`), the groups' draws taken
-        from ``rng`` in group order as ``cross_parent`` takes them: the children's ids and the
-        topology parents' positions in their groups."""
+        """The Cross child of each parent group (:func:`cross_robots`), group g's draws taken
+        from ``rngs[g]`` (or all from one generator), in group order, as ``cross_parent`` takes
+        them: the children's ids and the topology parents' positions in their groups."""
         draws = cross_draws(self.arrays.genomes, held, groups, sizes)
-        raw = rng.bit_generator.random_raw(int(draws.sum()))
+        if isinstance(rngs, np.random.Generator):
+            raw = rngs.bit_generator.random_raw(int(draws.sum()))
+        else:
+            raw = np.concatenate(
+                [
+                    rng.bit_generator.random_raw(int(n))
+                    for rng, n in zip(rngs, draws.tolist(), strict=True)
+                ]
+            ).astype(np.uint64)
         children = np.empty(len(sizes), dtype=np.int64)
         topology = np.empty(len(sizes), dtype=np.int64)
         done = 0
@@ -766,6 +774,15 @@ class Arena:
             if done == len(sizes):
                 return children, topology
             self.arrays = grown(self.arrays)
+
+    def mutants(
+        self, genomes: np.ndarray, xs: np.ndarray, fresh_operands: FreshOperands = "balanced"
+    ) -> np.ndarray:
+        """The mutant of each genome ``genomes[j]`` with ``xs[j]`` (``model.mutation.mutated``):
+        the genome itself where the mutation changes nothing."""
+        out = np.array(genomes, dtype=np.int64)
+        self.mutate(out, np.arange(len(out)), np.asarray(xs, dtype=np.uint64), fresh_operands)
+        return out
 
     def compact(self, keep: np.ndarray) -> np.ndarray:
         """Keep only the genomes ``keep``; the new id of each kept genome, by old id (-1 for the

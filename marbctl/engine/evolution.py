@@ -24,15 +24,13 @@ from typing import NamedTuple, cast
 
 import numpy as np
 
-from marbctl.engine.compile import reachable_count, transition_count
-from marbctl.engine.crossing import cross_groups
+from marbctl.engine.arena import _BYTES, _N_STATES, _N_TRANSITIONS, _REACHABLE
 from marbctl.engine.kernel import SETTLE_NONE, Counters
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
-from marbctl.model.mutation import mutate, mutated
 from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
@@ -205,13 +203,14 @@ class _Scheduled(NamedTuple):
 
     Attributes:
         cycle: the cycle after which it falls.
-        base: the genome it mutated; the draw is void if the genome changes before then.
-        child: the mutated genome, None if the mutation changed nothing.
+        base: the id of the genome it mutated; the draw is void if the genome changes before
+            then.
+        child: the mutated genome's id, None if the mutation changed nothing.
     """
 
     cycle: int
-    base: Automaton
-    child: Automaton | None
+    base: int
+    child: int | None
 
 
 class _Run:
@@ -254,7 +253,8 @@ class _Run:
         if log or not self.ahead:
             self.swarm.cfg = self.swarm.cfg._replace(settle=SETTLE_NONE)
         n = settings.robots
-        self.memory: list[Automaton | None] = [None] * n
+        # The id of each robot's Memory Genome in the swarm's arena, -1 for none.
+        self.memory = np.full(n, -1, dtype=np.int64)
         self.records: list[np.ndarray] = []
         self.matings = self.swarm.matings
         self.genome_bytes = np.zeros(n, dtype=np.int64)
@@ -292,42 +292,44 @@ class _Run:
         and the bytes of genome it received (docs/model.md, "Mating by encounter")."""
         s = self.settings
         swarm = self.swarm
-        genomes = swarm.genomes
+        held = swarm.held
         fitness: list[float] = swarm.fitness.tolist()
         integer = s.fitness_arithmetic == "int"
-        wire_size = swarm.pool.wire_size
-        sizes: dict[int, int] = {}  # robot -> its genome's size, each asked for once
-
-        def size(j: int) -> int:
-            n = sizes.get(j)
-            if n is None:
-                n = sizes[j] = wire_size(genomes[j])
-            return n
-
-        children = []
-        receivers = []
-        sources = []  # the robot whose genome (or topology, under Cross) each child carries
+        # Each robot's genome's size in the wire encoding (marbctl.model.wire), read before any
+        # child is added.
+        wire: list[int] = swarm.arena.arrays.genomes[held, _BYTES].tolist()
         all_values: list[list[float] | list[int]] = []
         for group in groups:
             values: list[float] | list[int] = [fitness[j] for j in group]
             all_values.append([int(f) for f in values] if integer else values)
         rngs = [self.streams[group[0]] if self.encounter else self.rng for group in groups]
+        receivers = [group[0] for group in groups]
         if s.recombination == "cross":
-            crossed, wire = cross_groups(swarm.pool, genomes, groups, all_values, rngs)
-        for g, group in enumerate(groups):
+            p = max(map(len, groups))
+            children, topology = swarm.arena.cross(
+                held,
+                np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64),
+                np.array([len(g) for g in groups], dtype=np.int64),
+                np.array([[*v, *[0] * (p - len(v))] for v in all_values], dtype=np.float64),
+                rngs[0] if not self.encounter else rngs,
+            )
+            chosen_of = topology.tolist()
+        else:
+            chosen_of = [
+                best_parent(group, all_values[g], rngs[g], tie=s.tie, indices=list(group))
+                for g, group in enumerate(groups)
+            ]
+            children = np.array(
+                [held[group[c]] for group, c in zip(groups, chosen_of, strict=True)],
+                dtype=np.int64,
+            )
+        sources = []  # the robot whose genome (or topology, under Cross) each child carries
+        for group, chosen in zip(groups, chosen_of, strict=True):
             if s.recombination == "trivial":
-                parents = [genomes[j] for j in group]
-                chosen = best_parent(
-                    parents, all_values[g], rngs[g], tie=s.tie, indices=list(group)
-                )
-                child = parents[chosen]
-                received = size(group[chosen]) if chosen else 0
+                received = wire[group[chosen]] if chosen else 0
             else:
-                child, chosen = crossed[g]
                 received = sum(map(wire.__getitem__, group[1:]))
             receiver = group[0]
-            children.append(child)
-            receivers.append(receiver)
             sources.append(group[chosen])
             self.matings[receiver] += 1
             self.genome_bytes[receiver] += received
@@ -345,8 +347,7 @@ class _Run:
                     # What a robot inherits from another is not its own: the store discounts it
                     # (only a positive value is a gift), evaporating in the kernel.
                     swarm.inherited[receiver] = max(f, 0.0)
-        for receiver, child in zip(receivers, children, strict=True):
-            swarm.set_genome(receiver, child)
+        swarm.assign(np.array(receivers, dtype=np.int64), children)
 
     def store(self, robots: Sequence[int]) -> None:
         """The Memory Genome's store under ``memory_store = "interval"`` (the kernel stores after
@@ -358,30 +359,28 @@ class _Run:
             if f > 0.0 and (not swarm.has_stored[i] or f > swarm.stored[i]):
                 swarm.stored[i] = f
                 swarm.has_stored[i] = True
-                self.memory[i] = swarm.genomes[i]
+                self.memory[i] = swarm.held[i]
 
     def restore(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
         stored_value = self.settings.restore_fitness == "stored"
-        for i in robots:
-            stored = self.memory[i]
-            if stored is not None and swarm.fitness[i] <= 0.0:
-                swarm.set_genome(i, stored)
-                if stored_value:
-                    swarm.fitness[i] = swarm.stored[i]
-                    swarm.inherited[i] = 0.0
+        restored = [i for i in robots if self.memory[i] >= 0 and swarm.fitness[i] <= 0.0]
+        if not restored:
+            return
+        swarm.assign(np.array(restored, dtype=np.int64), self.memory[restored])
+        if stored_value:
+            swarm.fitness[restored] = swarm.stored[restored]
+            swarm.inherited[restored] = 0.0
 
     def mutate(self, robots: Sequence[int]) -> None:
         swarm = self.swarm
-        genomes = swarm.genomes
         fresh = self.settings.fresh_operands
         if not self.encounter:
             # Under the clock: every robot's value from the run's generator, in robot order.
-            values = self.rng.bit_generator.random_raw(len(robots)).tolist()
-            for i, x in zip(robots, values, strict=True):
-                child = mutated(genomes[i], x, fresh)
-                if child is not genomes[i]:
-                    swarm.set_genome(i, child)
+            if robots:
+                xs = self.rng.bit_generator.random_raw(len(robots))
+                chosen = np.array(robots, dtype=np.int64)
+                swarm.assign(chosen, swarm.arena.mutants(swarm.held[chosen], xs, fresh))
             return
         drawn = self.scheduled
         for i in robots:
@@ -389,12 +388,12 @@ class _Run:
                 ahead = drawn.pop(i)
                 swarm.cancel(i)
                 if ahead.child is not None:
-                    swarm.set_genome(i, ahead.child)
+                    swarm.assign(np.array([i]), np.array([ahead.child]))
                 continue
             self.redraw.discard(i)
-            child, _, applied = mutate(genomes[i], self.streams[i], fresh_operands=fresh)
-            if applied:
-                swarm.set_genome(i, child)
+            x = self.streams[i].bit_generator.random_raw(1)
+            child = swarm.arena.mutants(swarm.held[i : i + 1], x, fresh)
+            swarm.assign(np.array([i]), child)
 
     def draw_ahead(self, t: int, end: int) -> None:
         """Draw the mutations that fall in cycles t..end of robots that have none drawn, and
@@ -410,8 +409,10 @@ class _Run:
             self.drawn_to = end
         for cycle, i in due:
             self.redraw.discard(i)
-            base = swarm.genomes[i]
-            child, _, applied = mutate(base, self.streams[i], fresh_operands=fresh)
+            base = int(swarm.held[i])
+            x = self.streams[i].bit_generator.random_raw(1)
+            child = int(swarm.arena.mutants(swarm.held[i : i + 1], x, fresh)[0])
+            applied = child != base
             self.scheduled[i] = _Scheduled(cycle, base, child if applied else None)
             heappush(self.due, (cycle, i))
             if applied:
@@ -444,7 +445,7 @@ class _Run:
                 if swarm.stored_now[i] == 1 and ahead is not None:
                     self.memory[i] = ahead.base  # stored before the kernel switched it
                 else:
-                    self.memory[i] = swarm.genomes[i]
+                    self.memory[i] = swarm.held[i]
             swarm.stored_now[:] = 0
 
     def mating_groups(self, t: int) -> list[list[int]]:
@@ -473,9 +474,10 @@ class _Run:
         rows["robot"] = np.arange(swarm.n)
         rows["fitness"] = swarm.fitness
         rows["stored_fitness"] = np.where(swarm.has_stored, swarm.stored, np.nan)
-        rows["states"] = [len(a.states) for a in swarm.genomes]
-        rows["transitions"] = [transition_count(a) for a in swarm.genomes]
-        rows["reachable"] = [reachable_count(a) for a in swarm.genomes]
+        genomes = swarm.arena.arrays.genomes[swarm.held]
+        rows["states"] = genomes[:, _N_STATES]
+        rows["transitions"] = genomes[:, _N_TRANSITIONS]
+        rows["reachable"] = genomes[:, _REACHABLE]
         rows["x"] = swarm.poses[:, 0]
         rows["y"] = swarm.poses[:, 1]
         rows["heading"] = swarm.poses[:, 2]
@@ -533,8 +535,8 @@ class _Run:
             if self.ahead:
                 self.after_block(end)
             elif memory and np.count_nonzero(swarm.stored_now):
-                for i in np.flatnonzero(swarm.stored_now).tolist():
-                    self.memory[i] = swarm.genomes[i]
+                stored = np.flatnonzero(swarm.stored_now)
+                self.memory[stored] = swarm.held[stored]
                 swarm.stored_now[:] = 0
             restoring = self.restoring.robots_at(end) if memory else []
             if restoring and s.memory_store == "interval":
@@ -555,7 +557,7 @@ class _Run:
                     # A restore that changed a genome voids the mutation drawn from the old one.
                     drawn = self.scheduled
                     changed = [i for i in restoring if i in drawn]
-                    self.take_back([i for i in changed if swarm.genomes[i] is not drawn[i].base])
+                    self.take_back([i for i in changed if swarm.held[i] != drawn[i].base])
                 self.mutate(self.mutation.robots_at(end))
             if end % record == 0:
                 self.record(end)
@@ -567,7 +569,9 @@ class _Run:
             seed=self.seed,
             fitness=swarm.fitness.copy(),
             genomes=tuple(swarm.genomes),
-            memory_genomes=tuple(self.memory),
+            memory_genomes=tuple(
+                swarm.automaton(g) if g >= 0 else None for g in self.memory.tolist()
+            ),
             memory_fitness=np.where(swarm.has_stored, swarm.stored, np.nan),
             collisions=swarm.collisions.copy(),
             gate_passes=swarm.gate_passes.copy(),

@@ -1,19 +1,25 @@
-"""The swarm's state between kernel calls: per-robot arrays, genomes and their compiled slots.
+"""The swarm's state between kernel calls: per-robot arrays and genomes.
 
 Both a whole run (:mod:`marbctl.engine.evolution`) and a replay (:mod:`marbctl.engine.replay`)
 drive the kernel through this class; it owns the rule of a genome change (docs/model.md: the
 robot keeps its state if the id still exists, else it goes to q0 as a change of state).
+
+The robots' genomes are ids in the swarm's genome arena (:mod:`marbctl.engine.arena`), whose
+state, transition and code rows the kernel reads as its program: a robot's map from state id to
+row points into the arena, rewritten (in one compiled call) before the kernel runs after its
+genome changed.
 """
 
 from __future__ import annotations
 
-from array import array
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numba import njit
 
 from marbctl.engine import kernel as k
-from marbctl.engine.compile import Pool
+from marbctl.engine.arena import _AT, _ID, _INITIAL, _N_STATES, Arena
+from marbctl.engine.genome import from_genome, to_genome
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.world.field import Field
@@ -25,11 +31,12 @@ class Swarm:
 
     Attributes:
         poses: (robots, 3) float64 x mm, y mm, heading degrees.
-        genomes: each robot's current automaton.
+        arena: the swarm's genomes; held: (robots,) int64 the id of each robot's genome in it
+            (:attr:`genomes` as automata).
         state: (robots,) int32 current state id, 0 for none; fresh: (robots,) bool, the next
             step counts as a change of state; act_kind, act_left: (robots,) the running action.
-        pool, rmap, initial: the compiled states, each robot's id -> pool index row (robots, 256)
-            and its q0's id (0 for an empty automaton).
+        rmap, initial: each robot's state id -> arena state row (robots, 256), and its q0's id
+            (0 for an empty automaton).
         fitness: (robots,) float64.
         stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
         inherited: (robots,) under memory_value = "earned", the inherited part of the fitness
@@ -70,10 +77,13 @@ class Swarm:
             edges=edges,
             rays=rays,
         )
-        self.pool = Pool(cross=settings.recombination == "cross")
-        # q0's id (0: empty); the map from state ids to pool entries, rmap, is set below.
+        self.arena = Arena()
+        self.empty = self.arena.add(to_genome(EMPTY))
+        self.held = np.full(n, self.empty, dtype=np.int64)
+        # q0's id (0: empty); the map from state ids to arena rows, rmap, is set below.
         self.initial = np.zeros(n, dtype=np.int32)
-        self._dirty: set[int] = set()
+        # Robots whose map rows are stale: rows 0..n-1 their genome's, n..2n-1 their scheduled's.
+        self._dirty = np.zeros(2 * n, dtype=np.bool_)
         self._program: k.Program | None = None
         self._run_cycles: Callable[..., int] | None = None  # see run
         self.state = np.zeros(n, dtype=np.int32)
@@ -104,15 +114,16 @@ class Swarm:
         self.switch_at = np.zeros(n, dtype=np.int64)
         self.switched = np.zeros(n, dtype=np.int64)
         self.n_switched = np.zeros(1, dtype=np.int64)
-        # Scheduled genomes (see schedule): each robot's map row and q0, and the automata. The
-        # map rows of the genomes and of the scheduled ones are one array, written in one call.
+        # Scheduled genomes (see schedule): each robot's map row, q0 and genome id (-1: none).
+        # The map rows of the genomes and of the scheduled ones are one array, written in one
+        # call.
         self._maps = np.full((2 * n, 256), -1, dtype=np.int32)
         self.rmap = self._maps[:n]
         self.next_rmap = self._maps[n:]
         self.next_initial = np.zeros(n, dtype=np.int32)
-        self.scheduled: dict[int, Automaton] = {}
-        self._scheduled_dirty: set[int] = set()
-        self.genomes: list[Automaton] = [EMPTY] * n
+        self._next_held = np.full(n, -1, dtype=np.int64)
+        self._both_held = np.concatenate([self.held, self._next_held])
+        self._automata: dict[int, Automaton] = {self.empty: EMPTY}
         # The kernel's view of the arrays above: the same objects, grouped.
         self.robots = k.Robots(
             poses=self.poses,
@@ -160,70 +171,81 @@ class Swarm:
             for i, a in enumerate(genomes):
                 self.set_genome(i, a)
 
+    @property
+    def genomes(self) -> list[Automaton]:
+        """Each robot's current genome as an automaton (one object per genome id)."""
+        return [self.automaton(int(g)) for g in self.held]
+
+    def automaton(self, g: int) -> Automaton:
+        """Genome g of the arena as an automaton, built once."""
+        a = self._automata.get(g)
+        if a is None:
+            a = self._automata[g] = from_genome(self.arena.genome(g))
+        return a
+
+    def add(self, a: Automaton, sources: Sequence[int] = ()) -> int:
+        """Add the automaton ``a`` to the arena (reusing the rows of the genomes ``sources``);
+        its id."""
+        g = self.arena.add(to_genome(a), sources)
+        self._automata.setdefault(g, a)
+        return g
+
     def set_genome(self, robot: int, a: Automaton) -> None:
-        """Give a robot a new genome; the same object is no change at all.
+        """Give a robot the genome ``a`` (:meth:`assign`); an equal genome is no change at
+        all."""
+        g = self.add(a, [int(self.held[robot])])
+        self.assign(np.array([robot], dtype=np.int64), np.array([g], dtype=np.int64))
 
-        The robot keeps its state if that id exists in ``a`` (its running action goes on);
-        otherwise its state becomes q0 of ``a`` and the next step counts as a change of state. An
-        empty automaton leaves the robot with no state and no running action.
+    def assign(self, robots: np.ndarray, ids: np.ndarray) -> None:
+        """Give robot ``robots[j]`` the genome ``ids[j]``, in order; its own genome is no change
+        at all.
+
+        The robot keeps its state if that id exists in the new genome (its running action goes
+        on); otherwise its state becomes the genome's q0 and the next step counts as a change of
+        state. An empty genome leaves the robot with no state and no running action. Its map
+        rows wait for the next kernel call: a genome replaced again in the same cycle
+        (reproduction, then restore, then mutation) is never loaded.
         """
-        if a is self.genomes[robot]:
-            return
-        self.genomes[robot] = a
-        self.sensing.settled[robot] = False
-        # Compiling waits for the next kernel call: a genome replaced again in the same cycle
-        # (reproduction, then restore, then mutation) is never compiled.
-        self._dirty.add(robot)
-        initial = a.initial
-        if initial is None:
-            self.initial[robot] = 0
-            self.state[robot] = 0
-            self.fresh[robot] = True
-            self.act_kind[robot] = k.ACT_NONE
-            self.act_left[robot] = 0
-            return
-        self.initial[robot] = initial
-        if int(self.state[robot]) not in a:
-            self.state[robot] = initial
-            self.fresh[robot] = True
+        a = self.arena.arrays
+        _assign(
+            a.genomes,
+            a.members,
+            a.states,
+            self.held,
+            self.initial,
+            self.state,
+            self.fresh,
+            self.act_kind,
+            self.act_left,
+            self.sensing.settled,
+            self._dirty,
+            robots,
+            ids,
+        )
 
-    def schedule(self, robot: int, a: Automaton, cycle: int) -> None:
-        """Give a robot genome ``a`` after cycle ``cycle`` of the next kernel call, if that call
+    def schedule(self, robot: int, g: int, cycle: int) -> None:
+        """Give a robot genome ``g`` after cycle ``cycle`` of the next kernel call, if that call
         runs past it; otherwise it stays scheduled (see :meth:`cancel`).
 
-        The change follows :meth:`set_genome`'s rule, inside the kernel, so that a robot's own
-        mutation on its own phase needs no return to Python. ``a`` must differ from the current
+        The change follows :meth:`assign`'s rule, inside the kernel, so that a robot's own
+        mutation on its own phase needs no return to Python. ``g`` must differ from the current
         genome.
         """
-        self.scheduled[robot] = a
-        self._scheduled_dirty.add(robot)
+        self._next_held[robot] = g
+        self.next_initial[robot] = self.arena.arrays.genomes[g, _INITIAL]
+        self._dirty[self.n + robot] = True
         self.switch_at[robot] = cycle
 
     def cancel(self, robot: int) -> None:
         """Drop a robot's scheduled genome (no-op if it has none)."""
-        if self.scheduled.pop(robot, None) is not None:
-            self._scheduled_dirty.discard(robot)
+        if self._next_held[robot] >= 0:
+            self._next_held[robot] = -1
+            self._dirty[self.n + robot] = False
             self.switch_at[robot] = 0
 
-    def _load_maps(self) -> None:
-        # The robots whose genome (or scheduled genome) changed get their id -> pool index rows
-        # rewritten, all in one compiled call rather than a few numpy operations per change.
-        rows = sorted(self._dirty)
-        genomes = [self.genomes[r] for r in rows]
-        self._dirty.clear()
-        if self._scheduled_dirty:
-            scheduled = sorted(self._scheduled_dirty)
-            self._scheduled_dirty.clear()
-            for r in scheduled:
-                a = self.scheduled[r]
-                rows.append(self.n + r)
-                genomes.append(a)
-                self.next_initial[r] = a.initial or 0
-        packed = array("q")
-        automaton = self.pool.automaton
-        for a in genomes:
-            packed.extend(automaton(a).packed)
-        k.load_maps(self._maps, array("q", rows), packed)
+    def scheduled(self, robot: int) -> int:
+        """The id of the robot's scheduled genome, -1 for none."""
+        return int(self._next_held[robot])
 
     def run(
         self,
@@ -239,25 +261,21 @@ class Swarm:
             The last cycle run: ``t_end``, or under mating = "encounter" the first cycle at
             which a robot mates (``mates`` marks them).
         """
-        pool = self.pool
-        if self._dirty or self._scheduled_dirty:
-            self._load_maps()  # compiles the new genomes' states, so before the flush
-            pool.flush()
+        a = self.arena.arrays
+        self._both_held[: self.n] = self.held
+        self._both_held[self.n :] = self._next_held
+        _load_maps(a.genomes, a.members, a.states, self._both_held, self._dirty, self._maps)
         recording = self._no_recording
         if rec_poses is not None and rec_sensors is not None and rec_states is not None:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
         record = recording is not self._no_recording
         program = self._program
-        if (
-            program is None
-            or program.states is not pool.states
-            or program.transitions is not pool.transitions
-            or program.code is not pool.code
-        ):
+        if program is None or program.states is not a.states:
+            # (The arena's arrays are replaced all at once when it grows.)
             program = k.Program(
-                pool.states,
-                pool.transitions,
-                pool.code,
+                a.states,
+                a.transitions,
+                a.code,
                 self.rmap,
                 self.initial,
                 self.next_rmap,
@@ -287,6 +305,79 @@ class Swarm:
         switched = int(self.n_switched[0])
         if switched:
             self.n_switched[0] = 0
-            for r in self.switched[:switched].tolist():
-                self.genomes[r] = self.scheduled.pop(r)
+            robots = self.switched[:switched]
+            self.held[robots] = self._next_held[robots]
+            self._next_held[robots] = -1
         return reached
+
+
+@njit(cache=True)
+def _state_row(genomes: np.ndarray, members: np.ndarray, states: np.ndarray, g: int, q: int) -> int:
+    """The arena row of genome g's state of id q, -1 if it has none."""
+    lo = genomes[g, _AT]
+    found = -1
+    for m in range(genomes[g, _N_STATES]):
+        if states[members[lo + m], _ID] == q:
+            found = members[lo + m]
+            break
+    return found
+
+
+@njit(cache=True)
+def _assign(
+    genomes: np.ndarray,
+    members: np.ndarray,
+    states: np.ndarray,
+    held: np.ndarray,
+    initial: np.ndarray,
+    state: np.ndarray,
+    fresh: np.ndarray,
+    act_kind: np.ndarray,
+    act_left: np.ndarray,
+    settled: np.ndarray,
+    dirty: np.ndarray,
+    robots: np.ndarray,
+    ids: np.ndarray,
+) -> None:
+    # Swarm.assign's rule, as the kernel applies it to a scheduled genome (kernel.run_cycles).
+    for j in range(len(robots)):
+        i = robots[j]
+        g = ids[j]
+        if g == held[i]:
+            continue
+        held[i] = g
+        settled[i] = False
+        dirty[i] = True
+        q0 = genomes[g, _INITIAL]
+        initial[i] = q0
+        if genomes[g, _N_STATES] == 0:
+            state[i] = 0
+            fresh[i] = True
+            act_kind[i] = k.ACT_NONE
+            act_left[i] = 0
+        elif _state_row(genomes, members, states, g, state[i]) < 0:
+            state[i] = q0
+            fresh[i] = True
+
+
+@njit(cache=True)
+def _load_maps(
+    genomes: np.ndarray,
+    members: np.ndarray,
+    states: np.ndarray,
+    held: np.ndarray,
+    dirty: np.ndarray,
+    maps: np.ndarray,
+) -> None:
+    # Map row r of each dirty r: the arena row of each state id of genome held[r].
+    for r in range(len(dirty)):
+        if not dirty[r]:
+            continue
+        dirty[r] = False
+        for q in range(256):
+            maps[r, q] = -1
+        g = held[r]
+        lo = genomes[g, _AT]
+        for m in range(genomes[g, _N_STATES]):
+            row = members[lo + m]
+            maps[r, states[row, _ID]] = row

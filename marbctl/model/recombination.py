@@ -34,7 +34,7 @@ TieRule = Literal["self", "lowest_index"]
 """How clone_best breaks ties for the best fitness (docs/spec.md §10 setting ``tie``)."""
 
 
-def _check_group(parents: Sequence[Automaton], fitness: Sequence[float]) -> None:
+def _check_group(parents: Sequence[object], fitness: Sequence[float]) -> None:
     if not parents:
         raise ValueError("a parent group needs at least one parent")
     if len(fitness) != len(parents):
@@ -60,7 +60,7 @@ def clone_best(
 
 
 def best_parent(
-    parents: Sequence[Automaton],
+    parents: Sequence[object],
     fitness: Sequence[float],
     rng: np.random.Generator | None = None,
     *,
@@ -70,7 +70,8 @@ def best_parent(
     """The position in ``parents`` of the parent that trivial reproduction clones.
 
     Args:
-        parents: the group's genomes; ``parents[0]`` is the robot's own.
+        parents: the group's genomes (automata, or any tokens of them: only their number
+            matters); ``parents[0]`` is the robot's own.
         fitness: the parents' fitness values, same length.
         rng: breaks ties with ``tie="self"`` when the robot itself is not among the best; only
             then is it used (one 64-bit value of its bit stream).

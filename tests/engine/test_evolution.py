@@ -8,11 +8,12 @@ import sys
 import numpy as np
 import pytest
 
+from marbctl.engine.arena import Arena
 from marbctl.engine.evolution import _Run, parent_groups, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
-from marbctl.model.mutation import FreshOperands, mutated
+from marbctl.model.mutation import FreshOperands
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -132,14 +133,18 @@ def test_a_run_places_and_mutates_with_its_settings(monkeypatch: pytest.MonkeyPa
     )
     np.testing.assert_array_equal(_Run(settings, 4, None).swarm.poses, expected)
     seen = []
+    mutants = Arena.mutants
 
-    def recording_mutated(a: Automaton, x: int, fresh_operands: FreshOperands) -> Automaton:
-        seen.append(fresh_operands)
-        return mutated(a, x, fresh_operands)
+    def recording_mutants(
+        arena: Arena, genomes: np.ndarray, xs: np.ndarray, fresh_operands: FreshOperands
+    ) -> np.ndarray:
+        seen.append((len(genomes), fresh_operands))
+        return mutants(arena, genomes, xs, fresh_operands)
 
-    monkeypatch.setattr("marbctl.engine.evolution.mutated", recording_mutated)
+    monkeypatch.setattr(Arena, "mutants", recording_mutants)
     run_simulation(settings.model_copy(update={"cycles": 200}), 4)
-    assert seen == ["balanced"] * 20
+    # Every robot mutated at each of the two mutation events, in one call.
+    assert seen == [(10, "balanced")] * 2
 
 
 AHEAD = "((h2 > 20 OR h1 > 20) OR (h3 > 60 OR h7 > 60))"
@@ -205,7 +210,7 @@ def test_memory_genome_stores_the_best_fitness_after_snapshots() -> None:
 def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
     run = _Run(Settings(robots=3, cycles=100), 1, [AVOIDER, AVOIDER, EMPTY])
     other = EMPTY
-    run.memory = [AVOIDER, AVOIDER, None]
+    run.memory[:] = [run.swarm.add(AVOIDER), run.swarm.add(AVOIDER), -1]
     run.swarm.set_genome(0, other)
     run.swarm.set_genome(1, other)
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
@@ -215,7 +220,7 @@ def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
 
 def test_restore_with_stored_fitness_brings_the_stored_value_back() -> None:
     run = _Run(Settings(robots=3, cycles=100, restore_fitness="stored"), 1, [AVOIDER] * 3)
-    run.memory = [AVOIDER, AVOIDER, None]
+    run.memory[:] = [run.swarm.add(AVOIDER), run.swarm.add(AVOIDER), -1]
     run.swarm.stored[:] = [7.0, 9.0, 0.0]
     run.swarm.has_stored[:] = [True, True, False]
     run.swarm.set_genome(0, EMPTY)
