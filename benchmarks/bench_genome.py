@@ -1,5 +1,5 @@
 """Median time per ``mutate`` and per ``cross`` (4 parents) on automata of evolved sizes, and
-per child of the engine's Cross (marbctl.engine.crossing) on the same groups and draws.
+per child of the engine's Cross (marbctl.engine.arena.Arena.cross) on the same groups and draws.
 
 Run: ``.venv/bin/python benchmarks/bench_genome.py [--quick]``
 
@@ -32,8 +32,8 @@ import time
 
 import numpy as np
 
-from marbctl.engine.compile import Pool
-from marbctl.engine.crossing import cross_groups
+from marbctl.engine.arena import Arena
+from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.model.mutation import mutate
 from marbctl.model.recombination import cross
@@ -120,8 +120,10 @@ def population(
     clock = CLOCK
     limits = [size] * ROBOTS
     genomes = [grown(rng, size) for _ in range(ROBOTS)]
-    pool = Pool()  # the engine's, as a swarm keeps one
+    arena = Arena()  # the engine's, as a swarm keeps one
     groups = [[(i + d) % ROBOTS for d in (0, 1, -1, 2)] for i in range(ROBOTS)]
+    rows = np.array(groups, dtype=np.int64)
+    sizes = np.full(ROBOTS, PARENTS, dtype=np.int64)
     t_mutate: list[float] = []
     t_cross: list[float] = []
     t_batched: list[float] = []
@@ -139,13 +141,13 @@ def population(
                     genomes[i] = b
         fitness = rng.integers(-10, 20, ROBOTS).tolist()
         values = [[fitness[j] for j in group] for group in groups]
-        # The engine's Cross from the same draws: the genomes are compiled already in a run (the
-        # kernel runs them), so here too before the clock starts.
-        for a in genomes:
-            pool.automaton(a)
+        # The engine's Cross from the same draws: the genomes are in the arena already in a run
+        # (the operators append them), so here too before the clock starts.
+        held = np.array([arena.add(to_genome(a)) for a in genomes], dtype=np.int64)
+        weights = np.array(values, dtype=np.float64)
         batched_rng, single_rng = copy.deepcopy(rng), copy.deepcopy(rng)
         t0 = clock()
-        batched, _ = cross_groups(pool, genomes, groups, values, [batched_rng] * ROBOTS)
+        batched, _ = arena.cross(held, rows, sizes, weights, batched_rng)
         t1 = clock()
         if r >= warmup:
             t_batched.append((t1 - t0 - CLOCK_COST) / 1000 / ROBOTS)
@@ -154,12 +156,15 @@ def population(
             t0 = clock()
             child = cross([genomes[j] for j in group], values[i], rng)
             t1 = clock()
-            ((single, _),), _ = cross_groups(pool, genomes, [group], [values[i]], [single_rng])
+            (single,), _ = arena.cross(
+                held, rows[i : i + 1], sizes[i : i + 1], weights[i : i + 1], single_rng
+            )
             t2 = clock()
             if r >= warmup:
                 t_cross.append((t1 - t0 - CLOCK_COST) / 1000)
                 t_single.append((t2 - t1 - CLOCK_COST) / 1000)
-            if not child == batched[i][0] == single:
+            built = [from_genome(arena.genome(int(g))) for g in (batched[i], single)]
+            if not child == built[0] == built[1]:
                 raise AssertionError("the engine's Cross differs from cross")
             children.append(child if within_bounds(child, limits[i]) else genomes[i])
         genomes = children

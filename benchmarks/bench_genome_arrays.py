@@ -10,14 +10,13 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
   same compiled function called from Python (what every call pays for its arguments' boxing);
 - a Cross child of a group of 5 ring neighbours: ``recombination.cross_parent``, and
   ``cross_arrays`` from compiled code and through ``crossed_genome`` from Python;
-- the clock's mutation event, 200 times over: every robot mutated, as today's engine does it
-  (``mutated``, then the swarm's ``Pool`` compiling and packing each changed genome for the
-  kernel) and in the genome arena (``engine.arena.Arena.mutate``: one compiled call for the 26
-  robots);
+- the clock's mutation event, 200 times over: every robot mutated by the model (``mutated``,
+  automata only: nothing compiled for the kernel) and in the engine's genome arena
+  (``engine.arena.Arena.mutate``: one compiled call for the 26 robots, the mutants compiled for
+  the kernel on the way);
 - the clock's reproduction event under Cross, 200 times over: every robot's child of its group
-  of 5 ring neighbours, as today's engine builds them (``engine.crossing.cross_groups``: the
-  decisions in compiled code over the pool, the children built in the model) and in the arena
-  (``Arena.cross``: one compiled call for the 26 groups).
+  of 5 ring neighbours by the model (``cross_parent``) and in the arena (``Arena.cross``: one
+  compiled call for the 26 groups, the children compiled).
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -33,8 +32,6 @@ import numpy as np
 from numba import njit
 
 from marbctl.engine.arena import Arena
-from marbctl.engine.compile import Pool
-from marbctl.engine.crossing import cross_groups
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.genome import (
     cross_arrays,
@@ -151,17 +148,10 @@ def measure(seed: int, cycles: int) -> str:
     start = np.array([arena.add(g) for g in genomes], dtype=np.int64)
 
     def model_events() -> None:
-        pool = Pool(cross=True)
         population = list(automata)
-        for a in population:
-            pool.automaton(a)
         for xs_event in events.tolist():
             for r, x in enumerate(xs_event):
-                child = mutated(population[r], x)
-                if child is not population[r]:
-                    population[r] = child
-                    pool.automaton(child)
-            pool.flush()
+                population[r] = mutated(population[r], x)
 
     def arena_events() -> None:
         held = start.copy()
@@ -173,16 +163,18 @@ def measure(seed: int, cycles: int) -> str:
     values = np.array([[fitness[j] for j in g] for g in groups])
     group_values = values.tolist()
     children, _ = arena.cross(start, rows, sizes, values, np.random.default_rng(seed))
-    crossed, _ = cross_groups(
-        Pool(cross=True), automata, groups, group_values, [np.random.default_rng(seed)] * n
-    )
+    model_rng = np.random.default_rng(seed)
+    crossed = [
+        cross_parent([automata[j] for j in g], v, model_rng)
+        for g, v in zip(groups, group_values, strict=True)
+    ]
     assert [from_genome(arena.genome(int(c))) for c in children] == [a for a, _ in crossed]
 
     def model_reproduction() -> None:
-        pool = Pool(cross=True)
         rng = np.random.default_rng(seed)
         for _ in range(200):
-            cross_groups(pool, automata, groups, group_values, [rng] * n)
+            for g, v in zip(groups, group_values, strict=True):
+                cross_parent([automata[j] for j in g], v, rng)
 
     def arena_reproduction() -> None:
         rng = np.random.default_rng(seed)
@@ -205,9 +197,9 @@ def measure(seed: int, cycles: int) -> str:
         f"  Cross child (p = {PARENTS}), us: model {cross_model:.1f}, compiled loop "
         f"{cross_loop:.2f} ({cross_model / cross_loop:.1f}x), compiled from Python "
         f"{cross_boxed:.1f}\n"
-        f"  the clock's mutation event ({n} robots), us: mutation and compiling {event_model:.0f}, "
+        f"  the clock's mutation event ({n} robots), us: model {event_model:.0f}, "
         f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)\n"
-        f"  the clock's Cross event ({n} groups), us: today's {reproduction_model:.0f}, the arena "
+        f"  the clock's Cross event ({n} groups), us: model {reproduction_model:.0f}, the arena "
         f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)"
     )
 

@@ -20,10 +20,10 @@ kernel's time per robot-step and the time outside it (per kernel call) separate 
 cell's line gives the share of robot-steps in which its robots drove in both modes.
 
 ``--parts`` instead splits one cell's runs (Gate Passing, Cross, Memory Genome, p = 5, over the
-seeds) into what takes their time in each mode: the kernel, the mutation operator, Cross's
-decisions and children, and compiling and loading the new genomes, each with its calls per run;
-the rest is the schedule's own bookkeeping. Each part is timed around its calls (about half a
-microsecond each added to the run).
+seeds) into what takes their time in each mode: the kernel, the mutation operator, Cross, and
+the genome changes (the rule of a change, and loading the robots' maps), each with its calls
+per run; the rest is the schedule's own bookkeeping. Each part is timed around its calls (about
+half a microsecond each added to the run).
 """
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from marbctl.engine import evolution, kernel
+from marbctl.engine import kernel, swarm
+from marbctl.engine.arena import Arena
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
@@ -79,9 +80,9 @@ def run(settings: Settings, seed: int) -> dict[str, float]:
 
 # The parts of --parts: the functions each one's time is taken around (none calls another).
 PARTS: dict[str, list[tuple[Any, str]]] = {
-    "mutation": [(evolution, "mutate"), (evolution, "mutated")],
-    "Cross": [(evolution, "cross_groups")],
-    "compiling, maps": [(Swarm, "_load_maps")],
+    "mutation": [(Arena, "mutants")],
+    "Cross": [(Arena, "cross")],
+    "genome changes, maps": [(Swarm, "assign"), (swarm, "_load_maps")],
 }
 
 

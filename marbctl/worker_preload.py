@@ -14,9 +14,12 @@ from marbctl.worker import die_with_parent
 
 
 def warm_up() -> None:
-    """Run a tiny simulation so the compiled functions the runs need are in memory."""
+    """Run tiny simulations so the compiled functions the runs need are in memory: the kernel
+    and the genome operators, trivial reproduction's and Cross's."""
     try:
-        run_simulation(Settings.model_validate({"robots": 2, "cycles": 200}), 0)
+        for recombination in ("trivial", "cross"):
+            settings = {"robots": 3, "cycles": 200, "recombination": recombination}
+            run_simulation(Settings.model_validate(settings), 0)
     except Exception:
         # Only a speed-up: a broken engine is reported by the runs themselves, with tracebacks.
         return

@@ -1,8 +1,8 @@
 """The genomes of a swarm in one set of growing arrays, appended to by compiled operators.
 
-Step 1 of docs/engine-arrays.md. A genome is an id, a row of ``genomes``; genomes are never
-changed once appended, so a robot, its Memory Genome and its neighbours hold ids, and consecutive
-genomes share rows as the model's automata share objects:
+The engine's genomes (docs/engine-arrays.md). A genome is an id, a row of ``genomes``; genomes
+are never changed once appended, so a robot, its Memory Genome and its neighbours hold ids, and
+consecutive genomes share rows as the model's automata share objects:
 
 - ``genomes`` (G, 6) int32: first row of ``members``, number of states, initial state id (0 for
   the genome without states), number of transitions, size in bytes in the wire encoding
@@ -13,15 +13,16 @@ genomes share rows as the model's automata share objects:
   encoding.
 - ``transitions`` (T, 5) int32: target id, first row of ``code``, number of code rows, first row
   of ``nodes``, number of node rows.
-- ``code`` (C, 3) int32: each condition compiled for the kernel, in postfix with its constant
-  operands folded away, the words of :class:`marbctl.engine.compile.Pool`.
+- ``code`` (C, 3) int32: each condition compiled for the kernel (:func:`_compile`): in postfix,
+  children before their AND/OR, one row (opcode, x, y) per node, a comparison's operands a
+  number 1..255 or -k for sensor h_k (opcodes and commands are :mod:`marbctl.engine.kernel`'s).
 - ``nodes`` (N, 3) int32: each condition in preorder (:mod:`marbctl.engine.genome`), what the
   operators read.
 - ``used`` (6,) int64: the rows in use of each of the six arrays, in that order.
 
 The first five columns of ``states`` and the first three of ``transitions``, with ``code``, are
-the layout of the kernel's pool (:mod:`marbctl.engine.compile`), so the kernel can read the arena
-as its pool, a robot's map from state id to pool row pointing into ``states``.
+what the kernel reads (:class:`marbctl.engine.kernel.Program`): a robot's map from state id to
+row points into ``states``.
 
 An appended genome reuses the state rows of the genomes it came from (a mutant's source, a Cross
 child's parents) for every state equal to one of theirs with its id, and a new state reuses the
@@ -225,9 +226,12 @@ def _equal_condition(
 
 @njit(cache=True)
 def _compile(g_nodes: np.ndarray, lo: int, size: int, code: np.ndarray, at: int) -> int:
-    """Write the condition of preorder rows ``lo:lo + size`` at row ``at`` of ``code`` as the
-    pool compiles it (compile.Pool.condition: postfix, children before their AND/OR, constant
-    operands folded away); the number of rows written."""
+    """Write the condition of preorder rows ``lo:lo + size`` at row ``at`` of ``code`` in
+    postfix, children before their AND/OR; the number of rows written.
+
+    The constant operands that M8 wraps around a condition fold away exactly ((c AND true) = c,
+    (c AND false) = false, (c OR false) = c, (c OR true) = true), so such a node costs neither
+    rows nor evaluation time in the kernel."""
     # Reverse preorder: a node meets its left operand's result on top of the stack and its right
     # operand's below. Each result is (first row of its words in scratch, words, value: 0 or 1
     # for a constant, -1 otherwise); a node's words are its operands' copied, then its own.
@@ -285,7 +289,8 @@ def _compile(g_nodes: np.ndarray, lo: int, size: int, code: np.ndarray, at: int)
 
 @njit(cache=True)
 def _mask(code: np.ndarray, at: int, words: int) -> int:
-    """The bit set of the sensors that code rows ``at:at + words`` read (kernel.sensor_masks)."""
+    """The bit set of the sensors that code rows ``at:at + words`` read (bit k - 1 for h_k): what
+    the kernel's lazy sensing computes for a robot in a state with these conditions."""
     mask = 0
     for w in range(at, at + words):
         if code[w, 0] >= k.OP_LT and code[w, 0] <= k.OP_DISSIM:

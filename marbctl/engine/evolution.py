@@ -14,10 +14,8 @@ of settings and seed.
 
 from __future__ import annotations
 
-import gc
 from bisect import bisect_left
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 from heapq import heappop, heappush
 from typing import NamedTuple, cast
@@ -585,20 +583,6 @@ class _Run:
         )
 
 
-@contextmanager
-def _without_cycle_collector() -> Iterator[None]:
-    # The genome objects form no reference cycles, and a run keeps tens of thousands of them
-    # alive in its pool of compiled states, over which Python's cycle collector would otherwise
-    # walk again and again (a third of the run's time). Reference counting frees everything.
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
 def run_simulation(
     settings: Settings, seed: int, *, initial_genomes: Sequence[Automaton] | None = None
 ) -> RunResult:
@@ -613,8 +597,7 @@ def run_simulation(
     Returns:
         The final population, per-robot counts and the records every ``record_interval`` cycles.
     """
-    with _without_cycle_collector():
-        return _Run(settings, seed, initial_genomes).run()
+    return _Run(settings, seed, initial_genomes).run()
 
 
 def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
@@ -639,9 +622,8 @@ def watch_run(settings: Settings, seed: int, first: int, cycles: int) -> Watch:
     if cycles < 1:
         raise ValueError(f"cycles: expected a count >= 1, got {cycles}")
     window = _Window(first, min(cycles, settings.cycles - first + 1), settings.robots)
-    with _without_cycle_collector():
-        run = _Run(settings, seed, None, log=True)
-        result = run.run(window)
+    run = _Run(settings, seed, None, log=True)
+    result = run.run(window)
     assert window.trajectory is not None and run.log is not None
     matings = tuple(m for m in run.log if window.first <= m.cycle <= window.last)
     return Watch(window.first, window.trajectory, matings, result)

@@ -17,8 +17,8 @@ Layout of a :class:`Genome` (S states, T transitions, N condition nodes in all):
   number 1..255 or ``-k`` for the sensor h_k (0 in a row that has none).
 - ``initial``: the initial state's id, 0 for the automaton without states.
 
-A parent group for Cross is a :class:`Group`: its genomes' arrays stacked, with absolute indices
-(``stack``), so that one compiled call reads them all.
+A parent group for Cross is a :class:`StackedGroup`: its genomes' arrays stacked, with absolute
+indices (``stack``), so that one compiled call reads them all.
 
 Preorder makes every random choice of the mutations a scan: the k-th node, leaf, number or sensor
 variable of a condition in preorder (what ``mutation._complexify`` and its kin walk to) is the
@@ -645,7 +645,7 @@ def mutated_genome(
 # Cross over arrays -------------------------------------------------------------------------------
 
 
-class Group(NamedTuple):
+class StackedGroup(NamedTuple):
     """A parent group's genomes stacked (``stack``): parent d's states are rows
     ``offsets[d]:offsets[d + 1]`` of ``states`` (id, command, par); state row r's transitions are
     the ``transitions[r, 1]`` entries of ``targets`` and ``conditions`` from
@@ -662,7 +662,7 @@ class Group(NamedTuple):
     sizes: np.ndarray
 
 
-def stack(genomes: list[Genome]) -> Group:
+def stack(genomes: list[Genome]) -> StackedGroup:
     """The parent group of these genomes, in this order."""
     offsets = np.cumsum([0] + [len(g.states) for g in genomes]).astype(np.int32)
     t0 = np.cumsum([0] + [len(g.targets) for g in genomes])
@@ -676,7 +676,7 @@ def stack(genomes: list[Genome]) -> Group:
             for d, g in enumerate(genomes)
         ]
     ).astype(np.int32)
-    return Group(
+    return StackedGroup(
         np.concatenate([g.states for g in genomes]).astype(np.int32).reshape(-1, 3),
         offsets,
         transitions.reshape(-1, 2),
@@ -738,8 +738,8 @@ def cross_arrays(
     fitness: np.ndarray,
     u: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """``recombination.cross_parent`` over a stacked group (:class:`Group`) and its draws ``u``
-    (``rng.random(1 + max(sizes))``): the child's states, first, targets, starts and nodes
+    """``recombination.cross_parent`` over a stacked group (:class:`StackedGroup`) and its draws
+    ``u`` (``rng.random(1 + max(sizes))``): the child's states, first, targets, starts and nodes
     (:class:`Genome`'s layout) and the topology parent's position."""
     p = len(offsets) - 1
     weights = np.maximum(fitness, 0.0)

@@ -4,13 +4,13 @@ One call advances all robots from cycle ``t_start`` to ``t_end`` (inclusive) wit
 sensing, the automaton step, actions and their budgets, motion with blocked-motion collisions,
 gate passes, fitness snapshots with the Memory Genome's store, and evaporation, exactly as
 docs/model.md ("The engine") describes. Genome events (mutation, reproduction, restore) happen
-between calls, in Python. The kernel takes arrays and returns its results in them, in named
-groups (NamedTuples of arrays, which numba passes as one argument each): the run's
-:data:`Config` (one field per row of :data:`SETTING_SLOTS`), the :class:`World`, the
-:class:`Program` (the pool of compiled states of :mod:`marbctl.engine.compile` plus each robot's
-map from state id to pool entry), the :class:`Robots`' state, their :class:`Counters` and a
-replay's :class:`Recording`. A new per-robot quantity is a field of one group; a new reading is
-a row of the table.
+between calls, by compiled operators over the swarm's genome arena. The kernel takes arrays
+and returns its results in them, in named groups (NamedTuples of arrays, which numba passes as
+one argument each): the run's :data:`Config` (one field per row of :data:`SETTING_SLOTS`), the
+:class:`World`, the :class:`Program` (the compiled states of the swarm's genome arena,
+:mod:`marbctl.engine.arena`, plus each robot's map from state id to state row), the
+:class:`Robots`' state, their :class:`Counters` and a replay's :class:`Recording`. A new
+per-robot quantity is a field of one group; a new reading is a row of the table.
 """
 
 from __future__ import annotations
@@ -37,8 +37,6 @@ from marbctl.world.sensors import (
 )
 
 if TYPE_CHECKING:
-    from array import array
-
     from marbctl.engine.settings import Settings
     from marbctl.world.field import Field
 
@@ -174,12 +172,15 @@ class World(NamedTuple):
 
 
 class Program(NamedTuple):
-    """The robots' automata: the pool of compiled states (marbctl.engine.compile) and each
-    robot's map into it.
+    """The robots' automata: the compiled states of the swarm's genome arena and each robot's
+    map into them.
 
     Attributes:
-        states, transitions, code: (S, 5), (T, 5), (W, 3) int32, the pool.
-        rmap: (robots, 256) int32 pool index of each robot's state id, -1 where it has none.
+        states, transitions, code: the arena's arrays (marbctl.engine.arena.Arrays). The kernel
+            reads a state row's command, par, first transition row, number of transitions and
+            sensor mask (columns 0-4), a transition row's target id, first code row and number of
+            code rows (columns 0-2), and code rows (operation, left, right) in postfix.
+        rmap: (robots, 256) int32 the state row of each robot's state id, -1 where it has none.
         initial: (robots,) int32 id of each q0, 0 for an empty automaton.
         next_rmap, next_initial: the same of each robot's scheduled genome (Robots.switch_at).
     """
@@ -354,7 +355,7 @@ def evaluate(
     """Evaluate one compiled condition for robot ``i``'s readings.
 
     Args:
-        code: (W, 3) int32 the pool's code words.
+        code: (W, 3) int32 the arena's code rows.
         start, length: the condition's words.
         v: (robots, 7) the sensor readings; row i is used.
         i: the robot.
@@ -404,27 +405,6 @@ def evaluate(
 
 
 @njit(cache=True)
-def load_maps(rmap: np.ndarray, robots: array[int], packed: array[int]) -> None:
-    """Rewrite the id -> pool index rows of some robots.
-
-    Args:
-        rmap: (robots, 256) int32, updated.
-        robots: (m,) int64 (an ``array("q")``) the robots to rewrite.
-        packed: their automata one after the other (an ``array("q")``), each as its number of
-            states n, its n state ids and their n pool indices (marbctl.engine.compile.Entry).
-    """
-    at = 0
-    for r in range(len(robots)):
-        row = robots[r]
-        n = packed[at]
-        for q in range(256):
-            rmap[row, q] = -1
-        for s in range(at + 1, at + 1 + n):
-            rmap[row, packed[s]] = packed[s + n]
-        at += 1 + 2 * n
-
-
-@njit(cache=True)
 def first_overlap(
     i: int, x: float, y: float, poses: np.ndarray, segments: np.ndarray, radius: float
 ) -> int:
@@ -460,55 +440,6 @@ def first_overlap(
         if dx * dx + dy * dy < d2:
             return segments.shape[0] + j
     return -1
-
-
-@njit(cache=True)
-def sensor_masks(
-    states: np.ndarray, transitions: np.ndarray, code: np.ndarray, first: int, end: int
-) -> None:
-    """Write column 4 of the pool states ``first`` to ``end`` - 1: the bit set of the sensors
-    their conditions read (bit k - 1 for h_k), 0 for a state without transitions."""
-    for p in range(first, end):
-        mask = 0
-        t0 = states[p, 2]
-        for t in range(t0, t0 + states[p, 3]):
-            w0 = transitions[t, 1]
-            for w in range(w0, w0 + transitions[t, 2]):
-                if code[w, 0] <= OP_DISSIM and code[w, 0] >= OP_LT:
-                    if code[w, 1] < 0:
-                        mask |= 1 << (-code[w, 1] - 1)
-                    if code[w, 2] < 0:
-                        mask |= 1 << (-code[w, 2] - 1)
-        states[p, 4] = mask
-
-
-@njit(cache=True)
-def _copy_rows(target: np.ndarray, flat: array[int], done: int) -> None:
-    width = target.shape[1]
-    for r in range(done, len(flat) // width):
-        for c in range(width):
-            target[r, c] = flat[r * width + c]
-
-
-@njit(cache=True)
-def flush_pool(
-    states: np.ndarray,
-    flat_states: array[int],
-    transitions: np.ndarray,
-    flat_transitions: array[int],
-    code: np.ndarray,
-    flat_code: array[int],
-    done_states: int,
-    done_transitions: int,
-    done_code: int,
-) -> None:
-    """Copy the rows that the pool's flat buffers (``array("i")``, read only during the call)
-    hold beyond the first ``done_*`` into its arrays, which have room for them, and write the
-    new states' sensor masks (marbctl.engine.compile.Pool.flush)."""
-    _copy_rows(states, flat_states, done_states)
-    _copy_rows(transitions, flat_transitions, done_transitions)
-    _copy_rows(code, flat_code, done_code)
-    sensor_masks(states, transitions, code, done_states, len(flat_states) // 5)
 
 
 @njit(cache=True)

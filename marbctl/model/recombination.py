@@ -210,57 +210,6 @@ def cross_parent(
     return new_automaton(tuple(changed), topology.initial, top_shape), t
 
 
-def crossed_child(
-    parents: Sequence[Automaton],
-    t: int,
-    changes: Sequence[tuple[int, int, int, Sequence[int]]],
-    links: Sequence[Sequence[int]],
-) -> Automaton:
-    """The Cross child with topology ``parents[t]``, built from the decisions that differ from it.
-
-    ``cross_parent`` takes the decisions itself; a caller that took them elsewhere (over compiled
-    genomes, marbctl.engine.crossing) builds the very child that ``cross_parent`` would, sharing
-    the same objects, from them.
-
-    Args:
-        parents: the group's genomes.
-        t: the topology parent's position in ``parents``.
-        changes: per state of the topology that the child changes, ascending: (its position,
-            the position in ``parents`` of the donor of its operation, the row of ``links``
-            where its transitions' donors begin or -1 if it keeps its transitions, and the
-            position of the state's id in each parent).
-        links: per transition from such a row: (d, k), the k-th transition of parent d's version
-            of the state, or (-1, -1) where the transition is the topology's own.
-    """
-    topology = parents[t]
-    states = topology.states
-    changed = list(states)
-    for i, donor_position, first, positions in changes:
-        s = states[i]
-        versions = [a.states[k] for a, k in zip(parents, positions, strict=True)]
-        donor = versions[donor_position]
-        ts = s.transitions
-        if ts:
-            if first >= 0:
-                replaced = list(ts)
-                for j in range(len(ts)):
-                    d, k = links[first + j]
-                    if d >= 0:
-                        replaced[j] = versions[d].transitions[k]
-                ts = _shared_tuple(replaced, versions)
-        else:
-            versions = [donor]
-        op = donor.op
-        par = donor.par
-        for v in versions:  # reuse a parent's state object where the result is one
-            if v.transitions is ts and v.op is op and v.par == par:
-                changed[i] = v
-                break
-        else:
-            changed[i] = new_state(s.id, op, par, ts)
-    return new_automaton(tuple(changed), topology.initial, topology._shape or shape(topology))
-
-
 def _by_id(a: Automaton) -> dict[int, State]:
     """State id -> state; cached in the automaton's index (a genome is in several groups)."""
     ix = a._index or index(a)

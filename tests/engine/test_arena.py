@@ -7,7 +7,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine.arena import Arena
-from marbctl.engine.compile import Pool, reachable_count, transition_count
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model import Automaton
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
@@ -58,7 +57,7 @@ def test_robots_mutated_in_the_arena_carry_the_models_mutants(
         assert arena.used[2] - before <= sum(max(1, len(a.states)) for a in model)
     assert [from_genome(arena.genome(g)) for g in held] == model
     assert [arena.arrays.genomes[g, 3:].tolist() for g in held] == [
-        [transition_count(a), wire_size(a), reachable_count(a)] for a in model
+        [a.n_transitions, wire_size(a), len(a.reachable())] for a in model
     ]
 
 
@@ -120,43 +119,13 @@ def test_compaction_keeps_the_genomes_asked_for_and_drops_the_rest(
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(automata(max_states=5), min_size=1, max_size=4))
-def test_the_kernels_rows_are_the_pools(family: list[Automaton]) -> None:
-    arena = Arena(rows=2)
-    ids = [arena.add(to_genome(a)) for a in family]
-    pool = Pool(cross=False)
-    for a in family:
-        pool.automaton(a)
-    pool.flush()
-    a = arena.arrays
-    for g, automaton in zip(ids, family, strict=True):
-        first, n = a.genomes[g, 0], a.genomes[g, 1]
-        rows = a.members[first : first + n]
-        indices = pool.automaton(automaton).indices
-        # Command, par, number of transitions and sensor mask of each state.
-        assert (
-            a.states[rows][:, [0, 1, 3, 4]].tolist()
-            == pool.states[indices][:, [0, 1, 3, 4]].tolist()
-        )
-        for row, index in zip(rows, indices, strict=True):
-            for j in range(a.states[row, 3]):
-                t, u = a.states[row, 2] + j, pool.states[index, 2] + j
-                assert a.transitions[t, 0] == pool.transitions[u, 0]
-                words = a.code[a.transitions[t, 1] : a.transitions[t, 1] + a.transitions[t, 2]]
-                expected = pool.code[
-                    pool.transitions[u, 1] : pool.transitions[u, 1] + pool.transitions[u, 2]
-                ]
-                assert words.tolist() == expected.tolist()
-
-
-@settings(max_examples=100, deadline=None)
 @given(st.lists(automata(max_states=6), min_size=1, max_size=4))
 def test_each_genome_carries_the_models_counts(family: list[Automaton]) -> None:
     arena = Arena(rows=2)
     ids = [arena.add(to_genome(a), sources=[0] if i else []) for i, a in enumerate(family)]
     genomes = arena.arrays.genomes
     for g, a in zip(ids, family, strict=True):
-        assert genomes[g, 3:].tolist() == [transition_count(a), wire_size(a), reachable_count(a)]
+        assert genomes[g, 3:].tolist() == [a.n_transitions, wire_size(a), len(a.reachable())]
         assert wire_size(a) == len(encode(a))
 
 

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine import kernel
-from marbctl.engine.compile import Pool
+from marbctl.engine.arena import Arena
+from marbctl.engine.genome import to_genome
 from marbctl.engine.replay import simulate
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
@@ -63,17 +64,18 @@ def test_a_compiled_condition_evaluates_as_the_condition(
     a = random_automaton(seed, mutations)
     if not a.states:
         return
-    pool = Pool()
-    pool.automaton(a)
-    pool.flush()
+    arena = Arena()
+    g = arena.add(to_genome(a))
+    x = arena.arrays
+    rows = x.members[x.genomes[g, 0] : x.genomes[g, 0] + x.genomes[g, 1]]
     v = np.array(readings, dtype=np.int64)
-    stack = np.empty(max(pool.code.shape[0], 1), dtype=np.int8)
-    for row in range(v.shape[0]):
-        for s in a.states:
-            for t in s.transitions:
-                start, length, _ = pool.condition(t.cond)
-                got = kernel.evaluate(pool.code, start, length, v, row, stack)
-                assert got == t.cond.evaluate(readings[row])
+    stack = np.empty(max(x.code.shape[0], 1), dtype=np.int8)
+    for r in range(v.shape[0]):
+        for s, row in zip(a.states, rows, strict=True):
+            for j, t in enumerate(s.transitions):
+                start, length = x.transitions[x.states[row, 2] + j, 1:3]
+                got = kernel.evaluate(x.code, start, length, v, r, stack)
+                assert got == t.cond.evaluate(readings[r])
 
 
 def one(pose: tuple[float, float, float], a: Automaton, cycles: int, **change: object):
@@ -344,14 +346,15 @@ def test_a_compiled_states_sensor_mask_is_the_sensors_its_conditions_read(
     seed: int, mutations: int
 ) -> None:
     a = random_automaton(seed, mutations)
-    pool = Pool()
-    entry = pool.automaton(a)
-    pool.flush()
-    by_id = dict(zip(entry.ids, entry.indices, strict=True))
+    arena = Arena()
+    g = arena.add(to_genome(a))
+    x = arena.arrays
+    rows = x.members[x.genomes[g, 0] : x.genomes[g, 0] + x.genomes[g, 1]]
+    by_id = dict(zip([s.id for s in a.states], rows.tolist(), strict=True))
     for state in a.states:
         texts = [str(t.cond) for t in state.transitions]
         read = sum(1 << (int(k) - 1) for k in set(re.findall(r"h(\d)", " ".join(texts))))
-        mask = int(pool.states[by_id[state.id], 4])
+        mask = int(x.states[by_id[state.id], 4])
         if any("true" in c or "false" in c for c in texts):
             # Constant operands of AND/OR fold away, and the sensors under them with them.
             assert mask & ~read == 0
