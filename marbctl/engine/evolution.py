@@ -405,11 +405,16 @@ class _Run:
         if end > self.drawn_to:
             due += self.mutation.between(max(t, self.drawn_to + 1), end)
             self.drawn_to = end
-        for cycle, i in due:
+        if not due:
+            return
+        # Each robot's value from its own stream, the mutants all in one call (a robot's draws
+        # come from its stream in order whatever the other robots draw).
+        robots = [i for _, i in due]
+        xs = np.array([self.streams[i].bit_generator.random_raw() for i in robots], np.uint64)
+        bases = swarm.held[robots]
+        children = swarm.arena.mutants(bases, xs, fresh).tolist()
+        for (cycle, i), base, child in zip(due, bases.tolist(), children, strict=True):
             self.redraw.discard(i)
-            base = int(swarm.held[i])
-            x = self.streams[i].bit_generator.random_raw(1)
-            child = int(swarm.arena.mutants(swarm.held[i : i + 1], x, fresh)[0])
             applied = child != base
             self.scheduled[i] = _Scheduled(cycle, base, child if applied else None)
             heappush(self.due, (cycle, i))
