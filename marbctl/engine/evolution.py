@@ -29,7 +29,6 @@ from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
-from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -50,6 +49,52 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     d2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
     np.fill_diagonal(d2, -1.0)
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
+
+
+def best_parents(
+    values: np.ndarray,
+    groups: np.ndarray,
+    sizes: np.ndarray,
+    tie: str,
+    rngs: np.random.Generator | Sequence[np.random.Generator],
+) -> np.ndarray:
+    """``[best_parent(group, values[g], rngs[g], tie=tie, indices=group) for g ...]`` for every
+    parent group at once, drawing the same values in the same order (one 64-bit value for each
+    group that breaks a tie at random, in group order).
+
+    Args:
+        values: (G, p) float64 each group's fitness values, the first ``sizes[g]`` in use.
+        groups: (G, p) int64 the groups' robot indices, the first ``sizes[g]`` in use.
+        sizes: (G,) int64 the groups' sizes.
+        tie: the tie rule (``model.recombination.TieRule``).
+        rngs: one generator for all groups, or one per group.
+
+    Returns:
+        (G,) int64 the position of each group's chosen parent.
+    """
+    in_use = np.arange(values.shape[1])[None, :] < sizes[:, None]
+    best = np.where(in_use, values, -np.inf).max(axis=1)
+    tied = in_use & (values == best[:, None])
+    if tie == "lowest_index":
+        return np.where(tied, groups, np.iinfo(np.int64).max).argmin(axis=1)
+    if tie != "self":
+        raise ValueError(f"unknown tie rule {tie!r} (expected 'self' or 'lowest_index')")
+    counts = tied.sum(axis=1)
+    chosen = np.where(tied[:, 0], 0, tied.argmax(axis=1))
+    drawing = np.flatnonzero(~tied[:, 0] & (counts > 1))
+    if len(drawing):
+        if isinstance(rngs, np.random.Generator):
+            raw = rngs.bit_generator.random_raw(len(drawing))
+        else:
+            raw = np.array(
+                [rngs[g].bit_generator.random_raw() for g in drawing.tolist()], np.uint64
+            )
+        k = raw % counts[drawing].astype(np.uint64)
+        # The k-th tied parent of each such group: the first position where the running count
+        # of tied parents passes k.
+        running = np.cumsum(tied[drawing], axis=1)
+        chosen[drawing] = (running > k.astype(np.int64)[:, None]).argmax(axis=1)
+    return chosen
 
 
 def since_evaporation(t: int, phase: int, t_evap: int) -> int:
@@ -300,39 +345,32 @@ class _Run:
         for group in groups:
             values: list[float] | list[int] = [fitness[j] for j in group]
             all_values.append([int(f) for f in values] if integer else values)
-        rngs = [self.streams[group[0]] if self.encounter else self.rng for group in groups]
+        rngs: np.random.Generator | list[np.random.Generator] = (
+            [self.streams[group[0]] for group in groups] if self.encounter else self.rng
+        )
         receivers = [group[0] for group in groups]
+        p = max(map(len, groups))
+        rows = np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64)
+        sizes = np.array([len(g) for g in groups], dtype=np.int64)
+        weights = np.array([[*v, *[0] * (p - len(v))] for v in all_values], dtype=np.float64)
         if s.recombination == "cross":
-            p = max(map(len, groups))
-            children, topology = swarm.arena.cross(
-                held,
-                np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64),
-                np.array([len(g) for g in groups], dtype=np.int64),
-                np.array([[*v, *[0] * (p - len(v))] for v in all_values], dtype=np.float64),
-                rngs[0] if not self.encounter else rngs,
-            )
-            chosen_of = topology.tolist()
+            children, chosen = swarm.arena.cross(held, rows, sizes, weights, rngs)
         else:
-            chosen_of = [
-                best_parent(group, all_values[g], rngs[g], tie=s.tie, indices=list(group))
-                for g, group in enumerate(groups)
-            ]
-            children = np.array(
-                [held[group[c]] for group, c in zip(groups, chosen_of, strict=True)],
-                dtype=np.int64,
-            )
+            chosen = best_parents(weights, rows, sizes, s.tie, rngs)
+            children = held[rows[np.arange(len(groups)), chosen]]
+        chosen_of: list[int] = chosen.tolist()
         sources = []  # the robot whose genome (or topology, under Cross) each child carries
-        for group, chosen in zip(groups, chosen_of, strict=True):
+        for group, c in zip(groups, chosen_of, strict=True):
             if s.recombination == "trivial":
-                received = wire[group[chosen]] if chosen else 0
+                received = wire[group[c]] if c else 0
             else:
                 received = sum(map(wire.__getitem__, group[1:]))
             receiver = group[0]
-            sources.append(group[chosen])
+            sources.append(group[c])
             self.matings[receiver] += 1
             self.genome_bytes[receiver] += received
             if self.log is not None:
-                self.log.append(Mating(self.t, receiver, tuple(group), group[chosen], received))
+                self.log.append(Mating(self.t, receiver, tuple(group), group[c], received))
         if s.reproduction_fitness != "keep":
             # Every value is read before any is written (a source may receive too).
             taken = [fitness[j] for j in sources]

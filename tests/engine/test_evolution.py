@@ -7,13 +7,16 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from marbctl.engine.arena import Arena
-from marbctl.engine.evolution import _Run, parent_groups, run_simulation
+from marbctl.engine.evolution import _Run, best_parents, parent_groups, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.model.mutation import FreshOperands
+from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -382,3 +385,50 @@ def test_the_earned_reading_is_the_fitness_where_nothing_is_inherited() -> None:
         earned = run_simulation(settings.model_copy(update={"memory_value": "earned"}), 6)
         assert plain.snapshots.tobytes() == earned.snapshots.tobytes()
         assert plain.genomes == earned.genomes
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.lists(st.integers(-2, 2), min_size=1, max_size=6).map(lambda v: [float(x) for x in v]),
+        min_size=1,
+        max_size=8,
+    ),
+    st.sampled_from(["self", "lowest_index"]),
+    st.booleans(),
+    st.integers(0, 2**32 - 1),
+)
+def test_best_parents_of_many_groups_are_best_parent_of_each(
+    values: list[list[float]], tie: str, own_streams: bool, seed: int
+) -> None:
+    # Small integer values, so that most groups tie; robot indices in no particular order.
+    order = np.random.default_rng(seed).permutation(64)
+    groups = [order[: len(v)].tolist() for v in values]
+    p = max(map(len, values))
+    rows = np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64)
+    weights = np.array([[*v, *[9.0] * (p - len(v))] for v in values])
+    sizes = np.array([len(v) for v in values], dtype=np.int64)
+
+    def generators() -> np.random.Generator | list[np.random.Generator]:
+        rng = np.random.default_rng(seed)
+        return rng.spawn(len(values)) if own_streams else rng
+
+    batched, single = generators(), generators()
+    chosen = best_parents(weights, rows, sizes, tie, batched)
+    expected = [
+        best_parent(
+            g,
+            v,
+            single[k] if isinstance(single, list) else single,
+            tie=tie,
+            indices=g,
+        )
+        for k, (g, v) in enumerate(zip(groups, values, strict=True))
+    ]
+    assert chosen.tolist() == expected
+    # The same draws: every generator is where the model's is.
+    after = batched if isinstance(batched, list) else [batched]
+    model = single if isinstance(single, list) else [single]
+    assert [r.bit_generator.random_raw() for r in after] == [
+        r.bit_generator.random_raw() for r in model
+    ]
