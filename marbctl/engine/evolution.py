@@ -21,6 +21,7 @@ from heapq import heappop, heappush
 from typing import NamedTuple, cast
 
 import numpy as np
+from numba import njit
 
 from marbctl.engine.arena import _BYTES, _N_STATES, _N_TRANSITIONS, _REACHABLE
 from marbctl.engine.kernel import SETTLE_NONE, Counters
@@ -51,10 +52,81 @@ def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     return np.argsort(d2, axis=1, kind="stable")[:, : min(p, poses.shape[0])]
 
 
+class Groups(NamedTuple):
+    """Parent groups: ``rows[g, :sizes[g]]`` are group g's robots, the receiver first (the rest
+    of the row is padding)."""
+
+    rows: np.ndarray
+    sizes: np.ndarray
+
+
+def group_arrays(groups: Sequence[Sequence[int]]) -> Groups:
+    """The :class:`Groups` of these groups of robot indices."""
+    p = max(map(len, groups))
+    rows = np.zeros((len(groups), p), dtype=np.int64)
+    for g, group in enumerate(groups):
+        rows[g, : len(group)] = group
+    return Groups(rows, np.array([len(group) for group in groups], dtype=np.int64))
+
+
+@njit(cache=True)
+def _ties(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    # Per group, the number of parents tied for the best where the receiver is not among them
+    # and more than one is: a tie to break at random. 0 elsewhere.
+    ties = np.zeros(len(sizes), dtype=np.int64)
+    for g in range(len(sizes)):
+        best = values[g, 0]
+        for d in range(1, sizes[g]):
+            best = max(best, values[g, d])
+        if values[g, 0] == best:
+            continue
+        count = 0
+        for d in range(sizes[g]):
+            if values[g, d] == best:
+                count += 1
+        if count > 1:
+            ties[g] = count
+    return ties
+
+
+@njit(cache=True)
+def _best_parents(
+    values: np.ndarray,
+    rows: np.ndarray,
+    sizes: np.ndarray,
+    lowest_index: bool,
+    ties: np.ndarray,
+    raw: np.ndarray,
+) -> np.ndarray:
+    # best_parent's choice in each group (see best_parents), tie g broken by raw[g].
+    chosen = np.zeros(len(sizes), dtype=np.int64)
+    for g in range(len(sizes)):
+        best = values[g, 0]
+        for d in range(1, sizes[g]):
+            best = max(best, values[g, d])
+        if lowest_index:
+            for d in range(sizes[g]):
+                if values[g, d] == best and (
+                    values[g, chosen[g]] != best or rows[g, d] < rows[g, chosen[g]]
+                ):
+                    chosen[g] = d
+            continue
+        if values[g, 0] == best:
+            continue
+        k = raw[g] % np.uint64(ties[g]) if ties[g] > 0 else np.uint64(0)
+        seen = np.uint64(0)
+        for d in range(sizes[g]):
+            if values[g, d] == best:
+                if seen == k:
+                    chosen[g] = d
+                    break
+                seen += np.uint64(1)
+    return chosen
+
+
 def best_parents(
     values: np.ndarray,
-    groups: np.ndarray,
-    sizes: np.ndarray,
+    groups: Groups,
     tie: str,
     rngs: np.random.Generator | Sequence[np.random.Generator],
 ) -> np.ndarray:
@@ -63,38 +135,28 @@ def best_parents(
     group that breaks a tie at random, in group order).
 
     Args:
-        values: (G, p) float64 each group's fitness values, the first ``sizes[g]`` in use.
-        groups: (G, p) int64 the groups' robot indices, the first ``sizes[g]`` in use.
-        sizes: (G,) int64 the groups' sizes.
+        values: (G, p) float64 each group's fitness values, in its order.
+        groups: the groups.
         tie: the tie rule (``model.recombination.TieRule``).
         rngs: one generator for all groups, or one per group.
 
     Returns:
         (G,) int64 the position of each group's chosen parent.
     """
-    in_use = np.arange(values.shape[1])[None, :] < sizes[:, None]
-    best = np.where(in_use, values, -np.inf).max(axis=1)
-    tied = in_use & (values == best[:, None])
-    if tie == "lowest_index":
-        return np.where(tied, groups, np.iinfo(np.int64).max).argmin(axis=1)
-    if tie != "self":
+    if tie not in ("self", "lowest_index"):
         raise ValueError(f"unknown tie rule {tie!r} (expected 'self' or 'lowest_index')")
-    counts = tied.sum(axis=1)
-    chosen = np.where(tied[:, 0], 0, tied.argmax(axis=1))
-    drawing = np.flatnonzero(~tied[:, 0] & (counts > 1))
+    lowest_index = tie == "lowest_index"
+    ties = (
+        np.zeros(len(groups.sizes), dtype=np.int64) if lowest_index else _ties(values, groups.sizes)
+    )
+    raw = np.zeros(len(ties), dtype=np.uint64)
+    drawing = np.flatnonzero(ties)
     if len(drawing):
         if isinstance(rngs, np.random.Generator):
-            raw = rngs.bit_generator.random_raw(len(drawing))
+            raw[drawing] = rngs.bit_generator.random_raw(len(drawing))
         else:
-            raw = np.array(
-                [rngs[g].bit_generator.random_raw() for g in drawing.tolist()], np.uint64
-            )
-        k = raw % counts[drawing].astype(np.uint64)
-        # The k-th tied parent of each such group: the first position where the running count
-        # of tied parents passes k.
-        running = np.cumsum(tied[drawing], axis=1)
-        chosen[drawing] = (running > k.astype(np.int64)[:, None]).argmax(axis=1)
-    return chosen
+            raw[drawing] = [rngs[g].bit_generator.random_raw() for g in drawing.tolist()]
+    return _best_parents(values, groups.rows, groups.sizes, lowest_index, ties, raw)
 
 
 def since_evaporation(t: int, phase: int, t_evap: int) -> int:
@@ -105,28 +167,26 @@ def since_evaporation(t: int, phase: int, t_evap: int) -> int:
 
 
 def evaporated_to_phase(
-    values: Sequence[float],
+    values: Sequence[float] | np.ndarray,
     t: int,
-    receivers: Sequence[int],
-    sources: Sequence[int],
-    phases: Sequence[int],
+    receivers: Sequence[int] | np.ndarray,
+    sources: Sequence[int] | np.ndarray,
+    phases: Sequence[int] | np.ndarray,
     settings: Settings,
-) -> list[float]:
+) -> np.ndarray:
     """The fitness values that receivers inherit from sources after cycle t under
     ``reproduction_fitness = "inherit_phased"``: each evaporated once more, as the kernel
     evaporates, where its receiver evaporated since its source last did (so the receiver's next
     evaporation comes later than the source's would have), so that the value is never worth more
     than it would have been with its source; ``phases`` are the robots' evaporation phases
     (docs/model.md, "Evolution without the clock")."""
-    t_evap = settings.t_evap
-    integer = settings.fitness_arithmetic == "int"
-    out = list(values)
-    for k, (receiver, source) in enumerate(zip(receivers, sources, strict=True)):
-        if since_evaporation(t, phases[receiver], t_evap) < since_evaporation(
-            t, phases[source], t_evap
-        ):
-            f = out[k] / settings.evaporation
-            out[k] = float(np.trunc(f)) if integer else f  # as the kernel: -0.0 stays
+    out = np.array(values, dtype=np.float64)
+    phase = np.asarray(phases, dtype=np.int64)
+    since_receiver = (t - phase[np.asarray(receivers, dtype=np.int64)]) % settings.t_evap
+    since_source = (t - phase[np.asarray(sources, dtype=np.int64)]) % settings.t_evap
+    later = since_receiver < since_source
+    f = out[later] / settings.evaporation
+    out[later] = np.trunc(f) if settings.fitness_arithmetic == "int" else f  # -0.0 stays
     return out
 
 
@@ -321,7 +381,7 @@ class _Run:
         # (cycle, robot) of every draw ahead, earliest first; entries whose draw was taken back
         # or done stay until their cycle has passed, and are then dropped.
         self.due: list[tuple[int, int]] = []
-        self.evap_phases = self.swarm.evap_offset.tolist()
+        self.evap_phases = self.swarm.evap_offset.copy()
         self.mutation_phases = mutation
         self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
         self.redraw: set[int] = set()  # robots whose draw was taken back, drawn again when due
@@ -329,61 +389,56 @@ class _Run:
         self.restoring = _Timer(settings.memory_interval, memory)
         self.reproduction = _Timer(settings.reproduction_interval, reproduction)
 
-    def reproduce(self, groups: Sequence[Sequence[int]]) -> None:
+    def reproduce(self, groups: Groups) -> None:
         """Each group's first robot receives a child of the group (docs/spec.md §6), all from
         the genomes and fitness values as they were before any of them; and counts the mating
         and the bytes of genome it received (docs/model.md, "Mating by encounter")."""
         s = self.settings
         swarm = self.swarm
         held = swarm.held
-        fitness: list[float] = swarm.fitness.tolist()
-        integer = s.fitness_arithmetic == "int"
+        rows, sizes = groups
+        at = np.arange(len(sizes))
+        values = swarm.fitness[rows]
+        if s.fitness_arithmetic == "int":
+            values = np.trunc(values)
         # Each robot's genome's size in the wire encoding (marbctl.model.wire), read before any
         # child is added.
-        wire: list[int] = swarm.arena.arrays.genomes[held, _BYTES].tolist()
-        all_values: list[list[float] | list[int]] = []
-        for group in groups:
-            values: list[float] | list[int] = [fitness[j] for j in group]
-            all_values.append([int(f) for f in values] if integer else values)
+        wire = swarm.arena.arrays.genomes[held, _BYTES].astype(np.int64)
+        receivers = rows[:, 0]
         rngs: np.random.Generator | list[np.random.Generator] = (
-            [self.streams[group[0]] for group in groups] if self.encounter else self.rng
+            [self.streams[r] for r in receivers.tolist()] if self.encounter else self.rng
         )
-        receivers = [group[0] for group in groups]
-        p = max(map(len, groups))
-        rows = np.array([[*g, *[0] * (p - len(g))] for g in groups], dtype=np.int64)
-        sizes = np.array([len(g) for g in groups], dtype=np.int64)
-        weights = np.array([[*v, *[0] * (p - len(v))] for v in all_values], dtype=np.float64)
         if s.recombination == "cross":
-            children, chosen = swarm.arena.cross(held, rows, sizes, weights, rngs)
+            children, chosen = swarm.arena.cross(held, rows, sizes, values, rngs)
+            others = np.arange(rows.shape[1])[None, :] < sizes[:, None]
+            others[:, 0] = False
+            received = np.where(others, wire[rows], 0).sum(axis=1)
         else:
-            chosen = best_parents(weights, rows, sizes, s.tie, rngs)
-            children = held[rows[np.arange(len(groups)), chosen]]
-        chosen_of: list[int] = chosen.tolist()
-        sources = []  # the robot whose genome (or topology, under Cross) each child carries
-        for group, c in zip(groups, chosen_of, strict=True):
-            if s.recombination == "trivial":
-                received = wire[group[c]] if c else 0
-            else:
-                received = sum(map(wire.__getitem__, group[1:]))
-            receiver = group[0]
-            sources.append(group[c])
-            self.matings[receiver] += 1
-            self.genome_bytes[receiver] += received
-            if self.log is not None:
-                self.log.append(Mating(self.t, receiver, tuple(group), group[c], received))
+            chosen = best_parents(values, groups, s.tie, rngs)
+            children = held[rows[at, chosen]]
+            received = np.where(chosen > 0, wire[rows[at, chosen]], 0)
+        # The robot whose genome (or topology, under Cross) each child carries.
+        sources = rows[at, chosen]
+        np.add.at(self.matings, receivers, 1)
+        np.add.at(self.genome_bytes, receivers, received)
+        if self.log is not None:
+            for g, (group, size) in enumerate(zip(rows.tolist(), sizes.tolist(), strict=True)):
+                self.log.append(
+                    Mating(self.t, group[0], tuple(group[:size]), int(sources[g]), int(received[g]))
+                )
         if s.reproduction_fitness != "keep":
             # Every value is read before any is written (a source may receive too).
-            taken = [fitness[j] for j in sources]
+            taken = swarm.fitness[sources]
             if s.reproduction_fitness == "inherit_phased":
                 taken = evaporated_to_phase(taken, self.t, receivers, sources, self.evap_phases, s)
-            earned = s.memory_genome and s.memory_value == "earned"
-            for receiver, source, f in zip(receivers, sources, taken, strict=True):
-                swarm.fitness[receiver] = f
-                if earned and source != receiver:
-                    # What a robot inherits from another is not its own: the store discounts it
-                    # (only a positive value is a gift), evaporating in the kernel.
-                    swarm.inherited[receiver] = max(f, 0.0)
-        swarm.assign(np.array(receivers, dtype=np.int64), children)
+            swarm.fitness[receivers] = taken
+            if s.memory_genome and s.memory_value == "earned":
+                # What a robot inherits from another is not its own: the store discounts it
+                # (only a positive value is a gift), evaporating in the kernel.
+                other = sources != receivers
+                gift = taken[other]
+                swarm.inherited[receivers[other]] = np.where(gift < 0.0, 0.0, gift)
+        swarm.assign(receivers, children)
 
     def store(self, robots: Sequence[int]) -> None:
         """The Memory Genome's store under ``memory_store = "interval"`` (the kernel stores after
@@ -489,24 +544,26 @@ class _Run:
                     self.memory[i] = swarm.held[i]
             swarm.stored_now[:] = 0
 
-    def mating_groups(self, t: int) -> list[list[int]]:
-        """The parent groups of the robots that reproduce after cycle t."""
+    def mating_groups(self, t: int) -> Groups | None:
+        """The parent groups of the robots that reproduce after cycle t, None for none."""
         s = self.settings
         swarm = self.swarm
         if s.parents == 1:
-            return []
+            return None
         if self.encounter:
             count = int(swarm.n_mates[0])
             if count == 0:
-                return []
+                return None
             swarm.n_mates[0] = 0
-            robots = swarm.mates[:count].tolist()
-            sizes = swarm.n_partners[:count].tolist()
-            partners = swarm.partners[:count].tolist()
-            return [[r, *row[:size]] for r, row, size in zip(robots, partners, sizes, strict=True)]
+            sizes = 1 + swarm.n_partners[:count]
+            rows = np.zeros((count, int(sizes.max())), dtype=np.int64)
+            rows[:, 0] = swarm.mates[:count]
+            rows[:, 1:] = swarm.partners[:count, : rows.shape[1] - 1]
+            return Groups(rows, sizes)
         if not self.reproduction.robots_at(t):
-            return []
-        return parent_groups(swarm.poses, s.parents).tolist()
+            return None
+        rows = parent_groups(swarm.poses, s.parents)
+        return Groups(rows, np.full(len(rows), rows.shape[1], dtype=np.int64))
 
     def record(self, t: int) -> None:
         swarm = self.swarm
@@ -588,9 +645,9 @@ class _Run:
             if end < s.cycles or s.final_events == "apply":
                 if s.memory_restore == "before_reproduction":
                     self.restore(restoring)
-                if groups:
+                if groups is not None:
                     # A mating robot draws from its stream before its next mutation does.
-                    self.take_back([group[0] for group in groups])
+                    self.take_back(groups.rows[:, 0].tolist())
                     self.reproduce(groups)
                 if s.memory_restore == "after_reproduction":
                     self.restore(restoring)

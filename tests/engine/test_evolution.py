@@ -11,7 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from marbctl.engine.arena import Arena
-from marbctl.engine.evolution import _Run, best_parents, parent_groups, run_simulation
+from marbctl.engine.evolution import (
+    Groups,
+    _Run,
+    best_parents,
+    group_arrays,
+    parent_groups,
+    run_simulation,
+)
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
@@ -357,12 +364,12 @@ def test_a_robot_inherits_only_from_another_robot_and_only_a_positive_value() ->
     swarm.inherited[:] = [0.0, 2.0, 0.0]
     run.t = 200
     # Robot 0 clones robot 1 (fitter), robot 1 keeps its own, robot 2 clones robot 0.
-    run.reproduce([[0, 1], [1, 0], [2, 0]])
+    run.reproduce(group_arrays([[0, 1], [1, 0], [2, 0]]))
     np.testing.assert_array_equal(swarm.fitness, [5.0, 5.0, 1.0])
     np.testing.assert_array_equal(swarm.inherited, [5.0, 2.0, 1.0])
     # A negative value taken with a genome is no gift: nothing to discount.
     swarm.fitness[:] = [-4.0, -6.0, 1.0]
-    run.reproduce([[1, 0]])
+    run.reproduce(group_arrays([[1, 0]]))
     np.testing.assert_array_equal(swarm.fitness, [-4.0, -4.0, 1.0])
     np.testing.assert_array_equal(swarm.inherited, [5.0, 0.0, 1.0])
 
@@ -414,7 +421,7 @@ def test_best_parents_of_many_groups_are_best_parent_of_each(
         return rng.spawn(len(values)) if own_streams else rng
 
     batched, single = generators(), generators()
-    chosen = best_parents(weights, rows, sizes, tie, batched)
+    chosen = best_parents(weights, Groups(rows, sizes), tie, batched)
     expected = [
         best_parent(
             g,
