@@ -98,16 +98,16 @@ def _twice(x: np.ndarray) -> np.ndarray:
 
 
 def grown(a: Arrays) -> Arrays:
-    """The arena with twice the room of each kind of row, its rows as they were."""
-    return Arrays(
-        _twice(a.genomes),
-        _twice(a.members),
-        _twice(a.states),
-        _twice(a.transitions),
-        _twice(a.code),
-        _twice(a.nodes),
-        a.used.copy(),
+    """The arena with twice the room of each kind of row that is at least half used (of every
+    kind if none is), its rows as they were."""
+    arrays = a[:-1]
+    full = [int(n) >= len(x) // 2 for n, x in zip(a.used, arrays, strict=True)]
+    if not any(full):
+        full = [True] * len(arrays)
+    genomes, members, states, transitions, code, nodes = (
+        _twice(x) if f else x for x, f in zip(arrays, full, strict=True)
     )
+    return Arrays(genomes, members, states, transitions, code, nodes, a.used.copy())
 
 
 @njit(cache=True)

@@ -77,7 +77,7 @@ class Swarm:
             edges=edges,
             rays=rays,
         )
-        self.arena = Arena()
+        self.arena = Arena(rows=4096)  # a run's first few hundred events without growing
         self.empty = self.arena.add(to_genome(EMPTY))
         self.held = np.full(n, self.empty, dtype=np.int64)
         # q0's id (0: empty); the map from state ids to arena rows, rmap, is set below.
@@ -270,8 +270,13 @@ class Swarm:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
         record = recording is not self._no_recording
         program = self._program
-        if program is None or program.states is not a.states:
-            # (The arena's arrays are replaced all at once when it grows.)
+        if (
+            program is None
+            or program.states is not a.states
+            or program.transitions is not a.transitions
+            or program.code is not a.code
+        ):
+            # (An array of the arena is replaced when it grows.)
             program = k.Program(
                 a.states,
                 a.transitions,

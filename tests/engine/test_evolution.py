@@ -439,3 +439,15 @@ def test_best_parents_of_many_groups_are_best_parent_of_each(
     assert [r.bit_generator.random_raw() for r in after] == [
         r.bit_generator.random_raw() for r in model
     ]
+
+
+def test_a_run_whose_arena_grows_all_the_time_is_the_same_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    settings = SHORT.model_copy(update={"recombination": "cross", "mating": "encounter"})
+    roomy = [run_simulation(settings, 3), run_simulation(SHORT, 3)]
+    # An arena of two rows of each kind grows at almost every genome event, replacing the arrays
+    # the kernel reads.
+    monkeypatch.setattr("marbctl.engine.swarm.Arena", lambda rows: Arena(rows=2))
+    for a, b in zip(roomy, [run_simulation(settings, 3), run_simulation(SHORT, 3)], strict=True):
+        _same(a, b)
