@@ -27,6 +27,7 @@ k-th one met reading the rows in order, and a subtree is a run of rows.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -48,7 +49,13 @@ from marbctl.model.condition import (
     Or,
     Sensor,
 )
-from marbctl.model.mutation import MUTATION_WEIGHTS, MUTATIONS, FreshOperands
+from marbctl.model.mutation import (
+    _TOWARDS_FALSE,
+    _TOWARDS_TRUE,
+    MUTATION_WEIGHTS,
+    MUTATIONS,
+    FreshOperands,
+)
 
 KIND_FALSE = 0
 KIND_TRUE = 1
@@ -73,7 +80,7 @@ _KIND_OF_DIGIT = np.array(
 )
 
 
-def _ladder(steps: dict[str, tuple[str, ...]]) -> np.ndarray:
+def _ladder(steps: Mapping[str, tuple[str, ...]]) -> np.ndarray:
     """M9's ladder in one direction: per comparison kind, (number of next steps, first, second),
     a step of 0 steps meaning the constant at the ladder's end."""
     table = np.zeros((len(OPERATORS), 3), dtype=np.int64)
@@ -85,31 +92,9 @@ def _ladder(steps: dict[str, tuple[str, ...]]) -> np.ndarray:
     return table
 
 
-# The ladder of mutation._TOWARDS_TRUE / _TOWARDS_FALSE.
-_UP = _ladder(
-    {
-        "=": ("~",),
-        "~": ("<=", ">="),
-        "<=": ("<",),
-        "<": ("!~",),
-        ">=": (">",),
-        ">": ("!~",),
-        "!~": ("!=",),
-        "!=": (),
-    }
-)
-_DOWN = _ladder(
-    {
-        "!=": ("!~",),
-        "!~": ("<", ">"),
-        "<": ("<=",),
-        "<=": ("~",),
-        ">": (">=",),
-        ">=": ("~",),
-        "~": ("=",),
-        "=": (),
-    }
-)
+# M9's ladder (model.mutation), as tables.
+_UP = _ladder(_TOWARDS_TRUE)
+_DOWN = _ladder(_TOWARDS_FALSE)
 
 
 class Genome(NamedTuple):
