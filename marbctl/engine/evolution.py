@@ -159,6 +159,84 @@ def best_parents(
     return _best_parents(values, groups.rows, groups.sizes, lowest_index, ties, raw)
 
 
+# reproduction_fitness as _settle reads it: keep the receiver's value, take the source's, or take
+# it evaporated to the receiver's phase.
+_TAKE = {"keep": 0, "inherit": 1, "inherit_phased": 2}
+
+
+@njit(cache=True)
+def _group_values(fitness: np.ndarray, rows: np.ndarray, integer: bool) -> np.ndarray:
+    # Each group's fitness values in its order (truncated under int arithmetic, as int() does).
+    values = np.empty(rows.shape, dtype=np.float64)
+    for g in range(rows.shape[0]):
+        for d in range(rows.shape[1]):
+            f = fitness[rows[g, d]]
+            values[g, d] = np.trunc(f) if integer else f
+    return values
+
+
+@njit(cache=True)
+def _settle(
+    fitness: np.ndarray,
+    inherited: np.ndarray,
+    matings: np.ndarray,
+    genome_bytes: np.ndarray,
+    genomes: np.ndarray,
+    held: np.ndarray,
+    rows: np.ndarray,
+    sizes: np.ndarray,
+    chosen: np.ndarray,
+    cross: bool,
+    take: int,
+    earned: bool,
+    integer: bool,
+    t: int,
+    phases: np.ndarray,
+    t_evap: int,
+    evaporation: float,
+    received: np.ndarray,
+) -> None:
+    """What a reproduction's matings count and take, before the children are given (the
+    genomes ``held`` are the parents'): each receiver's mating and the wire bytes it received
+    (``received``, per group: the chosen parent's genome if another's under trivial reproduction,
+    every other parent's under Cross), and, unless ``take`` is 0, the fitness value of the parent
+    its child's genome (or topology) came from, every value read before any is written; with
+    ``take`` 2 evaporated once more where the receiver evaporated since the source last did
+    (:func:`evaporated_to_phase`); under ``earned`` a value taken from another robot counts as
+    inherited, its positive part."""
+    n = len(sizes)
+    taken = np.empty(n, dtype=np.float64)
+    for g in range(n):
+        receiver = rows[g, 0]
+        source = rows[g, chosen[g]]
+        size = 0
+        if cross:
+            for d in range(1, sizes[g]):
+                size += genomes[held[rows[g, d]], _BYTES]
+        elif chosen[g] > 0:
+            size = genomes[held[source], _BYTES]
+        received[g] = size
+        matings[receiver] += 1
+        genome_bytes[receiver] += size
+        taken[g] = fitness[source]
+    if take == 0:
+        return
+    for g in range(n):
+        receiver = rows[g, 0]
+        source = rows[g, chosen[g]]
+        f = taken[g]
+        if take == 2:
+            f = evaporated_to_phase(
+                f, t, phases[receiver], phases[source], t_evap, evaporation, integer
+            )
+        fitness[receiver] = f
+        if earned and source != receiver:
+            # What a robot inherits from another is not its own: the store discounts it (only a
+            # positive value is a gift), evaporating in the kernel.
+            inherited[receiver] = 0.0 if f < 0.0 else f
+
+
+@njit(cache=True)
 def since_evaporation(t: int, phase: int, t_evap: int) -> int:
     """Cycles from a robot's last evaporation at or before cycle t to t: it evaporates on the
     cycles c with c mod t_evap = phase (the kernel's rule), continued before cycle 1, so that
@@ -166,28 +244,27 @@ def since_evaporation(t: int, phase: int, t_evap: int) -> int:
     return (t - phase) % t_evap
 
 
+@njit(cache=True)
 def evaporated_to_phase(
-    values: Sequence[float] | np.ndarray,
+    value: float,
     t: int,
-    receivers: Sequence[int] | np.ndarray,
-    sources: Sequence[int] | np.ndarray,
-    phases: Sequence[int] | np.ndarray,
-    settings: Settings,
-) -> np.ndarray:
-    """The fitness values that receivers inherit from sources after cycle t under
-    ``reproduction_fitness = "inherit_phased"``: each evaporated once more, as the kernel
-    evaporates, where its receiver evaporated since its source last did (so the receiver's next
-    evaporation comes later than the source's would have), so that the value is never worth more
-    than it would have been with its source; ``phases`` are the robots' evaporation phases
-    (docs/model.md, "Evolution without the clock")."""
-    out = np.array(values, dtype=np.float64)
-    phase = np.asarray(phases, dtype=np.int64)
-    since_receiver = (t - phase[np.asarray(receivers, dtype=np.int64)]) % settings.t_evap
-    since_source = (t - phase[np.asarray(sources, dtype=np.int64)]) % settings.t_evap
-    later = since_receiver < since_source
-    f = out[later] / settings.evaporation
-    out[later] = np.trunc(f) if settings.fitness_arithmetic == "int" else f  # -0.0 stays
-    return out
+    receiver_phase: int,
+    source_phase: int,
+    t_evap: int,
+    evaporation: float,
+    integer: bool,
+) -> float:
+    """The fitness value that a receiver inherits from a source after cycle t under
+    ``reproduction_fitness = "inherit_phased"``: evaporated once more, as the kernel evaporates
+    (truncated under int arithmetic), where the receiver evaporated since its source last did
+    (so the receiver's next evaporation comes later than the source's would have), so that the
+    value is never worth more than it would have been with its source; the phases are the two
+    robots' evaporation phases (docs/model.md, "Evolution without the clock")."""
+    if since_evaporation(t, receiver_phase, t_evap) < since_evaporation(t, source_phase, t_evap):
+        value = value / evaporation
+        if integer:
+            value = np.trunc(value)  # as the kernel: -0.0 stays
+    return value
 
 
 class _Timer:
@@ -397,47 +474,44 @@ class _Run:
         swarm = self.swarm
         held = swarm.held
         rows, sizes = groups
-        at = np.arange(len(sizes))
-        values = swarm.fitness[rows]
-        if s.fitness_arithmetic == "int":
-            values = np.trunc(values)
-        # Each robot's genome's size in the wire encoding (marbctl.model.wire), read before any
-        # child is added.
-        wire = swarm.arena.arrays.genomes[held, _BYTES].astype(np.int64)
+        values = _group_values(swarm.fitness, rows, s.fitness_arithmetic == "int")
         receivers = rows[:, 0]
         rngs: np.random.Generator | list[np.random.Generator] = (
             [self.streams[r] for r in receivers.tolist()] if self.encounter else self.rng
         )
-        if s.recombination == "cross":
+        cross = s.recombination == "cross"
+        if cross:
             children, chosen = swarm.arena.cross(held, rows, sizes, values, rngs)
-            others = np.arange(rows.shape[1])[None, :] < sizes[:, None]
-            others[:, 0] = False
-            received = np.where(others, wire[rows], 0).sum(axis=1)
         else:
             chosen = best_parents(values, groups, s.tie, rngs)
-            children = held[rows[at, chosen]]
-            received = np.where(chosen > 0, wire[rows[at, chosen]], 0)
-        # The robot whose genome (or topology, under Cross) each child carries.
-        sources = rows[at, chosen]
-        np.add.at(self.matings, receivers, 1)
-        np.add.at(self.genome_bytes, receivers, received)
+            children = held[rows[np.arange(len(sizes)), chosen]]
+        received = np.empty(len(sizes), dtype=np.int64)
+        _settle(
+            swarm.fitness,
+            swarm.inherited,
+            self.matings,
+            self.genome_bytes,
+            swarm.arena.arrays.genomes,
+            held,
+            rows,
+            sizes,
+            chosen,
+            cross,
+            _TAKE[s.reproduction_fitness],
+            s.memory_genome and s.memory_value == "earned",
+            s.fitness_arithmetic == "int",
+            self.t,
+            self.evap_phases,
+            s.t_evap,
+            s.evaporation,
+            received,
+        )
         if self.log is not None:
+            sources = rows[np.arange(len(sizes)), chosen].tolist()
             for g, (group, size) in enumerate(zip(rows.tolist(), sizes.tolist(), strict=True)):
                 self.log.append(
-                    Mating(self.t, group[0], tuple(group[:size]), int(sources[g]), int(received[g]))
+                    Mating(self.t, group[0], tuple(group[:size]), sources[g], int(received[g]))
                 )
-        if s.reproduction_fitness != "keep":
-            # Every value is read before any is written (a source may receive too).
-            taken = swarm.fitness[sources]
-            if s.reproduction_fitness == "inherit_phased":
-                taken = evaporated_to_phase(taken, self.t, receivers, sources, self.evap_phases, s)
-            swarm.fitness[receivers] = taken
-            if s.memory_genome and s.memory_value == "earned":
-                # What a robot inherits from another is not its own: the store discounts it
-                # (only a positive value is a gift), evaporating in the kernel.
-                other = sources != receivers
-                gift = taken[other]
-                swarm.inherited[receivers[other]] = np.where(gift < 0.0, 0.0, gift)
         swarm.assign(receivers, children)
 
     def store(self, robots: Sequence[int]) -> None:

@@ -245,8 +245,8 @@ def test_a_phased_value_escapes_no_evaporation(
     # From cycle t on, the value the receiver took is never above what it would have been had it
     # stayed with its source, and never more than one evaporation below it; the inherited value
     # as it is escapes an evaporation for some cycles wherever the receiver evaporates later.
-    settings = Settings(t_evap=7, evaporation=2.0, fitness_arithmetic="float")
-    taken = evaporated_to_phase([value], t, [0], [1], [receiver, source], settings)[0]
+    # t_evap = 7, evaporation 2, float arithmetic; the robots' phases are receiver and source.
+    taken = evaporated_to_phase(value, t, receiver, source, 7, 2.0, False)
     escaped = False
     for until in range(t, t + 15):
         kept = _evaporated(taken, receiver, t + 1, until)
