@@ -709,6 +709,11 @@ class Arena:
         self.arrays = empty(rows)
 
     @property
+    def rows(self) -> int:
+        """The rows in use, of all six kinds together."""
+        return int(self.arrays.used.sum())
+
+    @property
     def used(self) -> tuple[int, ...]:
         """The rows in use of genomes, members, states, transitions, code and nodes."""
         return tuple(int(n) for n in self.arrays.used)

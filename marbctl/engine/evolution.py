@@ -33,6 +33,11 @@ from marbctl.model.automaton import Automaton
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
+#: The genome arena's rows in use (all kinds together) beyond which a run drops the genomes that
+#: nothing holds any more: some 40 MB of rows, several times what an 80,000-cycle run of the
+#: paper's costliest cell adds.
+COMPACT_ROWS = 1 << 21
+
 
 def parent_groups(poses: np.ndarray, p: int) -> np.ndarray:
     """Each robot's parent group: itself, then its p − 1 nearest robots (docs/spec.md §6).
@@ -462,6 +467,8 @@ class _Run:
         self.mutation_phases = mutation
         self.drawn_to = 0  # the mutations of cycles 1..drawn_to are drawn
         self.redraw: set[int] = set()  # robots whose draw was taken back, drawn again when due
+        # The arena's rows in use at which the genomes nothing holds are dropped (compact).
+        self.compact_at = COMPACT_ROWS
         self.mutation = _Timer(settings.mutation_interval, mutation)
         self.restoring = _Timer(settings.memory_interval, memory)
         self.reproduction = _Timer(settings.reproduction_interval, reproduction)
@@ -588,6 +595,25 @@ class _Run:
             if applied:
                 swarm.schedule(i, child, cycle)
 
+    def compact(self) -> None:
+        """Drop the genomes that nothing holds any more (the robots', their Memory Genomes and
+        the mutations drawn ahead keep theirs), so that a long run's arena stays bounded."""
+        swarm = self.swarm
+        drawn = [g for ahead in self.scheduled.values() for g in (ahead.base, ahead.child)]
+        holders = np.array([*self.memory.tolist(), *(g for g in drawn if g is not None)])
+        renumbered = swarm.compact(holders.astype(np.int64))
+        kept = self.memory >= 0
+        self.memory[kept] = renumbered[self.memory[kept]]
+        self.scheduled = {
+            i: ahead._replace(
+                base=int(renumbered[ahead.base]),
+                child=None if ahead.child is None else int(renumbered[ahead.child]),
+            )
+            for i, ahead in self.scheduled.items()
+        }
+        # Compact again only when the arena has doubled what it keeps now.
+        self.compact_at = max(self.compact_at, 2 * swarm.arena.rows)
+
     def take_back(self, robots: Sequence[int]) -> None:
         """Void the mutations drawn ahead for these robots: their streams go back."""
         for i in robots:
@@ -679,6 +705,8 @@ class _Run:
         first, last = (window.first, window.last) if window is not None else (0, -1)
         t = 1
         while t <= s.cycles:
+            if swarm.arena.rows > self.compact_at:
+                self.compact()
             # The block ends at the next cycle where some genome event or record falls, or
             # (under encounter) where robots meet and mate; a recorded window has blocks of its
             # own.

@@ -223,6 +223,29 @@ class Swarm:
             ids,
         )
 
+    def compact(self, holders: np.ndarray) -> np.ndarray:
+        """Drop the arena's genomes that no robot, scheduled change or entry of ``holders``
+        (ids, -1 for none) holds: the arena is rewritten with the rest renumbered, and so are
+        the robots' and the scheduled genomes (their maps rewritten before the kernel runs).
+
+        Returns:
+            The new id of each old one, -1 for a dropped genome.
+        """
+        scheduled = self._next_held >= 0
+        keep = np.concatenate(
+            [self.held, self._next_held[scheduled], holders[holders >= 0], [self.empty]]
+        )
+        renumbered = self.arena.compact(keep)
+        self.held[:] = renumbered[self.held]
+        self._next_held[scheduled] = renumbered[self._next_held[scheduled]]
+        self.empty = int(renumbered[self.empty])
+        self._automata = {
+            int(renumbered[g]): a for g, a in self._automata.items() if renumbered[g] >= 0
+        }
+        self._dirty[: self.n] = True
+        self._dirty[self.n :] = scheduled
+        return renumbered
+
     def schedule(self, robot: int, g: int, cycle: int) -> None:
         """Give a robot genome ``g`` after cycle ``cycle`` of the next kernel call, if that call
         runs past it; otherwise it stays scheduled (see :meth:`cancel`).

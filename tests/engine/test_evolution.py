@@ -451,3 +451,34 @@ def test_a_run_whose_arena_grows_all_the_time_is_the_same_run(
     monkeypatch.setattr("marbctl.engine.swarm.Arena", lambda rows: Arena(rows=2))
     for a, b in zip(roomy, [run_simulation(settings, 3), run_simulation(SHORT, 3)], strict=True):
         _same(a, b)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"recombination": "cross"},
+        {"mating": "encounter", "recombination": "cross"},
+        {"mating": "encounter", "memory_store": "interval"},
+    ],
+    ids=lambda c: "-".join(map(str, c.values())),
+)
+def test_a_run_that_drops_unheld_genomes_all_the_time_is_the_same_run(
+    change: dict[str, object], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    settings = SHORT.model_copy(update={"robots": len(MIXED), **change})
+    kept = _Run(settings, 4, MIXED).run()
+    compactions = [0]
+    compact = _Run.compact
+
+    def counted(run: _Run) -> None:
+        compactions[0] += 1
+        compact(run)
+        run.compact_at = 0  # and again at the next block
+
+    monkeypatch.setattr(_Run, "compact", counted)
+    monkeypatch.setattr("marbctl.engine.evolution.COMPACT_ROWS", 0)
+    dropped = _Run(settings, 4, MIXED).run()
+    assert compactions[0] > 10
+    _same(kept, dropped)
+    np.testing.assert_array_equal(kept.matings, dropped.matings)
+    np.testing.assert_array_equal(kept.genome_bytes, dropped.genome_bytes)
