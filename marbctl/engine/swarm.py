@@ -79,7 +79,12 @@ class Swarm:
         )
         self.arena = Arena(rows=4096)  # a run's first few hundred events without growing
         self.empty = self.arena.add(to_genome(EMPTY))
-        self.held = np.full(n, self.empty, dtype=np.int64)
+        # Each robot's genome id, then its scheduled genome's (-1: none, see schedule): one
+        # array, as the map rows that _load_maps writes from it are.
+        self._held = np.full(2 * n, -1, dtype=np.int64)
+        self.held = self._held[:n]
+        self.held[:] = self.empty
+        self._next_held = self._held[n:]
         # q0's id (0: empty); the map from state ids to arena rows, rmap, is set below.
         self.initial = np.zeros(n, dtype=np.int32)
         # Robots whose map rows are stale: rows 0..n-1 their genome's, n..2n-1 their scheduled's.
@@ -114,15 +119,12 @@ class Swarm:
         self.switch_at = np.zeros(n, dtype=np.int64)
         self.switched = np.zeros(n, dtype=np.int64)
         self.n_switched = np.zeros(1, dtype=np.int64)
-        # Scheduled genomes (see schedule): each robot's map row, q0 and genome id (-1: none).
-        # The map rows of the genomes and of the scheduled ones are one array, written in one
-        # call.
+        # Scheduled genomes (see schedule): each robot's map row and q0. The map rows of the
+        # genomes and of the scheduled ones are one array, written in one call.
         self._maps = np.full((2 * n, 256), -1, dtype=np.int32)
         self.rmap = self._maps[:n]
         self.next_rmap = self._maps[n:]
         self.next_initial = np.zeros(n, dtype=np.int32)
-        self._next_held = np.full(n, -1, dtype=np.int64)
-        self._both_held = np.concatenate([self.held, self._next_held])
         self._automata: dict[int, Automaton] = {self.empty: EMPTY}
         # The kernel's view of the arrays above: the same objects, grouped.
         self.robots = k.Robots(
@@ -266,10 +268,6 @@ class Swarm:
             self._dirty[self.n + robot] = False
             self.switch_at[robot] = 0
 
-    def scheduled(self, robot: int) -> int:
-        """The id of the robot's scheduled genome, -1 for none."""
-        return int(self._next_held[robot])
-
     def run(
         self,
         t_start: int,
@@ -285,9 +283,7 @@ class Swarm:
             which a robot mates (``mates`` marks them).
         """
         a = self.arena.arrays
-        self._both_held[: self.n] = self.held
-        self._both_held[self.n :] = self._next_held
-        _load_maps(a.genomes, a.members, a.states, self._both_held, self._dirty, self._maps)
+        _load_maps(a.genomes, a.members, a.states, self._held, self._dirty, self._maps)
         recording = self._no_recording
         if rec_poses is not None and rec_sensors is not None and rec_states is not None:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
