@@ -18,7 +18,7 @@ from bisect import bisect_left
 from collections.abc import Sequence
 from dataclasses import dataclass
 from heapq import heappop, heappush
-from typing import NamedTuple, cast
+from typing import NamedTuple, cast, get_args
 
 import numpy as np
 from numba import njit
@@ -30,6 +30,7 @@ from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 from marbctl.engine.trajectory import Trajectory
 from marbctl.model.automaton import Automaton
+from marbctl.model.recombination import TieRule
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
 
@@ -75,23 +76,24 @@ def group_arrays(groups: Sequence[Sequence[int]]) -> Groups:
 
 
 @njit(cache=True)
-def _ties(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
-    # Per group, the number of parents tied for the best where the receiver is not among them
-    # and more than one is: a tie to break at random. 0 elsewhere.
+def _ties(values: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # Per group, the best value, and the number of parents tied for it where the receiver is
+    # not among them and more than one is: a tie to break at random (0 elsewhere).
+    best = np.empty(len(sizes), dtype=np.float64)
     ties = np.zeros(len(sizes), dtype=np.int64)
     for g in range(len(sizes)):
-        best = values[g, 0]
+        best[g] = values[g, 0]
         for d in range(1, sizes[g]):
-            best = max(best, values[g, d])
-        if values[g, 0] == best:
+            best[g] = max(best[g], values[g, d])
+        if values[g, 0] == best[g]:
             continue
         count = 0
         for d in range(sizes[g]):
-            if values[g, d] == best:
+            if values[g, d] == best[g]:
                 count += 1
         if count > 1:
             ties[g] = count
-    return ties
+    return best, ties
 
 
 @njit(cache=True)
@@ -100,15 +102,14 @@ def _best_parents(
     rows: np.ndarray,
     sizes: np.ndarray,
     lowest_index: bool,
+    bests: np.ndarray,
     ties: np.ndarray,
     raw: np.ndarray,
 ) -> np.ndarray:
     # best_parent's choice in each group (see best_parents), tie g broken by raw[g].
     chosen = np.zeros(len(sizes), dtype=np.int64)
     for g in range(len(sizes)):
-        best = values[g, 0]
-        for d in range(1, sizes[g]):
-            best = max(best, values[g, d])
+        best = bests[g]
         if lowest_index:
             for d in range(sizes[g]):
                 if values[g, d] == best and (
@@ -148,12 +149,13 @@ def best_parents(
     Returns:
         (G,) int64 the position of each group's chosen parent.
     """
-    if tie not in ("self", "lowest_index"):
-        raise ValueError(f"unknown tie rule {tie!r} (expected 'self' or 'lowest_index')")
+    if tie not in get_args(TieRule):
+        known = " or ".join(repr(rule) for rule in get_args(TieRule))
+        raise ValueError(f"unknown tie rule {tie!r} (expected {known})")
     lowest_index = tie == "lowest_index"
-    ties = (
-        np.zeros(len(groups.sizes), dtype=np.int64) if lowest_index else _ties(values, groups.sizes)
-    )
+    bests, ties = _ties(values, groups.sizes)
+    if lowest_index:
+        ties[:] = 0  # the lowest index breaks every tie; nothing is drawn
     raw = np.zeros(len(ties), dtype=np.uint64)
     drawing = np.flatnonzero(ties)
     if len(drawing):
@@ -161,7 +163,7 @@ def best_parents(
             raw[drawing] = rngs.bit_generator.random_raw(len(drawing))
         else:
             raw[drawing] = [rngs[g].bit_generator.random_raw() for g in drawing.tolist()]
-    return _best_parents(values, groups.rows, groups.sizes, lowest_index, ties, raw)
+    return _best_parents(values, groups.rows, groups.sizes, lowest_index, bests, ties, raw)
 
 
 # reproduction_fitness as _settle reads it: keep the receiver's value, take the source's, or take
