@@ -46,7 +46,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from marbctl.engine import kernel as k
+from marbctl.engine import codes as k
 from marbctl.engine.genome import (
     KIND_AND,
     KIND_COMPARE,
@@ -57,6 +57,12 @@ from marbctl.engine.genome import (
     mutate_arrays,
 )
 from marbctl.model.mutation import FreshOperands
+
+#: The files this module's compiled code compiles in (marbctl.engine.compiled).
+COMPILED_IN = {
+    "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
+    "engine/genome.py": "f96e76b5f50b2b0d78ffd76b8477f8910730bca8be296be21954c484b993e63b",
+}
 
 # Rows in use, by array (``used``).
 _GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _CODE, _NODES = range(6)
@@ -458,6 +464,32 @@ def _reachable(states: np.ndarray, transitions: np.ndarray, rows: np.ndarray, in
 
 
 @njit(cache=True)
+def mutate_one(
+    genomes: np.ndarray,
+    members: np.ndarray,
+    states: np.ndarray,
+    transitions: np.ndarray,
+    code: np.ndarray,
+    nodes: np.ndarray,
+    used: np.ndarray,
+    g: int,
+    x: np.uint64,
+    balanced: bool,
+) -> int:
+    """The mutant of genome g with the raw value x (``model.mutation.mutated``): its id, g itself
+    where the mutation changes nothing, -1 (nothing written) if the arena lacks room for it."""
+    s, f, t, st, n, initial = extract(genomes, members, states, transitions, nodes, g)
+    s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, x, balanced)
+    if not changed:
+        return g
+    sources = np.empty(1, dtype=np.int64)
+    sources[0] = g
+    return append(
+        genomes, members, states, transitions, code, nodes, used, s, f, t, st, n, initial, sources
+    )
+
+
+@njit(cache=True)
 def mutate_robots(
     genomes: np.ndarray,
     members: np.ndarray,
@@ -473,32 +505,12 @@ def mutate_robots(
     balanced: bool,
 ) -> int:
     """Mutate the genome ``held[r]`` of each robot r of ``robots`` from ``done`` on with its value
-    of ``xs`` (``model.mutation.mutated``), writing the mutant's id into ``held``; the number of
-    robots done, fewer than all if the arena lacked room for the next one's mutant."""
-    sources = np.empty(1, dtype=np.int64)
+    of ``xs`` (:func:`mutate_one`), writing the mutant's id into ``held``; the number of robots
+    done, fewer than all if the arena lacked room for the next one's mutant."""
     for r in range(done, len(robots)):
         robot = robots[r]
-        g = held[robot]
-        s, f, t, st, n, initial = extract(genomes, members, states, transitions, nodes, g)
-        s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, xs[r], balanced)
-        if not changed:
-            continue
-        sources[0] = g
-        mutant = append(
-            genomes,
-            members,
-            states,
-            transitions,
-            code,
-            nodes,
-            used,
-            s,
-            f,
-            t,
-            st,
-            n,
-            initial,
-            sources,
+        mutant = mutate_one(
+            genomes, members, states, transitions, code, nodes, used, held[robot], xs[r], balanced
         )
         if mutant < 0:
             return r
@@ -521,14 +533,117 @@ def cross_draws(genomes: np.ndarray, held: np.ndarray, groups: np.ndarray, sizes
     of one; ``groups`` (G, p) robot indices, the first ``sizes[g]`` of row g in use."""
     draws = np.zeros(len(sizes), dtype=np.int64)
     for g in range(len(sizes)):
-        if sizes[g] < 2:
-            continue
-        most = 0
-        for d in range(sizes[g]):
-            parent = held[groups[g, d]]
-            most = max(most, genomes[parent, _N_STATES] + genomes[parent, _N_TRANSITIONS])
-        draws[g] = 1 + most
+        draws[g] = cross_draws_of(genomes, held, groups[g], sizes[g])
     return draws
+
+
+@njit(cache=True)
+def cross_draws_of(genomes: np.ndarray, held: np.ndarray, group: np.ndarray, size: int) -> int:
+    """The raw values the Cross child of the robots ``group[:size]`` takes (module docstring)."""
+    if size < 2:
+        return 0
+    most = 0
+    for d in range(size):
+        parent = held[group[d]]
+        most = max(most, genomes[parent, _N_STATES] + genomes[parent, _N_TRANSITIONS])
+    return 1 + most
+
+
+@njit(cache=True)
+def cross_child(
+    genomes: np.ndarray,
+    members: np.ndarray,
+    states: np.ndarray,
+    transitions: np.ndarray,
+    code: np.ndarray,
+    nodes: np.ndarray,
+    used: np.ndarray,
+    held: np.ndarray,
+    group: np.ndarray,
+    p: int,
+    values: np.ndarray,
+    raw: np.ndarray,
+    at: int,
+) -> tuple[int, int]:
+    """The Cross child (``recombination.cross_parent``) of the robots ``group[:p]``, whose genomes
+    are ``held[r]`` and fitness values ``values[:p]``, its :func:`cross_draws_of` draws the raw
+    values from ``raw[at]``: the child's id (its topology parent's own id where the child equals
+    it; -1, nothing written, if the arena lacks room) and the topology parent's position in the
+    group. A group of one gives its robot's own genome."""
+    if p < 2:
+        return held[group[0]], 0
+    n = 0
+    for d in range(p):
+        n += genomes[held[group[d]], _N_STATES]
+    group_states = np.empty((n, 3), dtype=np.int32)
+    group_transitions = np.empty((n, 2), dtype=np.int32)
+    offsets = np.empty(p + 1, dtype=np.int32)
+    offsets[0] = 0
+    parents = np.empty(p, dtype=np.int64)
+    r = 0
+    for d in range(p):
+        parent = held[group[d]]
+        parents[d] = parent
+        lo = genomes[parent, _AT]
+        for m in range(genomes[parent, _N_STATES]):
+            row = members[lo + m]
+            group_states[r, 0] = states[row, _ID]
+            group_states[r, 1] = states[row, _COMMAND]
+            group_states[r, 2] = states[row, _PAR]
+            group_transitions[r, 0] = states[row, _FIRST]
+            group_transitions[r, 1] = states[row, _COUNT]
+            r += 1
+        offsets[d + 1] = r
+    u = _uniform(raw, at, cross_draws_of(genomes, held, group, p))
+    s, f, t, st, child_nodes, top = cross_arrays(
+        group_states,
+        offsets,
+        group_transitions,
+        transitions[:, _TARGET],
+        transitions[:, _NODES_AT : _NODES_AT + 2],
+        nodes,
+        values[:p].copy(),
+        u,
+    )
+    # The topology parent first: a child equal to it then reuses its rows, in its order.
+    sources = np.empty(p, dtype=np.int64)
+    sources[0] = parents[top]
+    j = 1
+    for d in range(p):
+        if d != top:
+            sources[j] = parents[d]
+            j += 1
+    initial = genomes[parents[top], _INITIAL]
+    members_before = used[_MEMBERS]
+    child = append(
+        genomes,
+        members,
+        states,
+        transitions,
+        code,
+        nodes,
+        used,
+        s,
+        f,
+        t,
+        st,
+        child_nodes,
+        initial,
+        sources,
+    )
+    if child < 0:
+        return -1, top
+    parent = parents[top]
+    same = genomes[child, _N_STATES] == genomes[parent, _N_STATES]
+    for m in range(genomes[child, _N_STATES] if same else 0):
+        if members[genomes[child, _AT] + m] != members[genomes[parent, _AT] + m]:
+            same = False
+            break
+    if same:  # drop the copy: its rows are the parent's (append wrote only these two)
+        used[_GENOMES] -= 1
+        used[_MEMBERS] = members_before
+        child = parent
+    return child, top
 
 
 @njit(cache=True)
@@ -549,67 +664,18 @@ def cross_robots(
     topology: np.ndarray,
     done: int,
 ) -> int:
-    """The Cross child (``recombination.cross_parent``) of each parent group from ``done`` on:
-    group g's parents are the genomes ``held[r]`` of its robots r, ``groups[g, :sizes[g]]``, with
-    fitness ``values[g, :sizes[g]]``, its draws the next :func:`cross_draws` of ``raw`` after the
-    earlier groups'. Writes the child's id into ``children[g]`` (its topology parent's own id
-    where the child equals it) and the topology parent's position into ``topology[g]``; ``held``
-    is only read, so every group sees the genomes before any child. Returns the number of groups
-    done, fewer than all if the arena lacked room for the next one's child."""
+    """The Cross child (:func:`cross_child`) of each parent group from ``done`` on: group g's
+    robots ``groups[g, :sizes[g]]`` with fitness ``values[g, :sizes[g]]``, its draws the next
+    :func:`cross_draws` of ``raw`` after the earlier groups'. Writes the child's id into
+    ``children[g]`` and the topology parent's position into ``topology[g]``; ``held`` is only
+    read, so every group sees the genomes before any child. Returns the number of groups done,
+    fewer than all if the arena lacked room for the next one's child."""
     draws = cross_draws(genomes, held, groups, sizes)
     at = 0
     for g in range(done):
         at += draws[g]
     for g in range(done, len(sizes)):
-        p = sizes[g]
-        if p < 2:
-            children[g] = held[groups[g, 0]]
-            topology[g] = 0
-            continue
-        n = 0
-        for d in range(p):
-            n += genomes[held[groups[g, d]], _N_STATES]
-        group_states = np.empty((n, 3), dtype=np.int32)
-        group_transitions = np.empty((n, 2), dtype=np.int32)
-        offsets = np.empty(p + 1, dtype=np.int32)
-        offsets[0] = 0
-        parents = np.empty(p, dtype=np.int64)
-        r = 0
-        for d in range(p):
-            parent = held[groups[g, d]]
-            parents[d] = parent
-            lo = genomes[parent, _AT]
-            for m in range(genomes[parent, _N_STATES]):
-                row = members[lo + m]
-                group_states[r, 0] = states[row, _ID]
-                group_states[r, 1] = states[row, _COMMAND]
-                group_states[r, 2] = states[row, _PAR]
-                group_transitions[r, 0] = states[row, _FIRST]
-                group_transitions[r, 1] = states[row, _COUNT]
-                r += 1
-            offsets[d + 1] = r
-        u = _uniform(raw, at, draws[g])
-        s, f, t, st, child_nodes, top = cross_arrays(
-            group_states,
-            offsets,
-            group_transitions,
-            transitions[:, _TARGET],
-            transitions[:, _NODES_AT : _NODES_AT + 2],
-            nodes,
-            values[g, :p].copy(),
-            u,
-        )
-        # The topology parent first: a child equal to it then reuses its rows, in its order.
-        sources = np.empty(p, dtype=np.int64)
-        sources[0] = parents[top]
-        j = 1
-        for d in range(p):
-            if d != top:
-                sources[j] = parents[d]
-                j += 1
-        initial = genomes[parents[top], _INITIAL]
-        members_before = used[_MEMBERS]
-        child = append(
+        child, top = cross_child(
             genomes,
             members,
             states,
@@ -617,26 +683,15 @@ def cross_robots(
             code,
             nodes,
             used,
-            s,
-            f,
-            t,
-            st,
-            child_nodes,
-            initial,
-            sources,
+            held,
+            groups[g],
+            sizes[g],
+            values[g],
+            raw,
+            at,
         )
         if child < 0:
             return g
-        parent = parents[top]
-        same = genomes[child, _N_STATES] == genomes[parent, _N_STATES]
-        for m in range(genomes[child, _N_STATES] if same else 0):
-            if members[genomes[child, _AT] + m] != members[genomes[parent, _AT] + m]:
-                same = False
-                break
-        if same:  # drop the copy: its rows are the parent's (append wrote only these two)
-            used[_GENOMES] -= 1
-            used[_MEMBERS] = members_before
-            child = parent
         children[g] = child
         topology[g] = top
         at += draws[g]

@@ -97,6 +97,14 @@ _UP = _ladder(_TOWARDS_TRUE)
 _DOWN = _ladder(_TOWARDS_FALSE)
 
 
+#: The files this module's compiled code compiles in (marbctl.engine.compiled).
+COMPILED_IN = {
+    "model/automaton.py": "06a5eb074a933751a4c30294526a5b866e1837968fb35d4a5748f68ac1e4d568",
+    "model/condition.py": "148ed204d70a6aba5764d4ef832a1c4e1b3472e47c4af0f5aefc5094ea57bef9",
+    "model/mutation.py": "7873d0e25b57da8e1ec28784d5249e1d2ea5b48cb9137121a26bea63bd59bb82",
+}
+
+
 class Genome(NamedTuple):
     """An automaton as arrays (module docstring)."""
 

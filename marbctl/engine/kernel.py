@@ -1,32 +1,62 @@
 """The compiled cycle kernel: a swarm of compiled automata through a block of cycles.
 
-One call advances all robots from cycle ``t_start`` to ``t_end`` (inclusive) with fixed genomes:
-sensing, the automaton step, actions and their budgets, motion with blocked-motion collisions,
-gate passes, fitness snapshots with the Memory Genome's store, and evaporation, exactly as
-docs/model.md ("The engine") describes. Genome events (mutation, reproduction, restore) happen
-between calls, by compiled operators over the swarm's genome arena. The kernel takes arrays
-and returns its results in them, in named groups (NamedTuples of arrays, which numba passes as
-one argument each): the run's :data:`Config` (one field per row of :data:`SETTING_SLOTS`), the
-:class:`World`, the :class:`Program` (the compiled states of the swarm's genome arena,
-:mod:`marbctl.engine.arena`, plus each robot's map from state id to state row), the
-:class:`Robots`' state, their :class:`Counters` and a replay's :class:`Recording`. A new
-per-robot quantity is a field of one group; a new reading is a row of the table.
+One call advances all robots from cycle ``t_start`` to ``t_end`` (inclusive): sensing, the
+automaton step, actions and their budgets, motion with blocked-motion collisions, gate passes,
+fitness snapshots with the Memory Genome's store, and evaporation, exactly as docs/model.md
+("The engine") describes; in a run, each cycle ends with its genome events (mutation,
+reproduction, restore: :mod:`marbctl.engine.events`), compiled operators over the swarm's genome
+arena called from the kernel itself, so the caller sees the kernel return only for records, for
+room and for draws. The kernel takes arrays and returns its results in them, in named groups
+(NamedTuples of arrays, which numba passes as one argument each): the run's :data:`Config` (one
+field per row of :data:`SETTING_SLOTS`), the :class:`World`, the :class:`Program` (the compiled
+states of the swarm's genome arena, :mod:`marbctl.engine.arena`, plus each robot's map from state
+id to state row), the :class:`Robots`' state, their :class:`Counters`, a replay's
+:class:`Recording`, and the arena and the events' state (:class:`marbctl.engine.events.Events`).
+A new per-robot quantity is a field of one group; a new reading is a row of the table.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections import namedtuple
 from collections.abc import Callable
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numba import njit, typeof
 
-import marbctl.world.sensors as sensor_model
-from marbctl.errors import MarbctlError
+from marbctl.engine.arena import Arrays
+from marbctl.engine.codes import (
+    ACT_LEFT,
+    ACT_MOVE,
+    ACT_NONE,
+    ACT_RIGHT,
+    MOVE,
+    OP_AND,
+    OP_DISSIM,
+    OP_EQ,
+    OP_FALSE,
+    OP_GE,
+    OP_GT,
+    OP_LE,
+    OP_LT,
+    OP_NE,
+    OP_SIM,
+    OP_TRUE,
+    STOP,
+    TURN_RIGHT,
+)
+from marbctl.engine.events import (
+    DONE,
+    NEEDED,
+    PENDING,
+    STAGE,
+    STORE,
+    STREAM,
+    TAKE,
+    Events,
+    cycle_events,
+)
 from marbctl.world.sensors import (
     ALL_SENSORS,
     DEG,
@@ -40,33 +70,12 @@ if TYPE_CHECKING:
     from marbctl.engine.settings import Settings
     from marbctl.world.field import Field
 
-# Commands, in the compiled ``states[..., 1]``.
-MOVE = 0
-TURN_LEFT = 1
-TURN_RIGHT = 2
-STOP = 3
-IDLE = 4
-
-# Running actions: none, or the command + 1 of Move/TurnLeft/TurnRight.
-ACT_NONE = 0
-ACT_MOVE = 1
-ACT_LEFT = 2
-ACT_RIGHT = 3
-
-# Condition opcodes. Comparisons follow marbctl.model.condition.OPERATORS; their operands x, y are
-# a number 1..255, or -k for the sensor h_k.
-OP_FALSE = 0
-OP_TRUE = 1
-OP_LT = 2
-OP_GT = 3
-OP_LE = 4
-OP_GE = 5
-OP_EQ = 6
-OP_NE = 7
-OP_SIM = 8
-OP_DISSIM = 9
-OP_AND = 10
-OP_OR = 11
+#: The files this module's compiled code compiles in (marbctl.engine.compiled).
+COMPILED_IN = {
+    "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
+    "engine/events.py": "60a9be2ce7a0ecd9b89c503c1dc6c393b77b95ee2c30b837a61f04aaa65e4774",
+    "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
+}
 
 COLLISION_BLOCKED = 0
 COLLISION_CONTACT = 1
@@ -84,12 +93,6 @@ _COLLISION_RULES = {
     "snapshot": COLLISION_SNAPSHOT,
 }
 
-# Which trivial matings under encounter the kernel settles itself (Config.settle): none, or those
-# where the robot keeps its own genome under tie = "self" or tie = "lowest_index".
-SETTLE_NONE = 0
-SETTLE_SELF = 1
-SETTLE_LOWEST_INDEX = 2
-
 #: Every setting the kernel reads: its name in :data:`Config`, its type there, and how it derives
 #: from the run's settings and field. A new reading is one row here and its use in run_cycles.
 SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
@@ -106,7 +109,7 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     "gate_task": (bool, lambda s, f: s.task == "gate_passing"),
     "use_rays": (bool, lambda s, f: s.sensor_mode == "rays"),
     "printed": (bool, lambda s, f: s.sensor_formula == "printed"),
-    # With memory_store = "interval" the store happens between blocks (marbctl.engine.evolution).
+    # With memory_store = "interval" the store happens with the restore (marbctl.engine.events).
     "memory": (bool, lambda s, f: s.memory_genome and s.memory_store == "snapshot"),
     "memory_decay": (bool, lambda s, f: s.memory_genome and s.memory_decay == "evaporate"),
     # The Memory Genome reads fitness minus Robots.inherited.
@@ -116,34 +119,31 @@ SETTING_SLOTS: dict[str, tuple[type, Callable[[Settings, Field], Any]]] = {
     # Under mating = "encounter" the kernel ends a block at the first cycle where a robot mates.
     "encounter": (bool, lambda s, f: s.mating == "encounter" and s.parents > 1),
     "mating_range": (float, lambda s, f: s.mating_range),
-    # Under encounter the robots' own mutations are switched in by the kernel (Robots.switch_at).
+    # Under encounter each robot has timers of its own phase and draws from a stream of its own.
     "own_phases": (bool, lambda s, f: s.mating == "encounter"),
     "parents": (int, lambda s, f: s.parents),
-    # Under encounter the kernel ends a block at a robot's Memory Genome restore only if the
-    # restore would change its genome (a stored genome, fitness <= 0).
-    "restore_check": (
-        bool,
-        lambda s, f: s.mating == "encounter" and s.memory_genome and s.memory_store == "snapshot",
-    ),
     "memory_interval": (int, lambda s, f: s.memory_interval),
     "mating_interval": (int, lambda s, f: s.mating_interval),
-    # Under encounter with trivial reproduction the kernel settles a mating that keeps the
-    # robot's own genome itself (SETTLE_*; see run_cycles); the caller may turn it off.
-    "settle": (int, lambda s, f: _settle_rule(s)),
+    # The genome events of a run (marbctl.engine.events), which a run turns on (evolve) with
+    # its draws buffered; a replay keeps its genomes. log: every mating into Events.log.
+    "evolve": (bool, lambda s, f: False),
+    "log": (bool, lambda s, f: False),
+    # The kernel stops before every cycle's genome events and leaves them to the caller
+    # (Events.progress), to time them or to compare them with the kernel's.
+    "defer": (bool, lambda s, f: False),
+    "cycles": (int, lambda s, f: s.cycles),
+    "final_apply": (bool, lambda s, f: s.final_events == "apply"),
+    "mutation_interval": (int, lambda s, f: s.mutation_interval),
+    "reproduction_interval": (int, lambda s, f: s.reproduction_interval),
+    "memory_events": (bool, lambda s, f: s.memory_genome),
+    "interval_store": (bool, lambda s, f: s.memory_genome and s.memory_store == "interval"),
+    "restore_first": (bool, lambda s, f: s.memory_restore == "before_reproduction"),
+    "restore_stored": (bool, lambda s, f: s.restore_fitness == "stored"),
+    "cross": (bool, lambda s, f: s.recombination == "cross"),
+    "lowest_index": (bool, lambda s, f: s.tie == "lowest_index"),
+    "take": (int, lambda s, f: TAKE[s.reproduction_fitness]),
+    "balanced": (bool, lambda s, f: s.fresh_operands == "balanced"),
 }
-
-
-def _settle_rule(s: Settings) -> int:
-    # A restore between blocks (memory_store = "interval") may change the values a mating reads
-    # before the kernel could know of it, so there every mating goes to the caller.
-    if (
-        s.mating != "encounter"
-        or s.parents == 1
-        or s.recombination != "trivial"
-        or (s.memory_genome and s.memory_store != "snapshot")
-    ):
-        return SETTLE_NONE
-    return SETTLE_SELF if s.tie == "self" else SETTLE_LOWEST_INDEX
 
 
 # The kernel's settings as one immutable record, a field per slot (numba reads its fields by
@@ -182,7 +182,6 @@ class Program(NamedTuple):
             code rows (columns 0-2), and code rows (operation, left, right) in postfix.
         rmap: (robots, 256) int32 the state row of each robot's state id, -1 where it has none.
         initial: (robots,) int32 id of each q0, 0 for an empty automaton.
-        next_rmap, next_initial: the same of each robot's scheduled genome (Robots.switch_at).
     """
 
     states: np.ndarray
@@ -190,8 +189,6 @@ class Program(NamedTuple):
     code: np.ndarray
     rmap: np.ndarray
     initial: np.ndarray
-    next_rmap: np.ndarray
-    next_initial: np.ndarray
 
 
 class Robots(NamedTuple):
@@ -207,8 +204,6 @@ class Robots(NamedTuple):
         inherited: (robots,) float64 under Config.earned, the part of the fitness the robot
             inherited in reproduction (the caller sets it), evaporated with the fitness; the
             Memory Genome stores and compares fitness - inherited.
-        stored_now: (robots,) int8, where a store happened (the caller clears it): 1 with the
-            genome the robot had when the block began, 2 with its scheduled one (switch_at).
         coll_snap: (robots,) int64 collisions counted since the last snapshot.
         gate_snap: (robots,) bool, the gate was passed since the last snapshot.
         blocked_prev: (robots,) bool, the robot's last cycle had a blocked step.
@@ -224,11 +219,6 @@ class Robots(NamedTuple):
             partners of robot mates[k], the first n_partners[k] entries: up to parents - 1
             robots within mating_range, nearest first (squared centre distance, ties by lower
             index).
-        switch_at: (robots,) int64 a cycle after which the robot's genome becomes its scheduled
-            one (Program.next_rmap), if the block goes on; 0 for none, and once done.
-        switched: (robots,) int64 the robots whose genome the kernel switched, the first
-            n_switched[0] entries (the caller resets n_switched).
-        n_switched: (1,) int64.
     """
 
     poses: np.ndarray
@@ -240,7 +230,6 @@ class Robots(NamedTuple):
     stored: np.ndarray
     has_stored: np.ndarray
     inherited: np.ndarray
-    stored_now: np.ndarray
     coll_snap: np.ndarray
     gate_snap: np.ndarray
     blocked_prev: np.ndarray
@@ -252,9 +241,6 @@ class Robots(NamedTuple):
     n_mates: np.ndarray
     partners: np.ndarray
     n_partners: np.ndarray
-    switch_at: np.ndarray
-    switched: np.ndarray
-    n_switched: np.ndarray
 
 
 class Sensing(NamedTuple):
@@ -317,8 +303,7 @@ class Counters(NamedTuple):
         moving: cycles with a step that moved.
         blocked: cycles with a blocked step, whatever the collision_count rule (the exploit
             guard's measure of pressing against obstacles).
-        matings: reproductions the robot took part in as the receiver (the caller counts those
-            it performs; the kernel those it settles, see run_cycles).
+        matings: reproductions the robot took part in as the receiver.
     """
 
     collisions: np.ndarray
@@ -454,27 +439,32 @@ def run_cycles(
     counters: Counters,
     record: bool,
     recording: Recording,
+    arena: Arrays,
+    events: Events,
 ) -> int:
     """Advance the swarm through cycles ``t_start .. t_end`` (inclusive, numbered from 1).
 
-    Under Config.encounter the block ends early, after the first cycle at which some robot may
-    mate (its ``next_mate`` has come) and another robot's centre is within ``mating_range``;
-    ``robots.mates`` marks every such robot. With Config.settle, a mating that trivial
-    reproduction settles by keeping the robot's own genome (no partner fitter, or under
-    tie = "lowest_index" none as fit with a lower index) changes nothing but the robot's count of
-    matings and its refractory time, so the kernel does both and goes on, except in a block's
-    last cycle and in a cycle where a restore ends the block (the caller performs those).
+    Under Config.evolve, each cycle in which some robot has a genome event ends with the
+    cycle's events (:func:`marbctl.engine.events.cycle_events`); under Config.encounter they
+    include the matings of the robots that may mate (their ``next_mate`` has come) and have
+    another robot's centre within ``mating_range``, with up to p − 1 of them as partners
+    (``robots.mates``). The block ends early after a cycle whose events stopped for room in
+    the arena or values in a stream's buffer (``events.progress`` says where), or after which
+    the mating log (Config.log) has room for fewer than one mating per robot.
 
     Args:
         t_start, t_end: the block's first and last cycle.
         cfg: the :data:`Config` of the run (:func:`kernel_config`).
-        world, program: the walls and the automata, unchanged.
+        world: the walls.
+        program: the automata, the robots' maps rewritten where a genome changes.
         robots, sensing, counters: updated in place.
         record: fill ``recording``'s arrays (and read every sensor each cycle).
         recording: the replay's arrays.
+        arena, events: the genome arena (program's states, transitions and code are its
+            arrays) and the events' state, appended to and updated in place.
 
     Returns:
-        The last cycle run: ``t_end``, or the cycle of the first encounter.
+        The last cycle run: ``t_end``, or a cycle after which the caller has to act.
     """
     segments = world.segments
     gate = world.gate
@@ -494,7 +484,6 @@ def run_cycles(
     stored = robots.stored
     has_stored = robots.has_stored
     inherited = robots.inherited
-    stored_now = robots.stored_now
     coll_snap = robots.coll_snap
     gate_snap = robots.gate_snap
     blocked_prev = robots.blocked_prev
@@ -506,16 +495,13 @@ def run_cycles(
     n_mates = robots.n_mates
     partners = robots.partners
     n_partners = robots.n_partners
-    switch_at = robots.switch_at
-    switched = robots.switched
-    n_switched = robots.n_switched
-    next_rmap = program.next_rmap
-    next_initial = program.next_initial
+    held = events.held
+    memory_ids = events.memory
+    mutation_offset = events.mutation_offset
     collisions = counters.collisions
     gate_passes = counters.gate_passes
     moving = counters.moving
     blocked_cycles = counters.blocked
-    matings = counters.matings
     rec_poses = recording.poses
     rec_sensors = recording.sensors
     rec_states = recording.states
@@ -543,10 +529,16 @@ def run_cycles(
     mating_range2 = mating_range * mating_range
     own_phases = cfg.own_phases
     group_size = cfg.parents - 1
-    restore_check = cfg.restore_check
     memory_interval = cfg.memory_interval
     mating_interval = cfg.mating_interval
-    settle_rule = cfg.settle
+    evolve = cfg.evolve
+    mutation_interval = cfg.mutation_interval
+    clock_reproduction = not own_phases and cfg.parents > 1
+    reproduction_interval = cfg.reproduction_interval
+    memory_events = cfg.memory_events
+    logging = cfg.log
+    defer = cfg.defer
+    log_room = events.log.shape[0] - n
     n_segments = segments.shape[0]
     gx = gate[0]
 
@@ -558,7 +550,6 @@ def run_cycles(
     stack = np.empty(max(code.shape[0], 1), dtype=np.int8)
     tried = np.zeros(n, dtype=np.bool_)
     near_d2 = np.empty(n)
-    has_switched = np.zeros(n, dtype=np.bool_)
     moved = np.zeros(n, dtype=np.bool_)
     # A robot that found no one within mating_range skips its next scans while no robot can
     # have come within range: the gap to the nearest closes by at most 2 * MOVE_STEP_MM in a
@@ -789,7 +780,7 @@ def run_cycles(
                 if memory and value > 0.0 and (not has_stored[i] or value > stored[i]):
                     stored[i] = value
                     has_stored[i] = True
-                    stored_now[i] = 2 if has_switched[i] else 1
+                    memory_ids[i] = held[i]
         evap_phase = t % t_evap
         for i in range(n):
             if evap_offset[i] == evap_phase:
@@ -807,18 +798,10 @@ def run_cycles(
                     if int_fitness:
                         f = float(np.trunc(f))
                     stored[i] = f
-        # A restore that changes a genome ends the block at this cycle (the caller restores).
-        restore_due = False
-        if restore_check:
-            memory_phase = t % memory_interval
-            for i in range(n):
-                if memory_offset[i] == memory_phase and has_stored[i] and fitness[i] <= 0.0:
-                    restore_due = True
-                    break
+        if not evolve:
+            continue
+        due = False
         if encounter:
-            # The restore may come before the matings (memory_restore) and change what they
-            # read, so in its cycle, and in the block's last, the caller settles every mating.
-            settle = settle_rule != SETTLE_NONE and t < t_end and not restore_due
             met = 0
             if n_movers > 0:
                 moving_cycles += 1
@@ -855,55 +838,45 @@ def run_cycles(
                         apart[i] = math.sqrt(nearest2) - mating_range - 1.0
                         scanned_at[i] = moving_cycles
                         continue
-                    keeps = settle
-                    if settle:
-                        # marbctl.model.recombination.best_parent choosing the robot itself.
-                        own = fitness[i]
-                        for m in range(found):
-                            f = fitness[partners[met, m]]
-                            if f > own or (
-                                settle_rule == SETTLE_LOWEST_INDEX
-                                and f == own
-                                and partners[met, m] < i
-                            ):
-                                keeps = False
-                                break
                     next_mate[i] = t + mating_interval
-                    if keeps:
-                        matings[i] += 1
-                    else:
-                        mates[met] = i
-                        n_partners[met] = found
-                        met += 1
-            if met > 0:
-                n_mates[0] = met
-                sensing.n_movers[0] = n_movers
-                return t
-        if restore_due:
+                    mates[met] = i
+                    n_partners[met] = found
+                    met += 1
+            n_mates[0] = met
+            due = met > 0
+        elif clock_reproduction:
+            due = t % reproduction_interval == 0
+        if not due:
+            phase = t % mutation_interval
+            for i in range(n):
+                if mutation_offset[i] == phase:
+                    due = True
+                    break
+        if not due and memory_events:
+            phase = t % memory_interval
+            for i in range(n):
+                if memory_offset[i] == phase:
+                    due = True
+                    break
+        if due and defer:
+            progress = events.progress
+            progress[PENDING] = t
+            progress[STAGE] = STORE
+            progress[DONE] = 0
+            progress[STREAM] = -2
+            progress[NEEDED] = 0
             sensing.n_movers[0] = n_movers
             return t
-        if own_phases and t < t_end:
-            # Scheduled genome changes (a robot's own mutation on its own phase): the rule of
-            # marbctl.engine.swarm.Swarm.set_genome.
-            for i in range(n):
-                if switch_at[i] == t:
-                    switch_at[i] = 0
-                    has_switched[i] = True
-                    settled[i] = False
-                    switched[n_switched[0]] = i
-                    n_switched[0] += 1
-                    for q in range(256):
-                        rmap[i, q] = next_rmap[i, q]
-                    q0 = next_initial[i]
-                    initial[i] = q0
-                    if q0 == 0:
-                        state[i] = 0
-                        fresh[i] = True
-                        act_kind[i] = ACT_NONE
-                        act_left[i] = 0
-                    elif state[i] == 0 or rmap[i, state[i]] < 0:
-                        state[i] = q0
-                        fresh[i] = True
+        if due:
+            if not cycle_events(
+                t, STORE, 0, cfg, arena, program, robots, sensing, counters, events
+            ):
+                # The arena or a stream's buffer lacks room: the caller goes on (Events.progress).
+                sensing.n_movers[0] = n_movers
+                return t
+            if logging and events.n_log[0] > log_room:
+                sensing.n_movers[0] = n_movers
+                return t
     sensing.n_movers[0] = n_movers
     return t_end
 
@@ -919,42 +892,3 @@ def compiled_run_cycles(*args: Any) -> Callable[..., int]:
     """
     compiled: Callable[..., int] = run_cycles.compile(tuple(typeof(a) for a in args))
     return compiled
-
-
-#: The SHA-256 of marbctl/world/sensors.py, whose numba functions the kernel compiles into its own
-#: machine code. numba's cache checks only the file that defines a function, so a change of the
-#: sensor model must change this file too: :func:`check_sensor_model` refuses a stale digest,
-#: and updating it here makes numba compile the kernel afresh.
-SENSOR_MODEL_SHA256 = "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86"
-
-
-def sensor_model_digest() -> str:
-    """The SHA-256 of the sensor model's source file, as SENSOR_MODEL_SHA256 should hold it."""
-    return hashlib.sha256(Path(sensor_model.__file__).read_bytes()).hexdigest()
-
-
-class StaleKernelError(MarbctlError, RuntimeError):
-    """The sensor model's source changed but the kernel's record of it did not."""
-
-
-_checked: list[bool] = []
-
-
-def check_sensor_model() -> None:
-    """Refuse to run a kernel whose cached machine code may hold an older sensor model.
-
-    Checked once per process, on the first swarm, not at import.
-
-    Raises:
-        StaleKernelError: marbctl/world/sensors.py does not match SENSOR_MODEL_SHA256.
-    """
-    if _checked:
-        return
-    digest = sensor_model_digest()
-    if digest != SENSOR_MODEL_SHA256:
-        raise StaleKernelError(
-            f"{sensor_model.__file__} changed (SHA-256 {digest}) but marbctl/engine/kernel.py's "
-            f"SENSOR_MODEL_SHA256 is {SENSOR_MODEL_SHA256!r}: set it to the new digest, so that "
-            "numba recompiles the kernel with the new sensor model"
-        )
-    _checked.append(True)

@@ -15,10 +15,11 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numba import njit
 
+from marbctl.engine import compiled
 from marbctl.engine import kernel as k
-from marbctl.engine.arena import _AT, _ID, _INITIAL, _N_STATES, Arena
+from marbctl.engine.arena import Arena
+from marbctl.engine.events import DONE, STAGE, assign, cycle_events, load_maps, new_events
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
@@ -38,7 +39,7 @@ class Swarm:
         rmap, initial: each robot's state id -> arena state row (robots, 256), and its q0's id
             (0 for an empty automaton).
         fitness: (robots,) float64.
-        stored, has_stored, stored_now: (robots,) the Memory Genome's fitness and flags.
+        stored, has_stored: (robots,) the Memory Genome's fitness and whether there is one.
         inherited: (robots,) under memory_value = "earned", the inherited part of the fitness
             (see kernel.Robots).
         collisions, gate_passes, moving, blocked, matings: (robots,) int64 cumulative counters
@@ -46,11 +47,12 @@ class Swarm:
             reproductions received, see kernel.Counters).
         snap_offset, evap_offset: (robots,) int64 each robot's snapshot and evaporation phase.
         next_mate, mates, n_mates, partners, n_partners: under mating = "encounter", the first
-            cycle each robot may mate, and the robots the last block ended for with their
-            partners (see kernel.Robots).
-        cfg, world, robots, sensing, counters: the kernel's groups (marbctl.engine.kernel);
-            robots and counters hold the very arrays above, so they are updated in place, never
-            rebound.
+            cycle each robot may mate, and the robots that mate in a cycle with their partners
+            (see kernel.Robots).
+        cfg, world, robots, sensing, counters, events: the kernel's groups
+            (marbctl.engine.kernel, marbctl.engine.events); robots, counters and events hold the
+            very arrays above, so they are updated in place, never rebound (a run gives events
+            its draws and log before its first block).
     """
 
     def __init__(
@@ -65,7 +67,7 @@ class Swarm:
         n = poses.shape[0]
         self.n = n
         self.poses = np.array(poses, dtype=np.float64).reshape(n, 3)
-        k.check_sensor_model()
+        compiled.check()
         self.cfg = k.kernel_config(settings, field)
         gate = field.gate
         edges, rays = sensor_tables(settings)
@@ -79,16 +81,13 @@ class Swarm:
         )
         self.arena = Arena(rows=4096)  # a run's first few hundred events without growing
         self.empty = self.arena.add(to_genome(EMPTY))
-        # Each robot's genome id, then its scheduled genome's (-1: none, see schedule): one
-        # array, as the map rows that _load_maps writes from it are.
-        self._held = np.full(2 * n, -1, dtype=np.int64)
-        self.held = self._held[:n]
+        # The genome events' state (marbctl.engine.events): each robot's genome id, its Memory
+        # Genome's, the robots whose map rows are stale, a run's buffered draws.
+        self.events = new_events(n, settings.parents)
+        self.held = self.events.held
         self.held[:] = self.empty
-        self._next_held = self._held[n:]
         # q0's id (0: empty); the map from state ids to arena rows, rmap, is set below.
         self.initial = np.zeros(n, dtype=np.int32)
-        # Robots whose map rows are stale: rows 0..n-1 their genome's, n..2n-1 their scheduled's.
-        self._dirty = np.zeros(2 * n, dtype=np.bool_)
         self._program: k.Program | None = None
         self._run_cycles: Callable[..., int] | None = None  # see run
         self.state = np.zeros(n, dtype=np.int32)
@@ -99,7 +98,6 @@ class Swarm:
         self.stored = np.zeros(n)
         self.has_stored = np.zeros(n, dtype=np.bool_)
         self.inherited = np.zeros(n)
-        self.stored_now = np.zeros(n, dtype=np.int8)
         self.coll_snap = np.zeros(n, dtype=np.int64)
         self.gate_snap = np.zeros(n, dtype=np.bool_)
         self.blocked_prev = np.zeros(n, dtype=np.bool_)
@@ -116,15 +114,7 @@ class Swarm:
         self.n_mates = np.zeros(1, dtype=np.int64)
         self.partners = np.zeros((n, max(n - 1, 1)), dtype=np.int64)
         self.n_partners = np.zeros(n, dtype=np.int64)
-        self.switch_at = np.zeros(n, dtype=np.int64)
-        self.switched = np.zeros(n, dtype=np.int64)
-        self.n_switched = np.zeros(1, dtype=np.int64)
-        # Scheduled genomes (see schedule): each robot's map row and q0. The map rows of the
-        # genomes and of the scheduled ones are one array, written in one call.
-        self._maps = np.full((2 * n, 256), -1, dtype=np.int32)
-        self.rmap = self._maps[:n]
-        self.next_rmap = self._maps[n:]
-        self.next_initial = np.zeros(n, dtype=np.int32)
+        self.rmap = np.full((n, 256), -1, dtype=np.int32)
         self._automata: dict[int, Automaton] = {self.empty: EMPTY}
         # The kernel's view of the arrays above: the same objects, grouped.
         self.robots = k.Robots(
@@ -137,7 +127,6 @@ class Swarm:
             stored=self.stored,
             has_stored=self.has_stored,
             inherited=self.inherited,
-            stored_now=self.stored_now,
             coll_snap=self.coll_snap,
             gate_snap=self.gate_snap,
             blocked_prev=self.blocked_prev,
@@ -149,9 +138,6 @@ class Swarm:
             n_mates=self.n_mates,
             partners=self.partners,
             n_partners=self.n_partners,
-            switch_at=self.switch_at,
-            switched=self.switched,
-            n_switched=self.n_switched,
         )
         self.sensing = k.new_sensing(n)
         self.counters = k.Counters(
@@ -199,17 +185,11 @@ class Swarm:
         self.assign(np.array([robot], dtype=np.int64), np.array([g], dtype=np.int64))
 
     def assign(self, robots: np.ndarray, ids: np.ndarray) -> None:
-        """Give robot ``robots[j]`` the genome ``ids[j]``, in order; its own genome is no change
-        at all.
-
-        The robot keeps its state if that id exists in the new genome (its running action goes
-        on); otherwise its state becomes the genome's q0 and the next step counts as a change of
-        state. An empty genome leaves the robot with no state and no running action. Its map
-        rows wait for the next kernel call: a genome replaced again in the same cycle
-        (reproduction, then restore, then mutation) is never loaded.
-        """
+        """Give robot ``robots[j]`` the genome ``ids[j]``, in order, by the rule of a genome
+        change (:func:`marbctl.engine.events.assign`); its map rows wait for the next kernel
+        call."""
         a = self.arena.arrays
-        _assign(
+        assign(
             a.genomes,
             a.members,
             a.states,
@@ -220,53 +200,48 @@ class Swarm:
             self.act_kind,
             self.act_left,
             self.sensing.settled,
-            self._dirty,
+            self.events.dirty,
             robots,
             ids,
         )
 
     def compact(self, holders: np.ndarray) -> np.ndarray:
-        """Drop the arena's genomes that no robot, scheduled change or entry of ``holders``
-        (ids, -1 for none) holds: the arena is rewritten with the rest renumbered, and so are
-        the robots' and the scheduled genomes (their maps rewritten before the kernel runs).
+        """Drop the arena's genomes that no robot and no entry of ``holders`` (ids, -1 for none)
+        holds: the arena is rewritten with the rest renumbered, and so are the robots' genomes
+        and their Memory Genomes (their maps rewritten before the kernel runs).
 
         Returns:
             The new id of each old one, -1 for a dropped genome.
         """
-        scheduled = self._next_held >= 0
-        keep = np.concatenate(
-            [self.held, self._next_held[scheduled], holders[holders >= 0], [self.empty]]
-        )
+        memory = self.events.memory
+        kept = memory >= 0
+        keep = np.concatenate([self.held, memory[kept], holders[holders >= 0], [self.empty]])
         renumbered = self.arena.compact(keep)
         self.held[:] = renumbered[self.held]
-        self._next_held[scheduled] = renumbered[self._next_held[scheduled]]
+        memory[kept] = renumbered[memory[kept]]
         self.empty = int(renumbered[self.empty])
         self._automata = {
             int(renumbered[g]): a for g, a in self._automata.items() if renumbered[g] >= 0
         }
-        self._dirty[: self.n] = True
-        self._dirty[self.n :] = scheduled
+        self.events.dirty[:] = True
         return renumbered
 
-    def schedule(self, robot: int, g: int, cycle: int) -> None:
-        """Give a robot genome ``g`` after cycle ``cycle`` of the next kernel call, if that call
-        runs past it; otherwise it stays scheduled (see :meth:`cancel`).
-
-        The change follows :meth:`assign`'s rule, inside the kernel, so that a robot's own
-        mutation on its own phase needs no return to Python. ``g`` must differ from the current
-        genome.
-        """
-        self._next_held[robot] = g
-        self.next_initial[robot] = self.arena.arrays.genomes[g, _INITIAL]
-        self._dirty[self.n + robot] = True
-        self.switch_at[robot] = cycle
-
-    def cancel(self, robot: int) -> None:
-        """Drop a robot's scheduled genome (no-op if it has none)."""
-        if self._next_held[robot] >= 0:
-            self._next_held[robot] = -1
-            self._dirty[self.n + robot] = False
-            self.switch_at[robot] = 0
+    def program(self) -> k.Program:
+        """The kernel's :class:`~marbctl.engine.kernel.Program` of the arena as it is, the
+        robots' stale map rows rewritten."""
+        a = self.arena.arrays
+        load_maps(a.genomes, a.members, a.states, self.held, self.events.dirty, self.rmap)
+        program = self._program
+        if (
+            program is None
+            or program.states is not a.states
+            or program.transitions is not a.transitions
+            or program.code is not a.code
+        ):
+            # (An array of the arena is replaced when it grows.)
+            program = k.Program(a.states, a.transitions, a.code, self.rmap, self.initial)
+            self._program = program
+        return program
 
     def run(
         self,
@@ -276,132 +251,56 @@ class Swarm:
         rec_sensors: np.ndarray | None = None,
         rec_states: np.ndarray | None = None,
     ) -> int:
-        """Advance cycles ``t_start .. t_end`` with the current genomes (see kernel.run_cycles).
+        """Advance cycles ``t_start .. t_end`` (see kernel.run_cycles): with the current genomes,
+        or in a run (Config.evolve) with each cycle's genome events.
 
         Returns:
-            The last cycle run: ``t_end``, or under mating = "encounter" the first cycle at
-            which a robot mates (``mates`` marks them).
+            The last cycle run: ``t_end``, or one after which the caller has to act (see
+            kernel.run_cycles).
         """
-        a = self.arena.arrays
-        _load_maps(a.genomes, a.members, a.states, self._held, self._dirty, self._maps)
         recording = self._no_recording
         if rec_poses is not None and rec_sensors is not None and rec_states is not None:
             recording = k.Recording(poses=rec_poses, sensors=rec_sensors, states=rec_states)
         record = recording is not self._no_recording
-        program = self._program
-        if (
-            program is None
-            or program.states is not a.states
-            or program.transitions is not a.transitions
-            or program.code is not a.code
-        ):
-            # (An array of the arena is replaced when it grows.)
-            program = k.Program(
-                a.states,
-                a.transitions,
-                a.code,
-                self.rmap,
-                self.initial,
-                self.next_rmap,
-                self.next_initial,
-            )
-            self._program = program
         args = (
             t_start,
             t_end,
             self.cfg,
             self.world,
-            program,
+            self.program(),
             self.robots,
             self.sensing,
             self.counters,
             record,
             recording,
+            self.arena.arrays,
+            self.events,
         )
         if record:
             # A recorded window's arrays come from the caller: the dispatcher checks their types.
             reached: int = k.run_cycles(*args)
         else:
             if self._run_cycles is None:
-                # Typed once: the groups keep their arrays, so every later call is alike.
+                # Typed once: the groups keep their arrays' types, so every later call is alike.
                 self._run_cycles = k.compiled_run_cycles(*args)
             reached = self._run_cycles(*args)
-        switched = int(self.n_switched[0])
-        if switched:
-            self.n_switched[0] = 0
-            robots = self.switched[:switched]
-            self.held[robots] = self._next_held[robots]
-            self._next_held[robots] = -1
         return reached
 
-
-@njit(cache=True)
-def _state_row(genomes: np.ndarray, members: np.ndarray, states: np.ndarray, g: int, q: int) -> int:
-    """The arena row of genome g's state of id q, -1 if it has none."""
-    lo = genomes[g, _AT]
-    found = -1
-    for m in range(genomes[g, _N_STATES]):
-        if states[members[lo + m], _ID] == q:
-            found = members[lo + m]
-            break
-    return found
-
-
-@njit(cache=True)
-def _assign(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    held: np.ndarray,
-    initial: np.ndarray,
-    state: np.ndarray,
-    fresh: np.ndarray,
-    act_kind: np.ndarray,
-    act_left: np.ndarray,
-    settled: np.ndarray,
-    dirty: np.ndarray,
-    robots: np.ndarray,
-    ids: np.ndarray,
-) -> None:
-    # Swarm.assign's rule, as the kernel applies it to a scheduled genome (kernel.run_cycles).
-    for j in range(len(robots)):
-        i = robots[j]
-        g = ids[j]
-        if g == held[i]:
-            continue
-        held[i] = g
-        settled[i] = False
-        dirty[i] = True
-        q0 = genomes[g, _INITIAL]
-        initial[i] = q0
-        if genomes[g, _N_STATES] == 0:
-            state[i] = 0
-            fresh[i] = True
-            act_kind[i] = k.ACT_NONE
-            act_left[i] = 0
-        elif _state_row(genomes, members, states, g, state[i]) < 0:
-            state[i] = q0
-            fresh[i] = True
-
-
-@njit(cache=True)
-def _load_maps(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    held: np.ndarray,
-    dirty: np.ndarray,
-    maps: np.ndarray,
-) -> None:
-    # Map row r of each dirty r: the arena row of each state id of genome held[r].
-    for r in range(len(dirty)):
-        if not dirty[r]:
-            continue
-        dirty[r] = False
-        for q in range(256):
-            maps[r, q] = -1
-        g = held[r]
-        lo = genomes[g, _AT]
-        for m in range(genomes[g, _N_STATES]):
-            row = members[lo + m]
-            maps[r, states[row, _ID]] = row
+    def cycle_events(self, t: int) -> bool:
+        """Go on with cycle t's genome events where they stopped (``events.progress``); False if
+        they stopped again (:func:`marbctl.engine.events.cycle_events`)."""
+        progress = self.events.progress
+        return bool(
+            cycle_events(
+                t,
+                int(progress[STAGE]),
+                int(progress[DONE]),
+                self.cfg,
+                self.arena.arrays,
+                self.program(),
+                self.robots,
+                self.sensing,
+                self.counters,
+                self.events,
+            )
+        )

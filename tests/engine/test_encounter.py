@@ -1,5 +1,5 @@
-"""Mating by encounter: the rule, the timers' own phases, the counts, and the scheduled mutations
-that agree bit for bit with mutating at every robot's own cycle."""
+"""Mating by encounter: the rule, the timers' own phases, the counts, and the genome events in the
+kernel that agree bit for bit with the same events left to the caller."""
 
 from __future__ import annotations
 
@@ -12,13 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from marbctl.engine import kernel
-from marbctl.engine.evolution import (
-    _Run,
-    evaporated_to_phase,
-    run_simulation,
-    since_evaporation,
-    watch_run,
-)
+from marbctl.engine.events import evaporated_to_phase, since_evaporation
+from marbctl.engine.evolution import _Run, run_simulation, watch_run
 from marbctl.engine.result import RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.wire import wire_size
@@ -48,7 +43,7 @@ def test_each_robot_keeps_timers_of_its_own_phase() -> None:
     swarm = run.swarm
     for phases in (swarm.snap_offset, swarm.evap_offset, swarm.memory_offset):
         assert len(set(phases.tolist())) > 1
-    assert len(run.mutation.phases) > 1
+    assert len(set(run.swarm.events.mutation_offset.tolist())) > 1
     assert swarm.next_mate.min() >= 1
     assert swarm.next_mate.max() <= ENCOUNTER.mating_interval
     clock = _Run(ENCOUNTER.model_copy(update={"mating": "clock"}), 3, None).swarm
@@ -72,16 +67,18 @@ CASES: list[dict[str, Any]] = [
 
 
 @pytest.mark.parametrize("change", CASES, ids=lambda c: "-".join(map(str, c.values())) or "default")
-def test_mutations_drawn_ahead_are_those_of_each_robots_own_cycle(change: dict[str, Any]) -> None:
-    settings = ENCOUNTER.model_copy(update=change)
-    ahead = _Run(settings, 7, None).run()
-    plain = _Run(settings, 7, None, ahead=False).run()
-    assert run_digest(ahead) == run_digest(plain)
-    np.testing.assert_array_equal(ahead.matings, plain.matings)
-    np.testing.assert_array_equal(ahead.genome_bytes, plain.genome_bytes)
+def test_the_kernels_genome_events_are_those_the_caller_makes(change: dict[str, Any]) -> None:
+    # defer: the kernel stops before every cycle's genome events and the caller makes them.
+    for mating in ("encounter", "clock"):
+        settings = ENCOUNTER.model_copy(update={**change, "mating": mating})
+        inside = _Run(settings, 7, None).run()
+        outside = _Run(settings, 7, None, defer=True).run()
+        assert run_digest(inside) == run_digest(outside)
+        np.testing.assert_array_equal(inside.matings, outside.matings)
+        np.testing.assert_array_equal(inside.genome_bytes, outside.genome_bytes)
 
 
-def test_the_kernel_settles_the_matings_that_keep_the_robots_genome(
+def test_the_kernel_returns_only_for_records_room_and_draws(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     calls = [0]
@@ -97,35 +94,13 @@ def test_the_kernel_settles_the_matings_that_keep_the_robots_genome(
         return counted
 
     monkeypatch.setattr(kernel, "compiled_run_cycles", counting)
-    settings = ENCOUNTER.model_copy(update={"memory_genome": False})
-    settled = _Run(settings, 7, None)
-    assert settled.swarm.cfg.settle == kernel.SETTLE_SELF
-    result = settled.run()
-    settling_calls = calls[0]
-    calls[0] = 0
-    logged = _Run(settings, 7, None, log=True)
-    assert logged.swarm.cfg.settle == kernel.SETTLE_NONE
-    assert run_digest(logged.run()) == run_digest(result)
-    assert logged.log is not None
-    kept = sum(1 for m in logged.log if m.source == m.robot)
-    assert kept > 0.5 * len(logged.log)
-    np.testing.assert_array_equal(
-        np.bincount([m.robot for m in logged.log], minlength=settings.robots), result.matings
-    )
-    # Each kept mating but those of a block's last cycle would have ended a block of its own.
-    assert settling_calls < calls[0] - kept // 2
-
-
-def test_only_trivial_reproduction_is_settled_in_the_kernel() -> None:
-    for change, rule in [
-        ({"recombination": "cross"}, kernel.SETTLE_NONE),
-        ({"mating": "clock"}, kernel.SETTLE_NONE),
-        ({"memory_store": "interval"}, kernel.SETTLE_NONE),
-        ({"memory_store": "interval", "memory_genome": False}, kernel.SETTLE_SELF),
-        ({"tie": "lowest_index"}, kernel.SETTLE_LOWEST_INDEX),
-    ]:
-        settings = ENCOUNTER.model_copy(update=change)
-        assert _Run(settings, 1, None).swarm.cfg.settle == rule, change
+    settings = ENCOUNTER.model_copy(update={"recombination": "cross", "cycles": 8000})
+    run = _Run(settings, 7, None)
+    result = run.run()
+    records = settings.cycles // settings.record_interval
+    assert result.matings.sum() > 10 * records
+    # Each return beyond the records refilled a stream's buffer or grew the arena.
+    assert records <= calls[0] <= records + 2 * settings.robots + 20
 
 
 def test_a_run_is_a_function_of_its_seed() -> None:
@@ -207,8 +182,7 @@ def test_under_the_clock_every_robot_mates_at_every_reproduction() -> None:
 
 def test_cross_sends_every_partners_genome() -> None:
     settings = ENCOUNTER.model_copy(update={"recombination": "cross", "cycles": 2000})
-    run = _Run(settings, 9, None)
-    run.log = []
+    run = _Run(settings, 9, None, log=True)
     run.run()
     assert run.log
     # Genomes are only empty before a robot's first mutation: every later mating receives bytes.

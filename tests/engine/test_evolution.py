@@ -4,25 +4,20 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from typing import get_args
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from marbctl.engine import events
 from marbctl.engine.arena import Arena
-from marbctl.engine.evolution import (
-    Groups,
-    _Run,
-    best_parents,
-    group_arrays,
-    parent_groups,
-    run_simulation,
-)
+from marbctl.engine.evolution import _Run, group_arrays, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
-from marbctl.model.mutation import FreshOperands
+from marbctl.model.mutation import FreshOperands, mutated
 from marbctl.model.recombination import best_parent
 from marbctl.world.field import load_field
 from marbctl.world.placement import initial_poses
@@ -87,13 +82,37 @@ def test_result_shapes_and_records() -> None:
     np.testing.assert_array_equal(~np.isnan(r.memory_fitness), stored)
 
 
+def _nearest_groups(poses: np.ndarray, p: int) -> np.ndarray:
+    rows = np.zeros((len(poses), min(p, len(poses))), dtype=np.int64)
+    sizes = np.zeros(len(poses), dtype=np.int64)
+    assert events.nearest_groups(poses, p, rows, sizes) == len(poses)
+    assert (sizes == rows.shape[1]).all()
+    return rows
+
+
 def test_parent_groups_are_self_then_nearest_ties_by_index() -> None:
     poses = np.array([[0.0, 0.0, 0.0], [30.0, 0.0, 0.0], [-30.0, 0.0, 0.0], [0.0, 100.0, 0.0]])
-    groups = parent_groups(poses, 3)
+    groups = _nearest_groups(poses, 3)
     np.testing.assert_array_equal(groups[0], [0, 1, 2])
     np.testing.assert_array_equal(groups[1], [1, 0, 2])
     np.testing.assert_array_equal(groups[3], [3, 0, 1])
-    assert parent_groups(poses, 10).shape == (4, 4)
+    assert _nearest_groups(poses, 10).shape == (4, 4)
+
+
+@given(
+    st.lists(
+        st.tuples(st.integers(-5, 5), st.integers(-5, 5)), min_size=1, max_size=12, unique=True
+    ),
+    st.integers(1, 14),
+)
+def test_parent_groups_are_a_stable_sort_by_distance(points: list[tuple[int, int]], p: int) -> None:
+    # Integer positions on a small grid: many robots at equal distances.
+    poses = np.array([[10.0 * x, 10.0 * y, 0.0] for x, y in points])
+    x, y = poses[:, 0], poses[:, 1]
+    d2 = (x[:, None] - x[None, :]) ** 2 + (y[:, None] - y[None, :]) ** 2
+    np.fill_diagonal(d2, -1.0)
+    expected = np.argsort(d2, axis=1, kind="stable")[:, : min(p, len(poses))]
+    np.testing.assert_array_equal(_nearest_groups(poses, p), expected)
 
 
 ALTERNATIVES = [
@@ -142,19 +161,15 @@ def test_a_run_places_and_mutates_with_its_settings(monkeypatch: pytest.MonkeyPa
         load_field("empty"), 10, np.random.default_rng(4), clearance=25.0, region=0.6
     )
     np.testing.assert_array_equal(_Run(settings, 4, None).swarm.poses, expected)
-    seen = []
-    mutants = Arena.mutants
-
-    def recording_mutants(
-        arena: Arena, genomes: np.ndarray, xs: np.ndarray, fresh_operands: FreshOperands
-    ) -> np.ndarray:
-        seen.append((len(genomes), fresh_operands))
-        return mutants(arena, genomes, xs, fresh_operands)
-
-    monkeypatch.setattr(Arena, "mutants", recording_mutants)
-    run_simulation(settings.model_copy(update={"cycles": 200}), 4)
-    # Every robot mutated at each of the two mutation events, in one call.
-    assert seen == [(10, "balanced")] * 2
+    # Every robot mutates at cycle 100 with the run's next value after its placement, in robot
+    # order, under the run's fresh_operands reading.
+    for fresh in get_args(FreshOperands):
+        rng = np.random.default_rng(4)
+        initial_poses(load_field("empty"), 10, rng, clearance=25.0, region=0.6)
+        xs = rng.bit_generator.random_raw(10).tolist()
+        at_100 = settings.model_copy(update={"cycles": 100, "fresh_operands": fresh})
+        genomes = run_simulation(at_100, 4).genomes
+        assert list(genomes) == [mutated(EMPTY, x, fresh) for x in xs]
 
 
 AHEAD = "((h2 > 20 OR h1 > 20) OR (h3 > 60 OR h7 > 60))"
@@ -217,6 +232,15 @@ def test_memory_genome_stores_the_best_fitness_after_snapshots() -> None:
     assert all(g is not None for g in r.memory_genomes)
 
 
+def _restore(run: _Run) -> None:
+    # The restore of a cycle on which every robot's falls (the clock's phase is 0).
+    swarm = run.swarm
+    t = run.settings.memory_interval
+    events.restore(
+        t, swarm.cfg, swarm.arena.arrays, swarm.program(), swarm.robots, swarm.sensing, swarm.events
+    )
+
+
 def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
     run = _Run(Settings(robots=3, cycles=100), 1, [AVOIDER, AVOIDER, EMPTY])
     other = EMPTY
@@ -224,7 +248,7 @@ def test_restore_replaces_a_non_positive_genome_with_the_stored_one() -> None:
     run.swarm.set_genome(0, other)
     run.swarm.set_genome(1, other)
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
-    run.restore(range(3))
+    _restore(run)
     assert run.swarm.genomes == [AVOIDER, EMPTY, EMPTY]
 
 
@@ -235,7 +259,7 @@ def test_restore_with_stored_fitness_brings_the_stored_value_back() -> None:
     run.swarm.has_stored[:] = [True, True, False]
     run.swarm.set_genome(0, EMPTY)
     run.swarm.fitness[:] = [0.0, 2.0, -5.0]
-    run.restore(range(3))
+    _restore(run)
     assert run.swarm.genomes == [AVOIDER, AVOIDER, AVOIDER]
     np.testing.assert_array_equal(run.swarm.fitness, [7.0, 2.0, -5.0])
 
@@ -380,7 +404,8 @@ def test_the_interval_store_reads_the_earned_value_too() -> None:
     swarm = run.swarm
     swarm.fitness[:] = [6.0, 6.0, 2.0]
     swarm.inherited[:] = [6.0, 1.0, 0.0]
-    run.store(range(3))
+    swarm.memory_offset[:] = 0
+    events.store(settings.memory_interval, swarm.cfg, swarm.robots, swarm.events)
     np.testing.assert_array_equal(swarm.has_stored, [False, True, True])
     np.testing.assert_array_equal(swarm.stored[1:], [5.0, 2.0])
 
@@ -421,7 +446,16 @@ def test_best_parents_of_many_groups_are_best_parent_of_each(
         return rng.spawn(len(values)) if own_streams else rng
 
     batched, single = generators(), generators()
-    chosen = best_parents(weights, Groups(rows, sizes), tie, batched)
+    bests, tied = events.ties(weights, sizes)
+    lowest_index = tie == "lowest_index"
+    if lowest_index:
+        tied[:] = 0
+    # One value for each group that breaks a tie at random, from its generator, in group order.
+    picks = np.zeros(len(sizes), dtype=np.uint64)
+    for g in np.flatnonzero(tied).tolist():
+        rng = batched[g] if isinstance(batched, list) else batched
+        picks[g] = rng.bit_generator.random_raw()
+    chosen = events.best_of_groups(weights, rows, sizes, lowest_index, bests, tied, picks)
     expected = [
         best_parent(
             g,
@@ -453,6 +487,22 @@ def test_a_run_whose_arena_grows_all_the_time_is_the_same_run(
         _same(a, b)
 
 
+def test_a_run_whose_draws_are_refilled_all_the_time_is_the_same_run(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    settings = SHORT.model_copy(update={"recombination": "cross"})
+    runs = [settings, settings.model_copy(update={"mating": "encounter"})]
+    roomy = [run_simulation(s, 3) for s in runs]
+    # A buffer of one value per stream runs dry at almost every event and is widened for every
+    # Cross child.
+    monkeypatch.setattr("marbctl.engine.evolution.CLOCK_DRAWS", 1)
+    monkeypatch.setattr("marbctl.engine.evolution.OWN_DRAWS", 1)
+    for a, s in zip(roomy, runs, strict=True):
+        b = run_simulation(s, 3)
+        _same(a, b)
+        np.testing.assert_array_equal(a.genome_bytes, b.genome_bytes)
+
+
 @pytest.mark.parametrize(
     "change",
     [
@@ -465,7 +515,7 @@ def test_a_run_whose_arena_grows_all_the_time_is_the_same_run(
 def test_a_run_that_drops_unheld_genomes_all_the_time_is_the_same_run(
     change: dict[str, object], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    settings = SHORT.model_copy(update={"robots": len(MIXED), **change})
+    settings = SHORT.model_copy(update={"robots": len(MIXED), "record_interval": 100, **change})
     kept = _Run(settings, 4, MIXED).run()
     compactions = [0]
     compact = _Run.compact

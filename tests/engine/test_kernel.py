@@ -328,18 +328,6 @@ def test_lazy_sensing_changes_nothing(mode: str) -> None:
     np.testing.assert_array_equal(lazy.collisions, recorded.collisions)
 
 
-def test_the_kernel_records_the_sensor_model_it_compiles_in() -> None:
-    # numba's cache checks kernel.py only: a change of the sensor model must change it too.
-    assert kernel.sensor_model_digest() == kernel.SENSOR_MODEL_SHA256
-
-
-def test_a_stale_sensor_model_digest_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(kernel, "SENSOR_MODEL_SHA256", "0" * 64)
-    monkeypatch.setattr(kernel, "_checked", [])
-    with pytest.raises(kernel.StaleKernelError, match="SENSOR_MODEL_SHA256"):
-        Swarm(EMPTY_FIELD, np.array([[500.0, 490.0, 0.0]]), DEFAULTS)
-
-
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32), st.integers(1, 400))
 def test_a_compiled_states_sensor_mask_is_the_sensors_its_conditions_read(
