@@ -10,8 +10,11 @@ between the two, so that the load of a shared machine hits both alike. Measured:
 
 1. CPU seconds per 80,000-cycle run of a trivial and a Cross cell of each task (Memory Genome,
    p = 5, 26 robots), with the kernel's robot-steps per CPU second and the genome work's share
-   of the run (everything outside the compiled kernel: mutation, reproduction, the Memory
-   Genome, compiling new states).
+   of the run: everything beyond the cycles' own work (sensing, stepping, moving, fitness), so
+   mutation, reproduction, the Memory Genome and the calls between them. An engine whose kernel
+   makes the genome events itself runs each run a second time with the events left to the
+   caller (``_Run(defer=True)``, the same run), and the kernel's time in that run is the
+   cycles' own work; in an engine without, it is the kernel's time in the run itself.
 2. The paper's study (docs/spec.md §9) projected from one run of each of the eight sets at p = 1, 5
    and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
@@ -62,10 +65,12 @@ CELLS: dict[str, dict[str, Any]] = {
 # revision calls the kernel's compiled code through it, else kernel.run_cycles, which every
 # revision has.
 _WORKER = """
-import json, sys, time
-from marbctl.engine import kernel
+import inspect, json, sys, time
+from marbctl.engine import evolution, kernel
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
+
+defer = "defer" in inspect.signature(evolution._Run).parameters
 
 inside = [0.0]
 
@@ -93,6 +98,9 @@ for line in sys.stdin:
     start = time.process_time()
     run_simulation(settings, request["seed"])
     cpu = time.process_time() - start
+    if defer:
+        inside[0] = 0.0
+        evolution._Run(settings, request["seed"], None, defer=True).run()
     steps = settings.robots * settings.cycles
     print(json.dumps({"cpu": cpu, "kernel": inside[0], "steps": steps}), flush=True)
 """

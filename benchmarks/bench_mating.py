@@ -20,10 +20,12 @@ kernel's time per robot-step and the time outside it (per kernel call) separate 
 cell's line gives the share of robot-steps in which its robots drove in both modes.
 
 ``--parts`` instead splits one cell's runs (Gate Passing, Cross, Memory Genome, p = 5, over the
-seeds) into what takes their time in each mode: the kernel, the mutation operator, Cross, and
-the genome changes (the rule of a change, and loading the robots' maps), each with its calls
-per run; the rest is the schedule's own bookkeeping. Each part is timed around its calls (about
-half a microsecond each added to the run).
+seeds) into what takes their time in each mode. The kernel makes each cycle's genome events
+itself, so each run is made twice: as it is, for its CPU time and its kernel calls, and with the
+events left to the caller (``_Run(defer=True)``: the same run), whose kernel time is the cycles'
+own work and whose calls of the events from Python time the genome events (an upper bound: each
+call from Python adds the passing of the kernel's groups, some 10-20 us). The rest of the run as
+it is, beyond those two, is the calls' own cost and the Python between them.
 """
 
 from __future__ import annotations
@@ -37,9 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from marbctl.engine import kernel, swarm
-from marbctl.engine.arena import Arena
-from marbctl.engine.evolution import run_simulation
+from marbctl.engine import kernel
+from marbctl.engine.evolution import _Run, run_simulation
 from marbctl.engine.settings import Settings
 from marbctl.engine.swarm import Swarm
 
@@ -64,12 +65,13 @@ def timing(*args: Any) -> Callable[..., int]:
     return timed
 
 
-def run(settings: Settings, seed: int) -> dict[str, float]:
-    """CPU seconds of a run and of its kernel, its kernel calls and its moving robot-steps."""
+def run(settings: Settings, seed: int, defer: bool = False) -> dict[str, float]:
+    """CPU seconds of a run and of its kernel, its kernel calls and its moving robot-steps;
+    with ``defer``, the genome events left to the caller (the same run)."""
     inside[0] = 0.0
     inside[1] = 0
     start = time.process_time()
-    result = run_simulation(settings, seed)
+    result = _Run(settings, seed, None, defer=defer).run()
     return {
         "cpu": time.process_time() - start,
         "kernel": inside[0],
@@ -78,48 +80,31 @@ def run(settings: Settings, seed: int) -> dict[str, float]:
     }
 
 
-# The parts of --parts: the functions each one's time is taken around (none calls another).
-PARTS: dict[str, list[tuple[Any, str]]] = {
-    "mutation": [(Arena, "mutants")],
-    "Cross": [(Arena, "cross")],
-    "genome changes, maps": [(Swarm, "assign"), (swarm, "_load_maps")],
-}
+def timed_events() -> list[float]:
+    """Wrap the genome events called from Python so that their CPU time and calls add up in the
+    returned ``[seconds, calls]`` (the wrapper stays for the process)."""
+    spent = [0.0, 0.0]
+    original = Swarm.cycle_events
 
+    def wrapped(self: Swarm, t: int) -> bool:
+        start = time.process_time()
+        try:
+            return original(self, t)
+        finally:
+            spent[0] += time.process_time() - start
+            spent[1] += 1
 
-def timed_parts() -> dict[str, list[float]]:
-    """Wrap every part's functions so that their CPU time and calls add up, per part, in the
-    returned ``{part: [seconds, calls]}`` (the wrappers stay for the process)."""
-    spent: dict[str, list[float]] = {part: [0.0, 0] for part in PARTS}
-    for part, functions in PARTS.items():
-        for owner, name in functions:
-            original = getattr(owner, name)
-
-            def wrapped(
-                *args: Any,
-                _f: Callable[..., Any] = original,
-                _t: list[float] = spent[part],
-                **kw: Any,
-            ) -> Any:
-                start = time.process_time()
-                try:
-                    return _f(*args, **kw)
-                finally:
-                    _t[0] += time.process_time() - start
-                    _t[1] += 1
-
-            setattr(owner, name, wrapped)
+    Swarm.cycle_events = wrapped  # type: ignore[method-assign]
     return spent
 
 
 def parts(seeds: int, parents: int, cycles: int) -> None:
     """Print where each mode's time goes in the Gate Passing Cross Memory Genome cell."""
-    spent = timed_parts()
-    totals = {m: {"run": 0.0, "kernel": 0.0, "kernel calls": 0.0} for m in MODES}
-    by_part = {m: {part: [0.0, 0.0] for part in PARTS} for m in MODES}
+    spent = timed_events()
+    names = ("the run", "kernel calls", "cycles' own work", "genome events", "events' calls")
+    totals = {m: dict.fromkeys(names, 0.0) for m in MODES}
     for seed in range(1, seeds + 1):
         for mode in MODES if seed % 2 else MODES[::-1]:
-            for t in spent.values():
-                t[0] = t[1] = 0
             settings = Settings(
                 memory_genome=True,
                 task="gate_passing",
@@ -129,27 +114,26 @@ def parts(seeds: int, parents: int, cycles: int) -> None:
                 mating=mode,
             )
             r = run(settings, seed)
-            totals[mode]["run"] += r["cpu"] / seeds
-            totals[mode]["kernel"] += r["kernel"] / seeds
-            totals[mode]["kernel calls"] += r["calls"] / seeds
-            for part, (seconds, calls) in spent.items():
-                by_part[mode][part][0] += seconds / seeds
-                by_part[mode][part][1] += calls / seeds
+            spent[0] = spent[1] = 0
+            deferred = run(settings, seed, defer=True)
+            for name, value in zip(
+                names,
+                (r["cpu"], r["calls"], deferred["kernel"], spent[0], spent[1]),
+                strict=True,
+            ):
+                totals[mode][name] += value / seeds
     print(
         f"\nwhere the time goes: gate passing, Cross, Memory Genome, p = {parents}, "
-        f"seeds 1..{seeds}, {cycles:,} cycles (CPU-s per run, calls per run):"
+        f"seeds 1..{seeds}, {cycles:,} cycles (per run; CPU-s but for the calls):"
     )
-    print(f"  {'part':<18}" + "".join(f"{m:>20}" for m in MODES))
-    rows = [("kernel", [(totals[m]["kernel"], totals[m]["kernel calls"]) for m in MODES])]
-    rows += [(part, [tuple(by_part[m][part]) for m in MODES]) for part in PARTS]
-    for name, cells in rows:
-        print(f"  {name:<18}" + "".join(f"{f'{t:.3f} ({n:,.0f})':>20}" for t, n in cells))
+    print(f"  {'part':<18}" + "".join(f"{m:>14}" for m in MODES))
+    for name in names:
+        print(f"  {name:<18}" + "".join(f"{totals[m][name]:>14.3f}" for m in MODES))
     rest = [
-        totals[m]["run"] - totals[m]["kernel"] - sum(by_part[m][part][0] for part in PARTS)
+        totals[m]["the run"] - totals[m]["cycles' own work"] - totals[m]["genome events"]
         for m in MODES
     ]
-    print(f"  {'the rest':<18}" + "".join(f"{x:>20.3f}" for x in rest))
-    print(f"  {'the run':<18}" + "".join(f"{totals[m]['run']:>20.3f}" for m in MODES))
+    print(f"  {'the rest':<18}" + "".join(f"{x:>14.3f}" for x in rest))
 
 
 def ratio_interval(
