@@ -1,7 +1,7 @@
 """What mating by encounter costs beside the clock: the same cells and seeds, side by side.
 
 Run: ``.venv/bin/python benchmarks/bench_mating.py [--seeds N] [--repeat R] [--quick]
-[--parents P] [--parts]``
+[--parents P] [--parts] [--only CELL]``
 
 One process runs every cell of the paper's eight sets (Memory Genome x task x recombination) at
 p = 5 with ``mating = "clock"`` and ``mating = "encounter"`` (the default range), seed after seed,
@@ -159,6 +159,9 @@ def main() -> None:
     parser.add_argument(
         "--parts", action="store_true", help="where one cell's time goes in each mode, instead"
     )
+    parser.add_argument(
+        "--only", default="", help="only the cells whose name contains this (e.g. 'trivial, MG on')"
+    )
     args = parser.parse_args()
     cycles = 20_000 if args.quick else CYCLES
     kernel.compiled_run_cycles = timing
@@ -174,6 +177,8 @@ def main() -> None:
         for task in ("collision_avoidance", "gate_passing"):
             for recombination in ("trivial", "cross"):
                 cell = f"{task}, {recombination}, MG {'on' if memory else 'off'}"
+                if args.only not in cell:
+                    continue
                 times = cells.setdefault(cell, {m: [] for m in MODES})
                 for seed in range(1, args.seeds + 1):
                     repetitions: dict[str, list[dict[str, float]]] = {m: [] for m in MODES}
@@ -196,7 +201,7 @@ def main() -> None:
     steps = 26 * cycles
     print(
         f"\n{len(results['clock'])} runs per mode of {cycles:,} cycles, p = {args.parents} "
-        f"(8 sets x seeds; the cheapest of {args.repeat} repetitions of each):"
+        f"({len(cells)} sets x seeds; the cheapest of {args.repeat} repetitions of each):"
     )
     print(
         f"  {'mode':<10}{'CPU-s/run':>10}{'kernel':>8}{'calls/run':>11}"
