@@ -16,7 +16,11 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
   the kernel on the way);
 - the clock's reproduction event under Cross, 200 times over: every robot's child of its group
   of 5 ring neighbours by the model (``cross_parent``) and in the arena (``Arena.cross``: one
-  compiled call for the 26 groups, the children compiled).
+  compiled call for the 26 groups, the children compiled);
+- the operators as the kernel's genome events call them, in compiled loops over the arena: a
+  mutation (``arena.mutate_one``) and its parts, reading the genome out (``extract``) and
+  mutating it (``mutate_arrays``), the rest being the mutant's append; and a Cross child
+  (``arena.cross_child``).
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -31,7 +35,15 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from marbctl.engine.arena import Arena
+from marbctl.engine.arena import (
+    Arena,
+    Arrays,
+    cross_child,
+    cross_draws_of,
+    extract,
+    grown,
+    mutate_one,
+)
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.genome import (
     cross_arrays,
@@ -47,6 +59,88 @@ from marbctl.model.mutation import mutated
 from marbctl.model.recombination import cross_parent
 
 PARENTS = 5
+
+
+@njit(cache=True)
+def _extracts(a: Arrays, held: np.ndarray, repeats: int) -> int:
+    states = 0
+    for _ in range(repeats):
+        for g in held:
+            states += len(extract(a.genomes, a.members, a.states, a.transitions, a.nodes, g)[0])
+    return states
+
+
+@njit(cache=True)
+def _extracted_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: int) -> int:
+    changed = 0
+    for _ in range(repeats):
+        for k in range(len(held)):
+            s, f, t, st, n, initial = extract(
+                a.genomes, a.members, a.states, a.transitions, a.nodes, held[k]
+            )
+            changed += mutate_arrays(s, f, t, st, n, initial, xs[k], True)[6]
+    return changed
+
+
+@njit(cache=True)
+def _arena_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: int) -> int:
+    # Each repetition appends its mutants from the same rows in use on.
+    start = a.used.copy()
+    total = 0
+    for _ in range(repeats):
+        a.used[:] = start
+        for k in range(len(held)):
+            total += mutate_one(
+                a.genomes,
+                a.members,
+                a.states,
+                a.transitions,
+                a.code,
+                a.nodes,
+                a.used,
+                held[k],
+                xs[k],
+                True,
+            )
+    a.used[:] = start
+    return total
+
+
+@njit(cache=True)
+def _arena_children(
+    a: Arrays,
+    held: np.ndarray,
+    rows: np.ndarray,
+    sizes: np.ndarray,
+    values: np.ndarray,
+    raw: np.ndarray,
+    repeats: int,
+) -> int:
+    start = a.used.copy()
+    total = 0
+    for _ in range(repeats):
+        a.used[:] = start
+        at = 0
+        for g in range(len(sizes)):
+            child, top = cross_child(
+                a.genomes,
+                a.members,
+                a.states,
+                a.transitions,
+                a.code,
+                a.nodes,
+                a.used,
+                held,
+                rows[g],
+                sizes[g],
+                values[g],
+                raw,
+                at,
+            )
+            total += child + top
+            at += cross_draws_of(a.genomes, held, rows[g], sizes[g])
+    a.used[:] = start
+    return total
 
 
 @njit(cache=True)
@@ -181,6 +275,18 @@ def measure(seed: int, cycles: int) -> str:
         for _ in range(200):
             arena.cross(start, rows, sizes, values, rng)
 
+    # Room for a repetition's mutants and children, each appended from the same rows on.
+    for _ in range(3):
+        arena.arrays = grown(arena.arrays)
+    a = arena.arrays
+    xs_arena = events[0]
+    raw = np.random.default_rng(seed).bit_generator.random_raw(200_000)
+    extracts = per_call(lambda: _extracts(a, start, 200), 200 * n)
+    extracted = per_call(lambda: _extracted_mutations(a, start, xs_arena, 200), 200 * n)
+    arena_mutations = per_call(lambda: _arena_mutations(a, start, xs_arena, 200), 200 * n)
+    arena_children = per_call(
+        lambda: _arena_children(a, start, rows, sizes, values, raw, 200), 200 * n
+    )
     event_model = per_call(model_events, 200)
     reproduction_model = per_call(model_reproduction, 200)
     reproduction_arena = per_call(arena_reproduction, 200)
@@ -200,7 +306,10 @@ def measure(seed: int, cycles: int) -> str:
         f"  the clock's mutation event ({n} robots), us: model {event_model:.0f}, "
         f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)\n"
         f"  the clock's Cross event ({n} groups), us: model {reproduction_model:.0f}, the arena "
-        f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)"
+        f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)\n"
+        f"  in the kernel's events, us a call: a mutation {arena_mutations:.2f} (reading the "
+        f"genome out {extracts:.2f}, mutating it {extracted - extracts:.2f}; appending the rest), "
+        f"a Cross child {arena_children:.2f}"
     )
 
 
