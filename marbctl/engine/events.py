@@ -185,6 +185,34 @@ def assign(
 
 
 @njit(cache=True)
+def give(
+    arena: Arrays,
+    program: Any,
+    robots: Any,
+    sensing: Any,
+    ev: Events,
+    which: np.ndarray,
+    ids: np.ndarray,
+) -> None:
+    """:func:`assign` over the kernel's groups: robot ``which[j]`` gets the genome ``ids[j]``."""
+    assign(
+        arena.genomes,
+        arena.members,
+        arena.states,
+        ev.held,
+        program.initial,
+        robots.state,
+        robots.fresh,
+        robots.act_kind,
+        robots.act_left,
+        sensing.settled,
+        ev.dirty,
+        which,
+        ids,
+    )
+
+
+@njit(cache=True)
 def load_maps(
     genomes: np.ndarray,
     members: np.ndarray,
@@ -517,21 +545,7 @@ def mate(
             log[r, LOG_SIZE] = sizes[g]
             for d in range(sizes[g]):
                 log[r, LOG_PARENTS + d] = rows[g, d]
-    assign(
-        arena.genomes,
-        arena.members,
-        arena.states,
-        held,
-        program.initial,
-        robots.state,
-        robots.fresh,
-        robots.act_kind,
-        robots.act_left,
-        sensing.settled,
-        ev.dirty,
-        rows[:count, 0].copy(),
-        ev.children[:count],
-    )
+    give(arena, program, robots, sensing, ev, rows[:count, 0].copy(), ev.children[:count])
     return True
 
 
@@ -564,21 +578,7 @@ def restore(
         if robots.memory_offset[i] != phase or ev.memory[i] < 0 or robots.fitness[i] > 0.0:
             continue
         one[0] = i
-        assign(
-            arena.genomes,
-            arena.members,
-            arena.states,
-            ev.held,
-            program.initial,
-            robots.state,
-            robots.fresh,
-            robots.act_kind,
-            robots.act_left,
-            sensing.settled,
-            ev.dirty,
-            one,
-            ev.memory[i : i + 1],
-        )
+        give(arena, program, robots, sensing, ev, one, ev.memory[i : i + 1])
         if cfg.restore_stored:
             robots.fitness[i] = robots.stored[i]
             robots.inherited[i] = 0.0
@@ -618,21 +618,7 @@ def mutate(
             return _stop(ev.progress, t, MUTATION, i, -1, 0)
         cursor[s] += 1
         robot[0] = i
-        assign(
-            arena.genomes,
-            arena.members,
-            arena.states,
-            ev.held,
-            program.initial,
-            robots.state,
-            robots.fresh,
-            robots.act_kind,
-            robots.act_left,
-            sensing.settled,
-            ev.dirty,
-            robot,
-            mutant,
-        )
+        give(arena, program, robots, sensing, ev, robot, mutant)
     return True
 
 
