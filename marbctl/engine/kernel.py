@@ -212,9 +212,10 @@ class Robots(NamedTuple):
         memory_offset: (robots,) int64 Memory Genome restore phase of each robot (cycles).
         next_mate: (robots,) int64 under Config.encounter, the first cycle a robot may mate;
             the kernel moves it on for every robot that mates.
-        mates: (robots,) int64, the robots that mate at the block's last cycle, in index order:
-            the first ``n_mates[0]`` entries.
-        n_mates: (1,) int64 how many robots mate (the caller resets it to 0).
+        mates: (robots,) int64, the robots that mate in the cycle whose genome events are
+            under way (or wait for the caller, Events.progress), in index order: the first
+            ``n_mates[0]`` entries.
+        n_mates: (1,) int64 how many robots mate (the cycle's events reset it to 0).
         partners, n_partners: (robots, robots - 1) and (robots,) int64: row k holds the
             partners of robot mates[k], the first n_partners[k] entries: up to parents - 1
             robots within mating_range, nearest first (squared centre distance, ties by lower
