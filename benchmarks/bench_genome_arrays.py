@@ -20,7 +20,8 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
 - the operators as the kernel's genome events call them, in compiled loops over the arena: a
   mutation (``arena.mutate_one``) and its parts, reading the genome out (``extract``) and
   mutating it (``mutate_arrays``), the rest being the mutant's append; and a Cross child
-  (``arena.cross_child``).
+  (``arena.cross_child``); beside them, what an allocation of a small array costs in compiled
+  code (a mutation makes some 17).
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -59,6 +60,18 @@ from marbctl.model.mutation import mutated
 from marbctl.model.recombination import cross_parent
 
 PARENTS = 5
+
+
+@njit(cache=True)
+def _allocations(n: int) -> int:
+    total = 0
+    for i in range(n):
+        a = np.empty(6, dtype=np.int32)
+        b = np.empty((6, 3), dtype=np.int32)
+        c = np.empty(7, dtype=np.int64)
+        a[0] = b[0, 0] = c[0] = i
+        total += a[0] + b[0, 0] + c[0]
+    return total
 
 
 @njit(cache=True)
@@ -287,6 +300,7 @@ def measure(seed: int, cycles: int) -> str:
     arena_children = per_call(
         lambda: _arena_children(a, start, rows, sizes, values, raw, 200), 200 * n
     )
+    allocation = per_call(lambda: _allocations(100_000), 300_000)
     event_model = per_call(model_events, 200)
     reproduction_model = per_call(model_reproduction, 200)
     reproduction_arena = per_call(arena_reproduction, 200)
@@ -309,7 +323,7 @@ def measure(seed: int, cycles: int) -> str:
         f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)\n"
         f"  in the kernel's events, us a call: a mutation {arena_mutations:.2f} (reading the "
         f"genome out {extracts:.2f}, mutating it {extracted - extracts:.2f}; appending the rest), "
-        f"a Cross child {arena_children:.2f}"
+        f"a Cross child {arena_children:.2f}; an allocation {1000 * allocation:.0f} ns"
     )
 
 
