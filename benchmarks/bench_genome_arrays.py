@@ -79,7 +79,7 @@ def _extracts(a: Arrays, held: np.ndarray, repeats: int) -> int:
     states = 0
     for _ in range(repeats):
         for g in held:
-            states += len(extract(a.genomes, a.members, a.states, a.transitions, a.nodes, g)[0])
+            states += len(extract(a, g)[0])
     return states
 
 
@@ -88,9 +88,7 @@ def _extracted_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: i
     changed = 0
     for _ in range(repeats):
         for k in range(len(held)):
-            s, f, t, st, n, initial = extract(
-                a.genomes, a.members, a.states, a.transitions, a.nodes, held[k]
-            )
+            s, f, t, st, n, initial = extract(a, held[k])
             changed += mutate_arrays(s, f, t, st, n, initial, xs[k], True)[6]
     return changed
 
@@ -103,18 +101,7 @@ def _arena_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: int) 
     for _ in range(repeats):
         a.used[:] = start
         for k in range(len(held)):
-            total += mutate_one(
-                a.genomes,
-                a.members,
-                a.states,
-                a.transitions,
-                a.code,
-                a.nodes,
-                a.used,
-                held[k],
-                xs[k],
-                True,
-            )
+            total += mutate_one(a, held[k], xs[k], True)
     a.used[:] = start
     return total
 
@@ -135,21 +122,7 @@ def _arena_children(
         a.used[:] = start
         at = 0
         for g in range(len(sizes)):
-            child, top = cross_child(
-                a.genomes,
-                a.members,
-                a.states,
-                a.transitions,
-                a.code,
-                a.nodes,
-                a.used,
-                held,
-                rows[g],
-                sizes[g],
-                values[g],
-                raw,
-                at,
-            )
+            child, top = cross_child(a, held, rows[g], sizes[g], values[g], raw, at)
             total += child + top
             at += cross_draws_of(a.genomes, held, rows[g], sizes[g])
     a.used[:] = start

@@ -118,15 +118,11 @@ def grown(a: Arrays) -> Arrays:
 
 @njit(cache=True)
 def extract(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    nodes: np.ndarray,
-    g: int,
+    a: Arrays, g: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Genome g as :class:`~marbctl.engine.genome.Genome` arrays (states, first, targets,
     starts, nodes) and its initial id."""
+    genomes, members, states, transitions, _, nodes, _ = a
     lo = genomes[g, _AT]
     n = genomes[g, _N_STATES]
     n_transitions = 0
@@ -309,13 +305,7 @@ def _mask(code: np.ndarray, at: int, words: int) -> int:
 
 @njit(cache=True)
 def append(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
+    a: Arrays,
     g_states: np.ndarray,
     first: np.ndarray,
     targets: np.ndarray,
@@ -326,6 +316,7 @@ def append(
 ) -> int:
     """Append the genome of these arrays, reusing the rows of the genomes ``sources`` (module
     docstring); its id, or -1 (nothing written) if some array lacks room."""
+    genomes, members, states, transitions, code, nodes, used = a
     n = len(g_states)
     # Per state: the row reused (>= 0), or -2 - the source row whose conditions a new row may
     # reuse (-1 for none).
@@ -465,39 +456,25 @@ def _reachable(states: np.ndarray, transitions: np.ndarray, rows: np.ndarray, in
 
 @njit(cache=True)
 def mutate_one(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
+    a: Arrays,
     g: int,
     x: np.uint64,
     balanced: bool,
 ) -> int:
     """The mutant of genome g with the raw value x (``model.mutation.mutated``): its id, g itself
     where the mutation changes nothing, -1 (nothing written) if the arena lacks room for it."""
-    s, f, t, st, n, initial = extract(genomes, members, states, transitions, nodes, g)
+    s, f, t, st, n, initial = extract(a, g)
     s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, x, balanced)
     if not changed:
         return g
     sources = np.empty(1, dtype=np.int64)
     sources[0] = g
-    return append(
-        genomes, members, states, transitions, code, nodes, used, s, f, t, st, n, initial, sources
-    )
+    return append(a, s, f, t, st, n, initial, sources)
 
 
 @njit(cache=True)
 def mutate_robots(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
+    a: Arrays,
     held: np.ndarray,
     robots: np.ndarray,
     xs: np.ndarray,
@@ -509,9 +486,7 @@ def mutate_robots(
     done, fewer than all if the arena lacked room for the next one's mutant."""
     for r in range(done, len(robots)):
         robot = robots[r]
-        mutant = mutate_one(
-            genomes, members, states, transitions, code, nodes, used, held[robot], xs[r], balanced
-        )
+        mutant = mutate_one(a, held[robot], xs[r], balanced)
         if mutant < 0:
             return r
         held[robot] = mutant
@@ -551,13 +526,7 @@ def cross_draws_of(genomes: np.ndarray, held: np.ndarray, group: np.ndarray, siz
 
 @njit(cache=True)
 def cross_child(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
+    a: Arrays,
     held: np.ndarray,
     group: np.ndarray,
     p: int,
@@ -570,6 +539,7 @@ def cross_child(
     values from ``raw[at]``: the child's id (its topology parent's own id where the child equals
     it; -1, nothing written, if the arena lacks room) and the topology parent's position in the
     group. A group of one gives its robot's own genome."""
+    genomes, members, states, transitions, _, nodes, used = a
     if p < 2:
         return held[group[0]], 0
     n = 0
@@ -615,22 +585,7 @@ def cross_child(
             j += 1
     initial = genomes[parents[top], _INITIAL]
     members_before = used[_MEMBERS]
-    child = append(
-        genomes,
-        members,
-        states,
-        transitions,
-        code,
-        nodes,
-        used,
-        s,
-        f,
-        t,
-        st,
-        child_nodes,
-        initial,
-        sources,
-    )
+    child = append(a, s, f, t, st, child_nodes, initial, sources)
     if child < 0:
         return -1, top
     parent = parents[top]
@@ -648,13 +603,7 @@ def cross_child(
 
 @njit(cache=True)
 def cross_robots(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
+    a: Arrays,
     held: np.ndarray,
     groups: np.ndarray,
     sizes: np.ndarray,
@@ -670,26 +619,12 @@ def cross_robots(
     ``children[g]`` and the topology parent's position into ``topology[g]``; ``held`` is only
     read, so every group sees the genomes before any child. Returns the number of groups done,
     fewer than all if the arena lacked room for the next one's child."""
-    draws = cross_draws(genomes, held, groups, sizes)
+    draws = cross_draws(a.genomes, held, groups, sizes)
     at = 0
     for g in range(done):
         at += draws[g]
     for g in range(done, len(sizes)):
-        child, top = cross_child(
-            genomes,
-            members,
-            states,
-            transitions,
-            code,
-            nodes,
-            used,
-            held,
-            groups[g],
-            sizes[g],
-            values[g],
-            raw,
-            at,
-        )
+        child, top = cross_child(a, held, groups[g], sizes[g], values[g], raw, at)
         if child < 0:
             return g
         children[g] = child
@@ -699,25 +634,11 @@ def cross_robots(
 
 
 @njit(cache=True)
-def compact(
-    genomes: np.ndarray,
-    members: np.ndarray,
-    states: np.ndarray,
-    transitions: np.ndarray,
-    code: np.ndarray,
-    nodes: np.ndarray,
-    used: np.ndarray,
-    keep: np.ndarray,
-    out_genomes: np.ndarray,
-    out_members: np.ndarray,
-    out_states: np.ndarray,
-    out_transitions: np.ndarray,
-    out_code: np.ndarray,
-    out_nodes: np.ndarray,
-    out_used: np.ndarray,
-) -> None:
+def compact(a: Arrays, keep: np.ndarray, out: Arrays) -> None:
     """Copy the genomes ``keep`` (distinct ids), in that order, and only the rows they use, into
-    the empty ``out`` arrays, which have room for them."""
+    the empty arena ``out``, which has room for them."""
+    genomes, members, states, transitions, code, nodes, used = a
+    out_genomes, out_members, out_states, out_transitions, out_code, out_nodes, out_used = out
     state_row = np.full(used[_STATES], -1, dtype=np.int64)
     node_row = np.full(used[_NODES], -1, dtype=np.int64)
     code_row = np.full(used[_NODES], -1, dtype=np.int64)  # by the condition's first node row
@@ -778,7 +699,7 @@ class Arena:
         keys = np.array(sources, dtype=np.int64)
         while True:
             a = self.arrays
-            added = append(*a, g.states, g.first, g.targets, g.starts, g.nodes, g.initial, keys)
+            added = append(a, g.states, g.first, g.targets, g.starts, g.nodes, g.initial, keys)
             if added >= 0:
                 return int(added)
             self.arrays = grown(a)
@@ -786,9 +707,7 @@ class Arena:
     def genome(self, g: int) -> Genome:
         """Genome g as arrays."""
         a = self.arrays
-        states, first, targets, starts, nodes, initial = extract(
-            a.genomes, a.members, a.states, a.transitions, a.nodes, g
-        )
+        states, first, targets, starts, nodes, initial = extract(a, g)
         return Genome(states, first, targets, starts, nodes, int(initial))
 
     def mutate(
@@ -803,7 +722,7 @@ class Arena:
         done = 0
         balanced = fresh_operands == "balanced"
         while True:
-            done = mutate_robots(*self.arrays, held, robots, xs, done, balanced)
+            done = mutate_robots(self.arrays, held, robots, xs, done, balanced)
             if done == len(robots):
                 return
             self.arrays = grown(self.arrays)
@@ -834,7 +753,7 @@ class Arena:
         done = 0
         while True:
             done = cross_robots(
-                *self.arrays, held, groups, sizes, values, raw, children, topology, done
+                self.arrays, held, groups, sizes, values, raw, children, topology, done
             )
             if done == len(sizes):
                 return children, topology
@@ -855,7 +774,7 @@ class Arena:
         keep = np.unique(keep)
         a = self.arrays
         out = empty(max(64, *(int(n) for n in a.used)))
-        compact(*a, keep.astype(np.int64), *out)
+        compact(a, keep.astype(np.int64), out)
         self.arrays = out
         renumbered = np.full(len(a.genomes), -1, dtype=np.int64)
         renumbered[keep] = np.arange(len(keep))

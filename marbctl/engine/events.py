@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "cfcafed21555cc4f2dad7b88046041b3340d1f407ec97c6c7d4e59719e14ca5c",
+    "engine/arena.py": "b39b81777ed6b9a0d956b1ec0d0c7e15d732063c7ca70dedd94f0f89c782227c",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 
@@ -467,21 +467,7 @@ def mate(
             needed = cross_draws_of(arena.genomes, held, rows[g], sizes[g])
             if cursor[s] + needed > raw.shape[1]:
                 return _stop(ev.progress, t, MATING, g, s, needed)
-            child, top = cross_child(
-                arena.genomes,
-                arena.members,
-                arena.states,
-                arena.transitions,
-                arena.code,
-                arena.nodes,
-                arena.used,
-                held,
-                rows[g],
-                sizes[g],
-                values[g],
-                raw[s],
-                cursor[s],
-            )
+            child, top = cross_child(arena, held, rows[g], sizes[g], values[g], raw[s], cursor[s])
             if child < 0:
                 return _stop(ev.progress, t, MATING, g, -1, 0)
             cursor[s] += needed
@@ -602,18 +588,7 @@ def mutate(
         s = i if cfg.own_phases else 0
         if cursor[s] >= raw.shape[1]:
             return _stop(ev.progress, t, MUTATION, i, s, 1)
-        mutant[0] = mutate_one(
-            arena.genomes,
-            arena.members,
-            arena.states,
-            arena.transitions,
-            arena.code,
-            arena.nodes,
-            arena.used,
-            ev.held[i],
-            raw[s, cursor[s]],
-            cfg.balanced,
-        )
+        mutant[0] = mutate_one(arena, ev.held[i], raw[s, cursor[s]], cfg.balanced)
         if mutant[0] < 0:
             return _stop(ev.progress, t, MUTATION, i, -1, 0)
         cursor[s] += 1

@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "e98ccba2cf95fb88dda4f9acfe4853e5d68b41ed9349de74c9c25f4453ef2310",
+    "engine/events.py": "fec71bbb63a673305a1a21b0b99daedbd528abe088f860ca1f227da853eeb107",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
