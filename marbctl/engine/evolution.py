@@ -20,13 +20,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from marbctl.engine.arena import _N_STATES, _N_TRANSITIONS, _REACHABLE, grown
 from marbctl.engine.events import (
-    DONE,
     LOG_CYCLE,
     LOG_PARENTS,
     LOG_RECEIVED,
@@ -36,7 +34,6 @@ from marbctl.engine.events import (
     NEEDED,
     PENDING,
     STREAM,
-    mate,
 )
 from marbctl.engine.kernel import Counters
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
@@ -59,23 +56,6 @@ OWN_DRAWS = 1 << 11
 
 #: Matings the log holds per robot before the kernel returns for it to be read (Config.log).
 LOG_MATINGS = 64
-
-
-class Groups(NamedTuple):
-    """Parent groups: ``rows[g, :sizes[g]]`` are group g's robots, the receiver first (the rest
-    of the row is padding)."""
-
-    rows: np.ndarray
-    sizes: np.ndarray
-
-
-def group_arrays(groups: Sequence[Sequence[int]]) -> Groups:
-    """The :class:`Groups` of these groups of robot indices."""
-    p = max(map(len, groups))
-    rows = np.zeros((len(groups), p), dtype=np.int64)
-    for g, group in enumerate(groups):
-        rows[g, : len(group)] = group
-    return Groups(rows, np.array([len(group) for group in groups], dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -205,7 +185,6 @@ class _Run:
         self.matings = swarm.matings
         self.genome_bytes = swarm.events.genome_bytes
         self.records: list[np.ndarray] = []
-        self.t = 0
         # The arena's rows in use at which the genomes nothing holds are dropped (compact).
         self.compact_at = COMPACT_ROWS
 
@@ -266,33 +245,6 @@ class _Run:
             )
         events.n_log[0] = 0
 
-    def reproduce(self, groups: Groups) -> None:
-        """Each group's first robot receives a child of the group after cycle :attr:`t`, as a
-        cycle's reproduction gives it (:func:`marbctl.engine.events.mate`)."""
-        swarm = self.swarm
-        events = swarm.events
-        count = len(groups.sizes)
-        events.rows[:count] = 0
-        events.rows[:count, : groups.rows.shape[1]] = groups.rows
-        events.sizes[:count] = groups.sizes
-        done = 0
-        while not mate(
-            self.t,
-            count,
-            done,
-            swarm.cfg,
-            swarm.arena.arrays,
-            swarm.program(),
-            swarm.robots,
-            swarm.sensing,
-            swarm.counters,
-            events,
-        ):
-            self.provide()
-            done = int(events.progress[DONE])
-        events.progress[PENDING] = 0
-        self.read_log()
-
     def compact(self) -> None:
         """Drop the genomes that nothing holds any more (the robots' and their Memory Genomes
         keep theirs), so that a long run's arena stays bounded."""
@@ -348,7 +300,6 @@ class _Run:
                 )
             else:
                 reached = swarm.run(t, end)
-            self.t = reached
             self.finish(reached)
             self.read_log()
             if reached == end:

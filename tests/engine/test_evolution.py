@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from marbctl.engine import events
 from marbctl.engine.arena import Arena
-from marbctl.engine.evolution import _Run, group_arrays, run_simulation
+from marbctl.engine.evolution import _Run, run_simulation
 from marbctl.engine.result import SNAPSHOT_DTYPE, RunResult
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
@@ -380,20 +380,43 @@ def test_the_earned_reading_stores_the_value_without_what_was_inherited() -> Non
     np.testing.assert_array_equal(swarm.inherited, [4.0, 0.0, 0.0])
 
 
+def _reproduce(run: _Run, t: int, groups: list[list[int]]) -> None:
+    # Each group's first robot receives a child of the group after cycle t, as a cycle's
+    # reproduction gives it.
+    swarm = run.swarm
+    rows, sizes = swarm.events.rows, swarm.events.sizes
+    rows[:] = 0
+    for g, group in enumerate(groups):
+        rows[g, : len(group)] = group
+        sizes[g] = len(group)
+    done = events.mate(
+        t,
+        len(groups),
+        0,
+        swarm.cfg,
+        swarm.arena.arrays,
+        swarm.program(),
+        swarm.robots,
+        swarm.sensing,
+        swarm.counters,
+        swarm.events,
+    )
+    assert done
+
+
 def test_a_robot_inherits_only_from_another_robot_and_only_a_positive_value() -> None:
     settings = Settings(robots=3, cycles=100, memory_value="earned", fitness_arithmetic="float")
     run = _Run(settings, 1, [AVOIDER, EMPTY, AVOIDER])
     swarm = run.swarm
     swarm.fitness[:] = [1.0, 5.0, -3.0]
     swarm.inherited[:] = [0.0, 2.0, 0.0]
-    run.t = 200
     # Robot 0 clones robot 1 (fitter), robot 1 keeps its own, robot 2 clones robot 0.
-    run.reproduce(group_arrays([[0, 1], [1, 0], [2, 0]]))
+    _reproduce(run, 200, [[0, 1], [1, 0], [2, 0]])
     np.testing.assert_array_equal(swarm.fitness, [5.0, 5.0, 1.0])
     np.testing.assert_array_equal(swarm.inherited, [5.0, 2.0, 1.0])
     # A negative value taken with a genome is no gift: nothing to discount.
     swarm.fitness[:] = [-4.0, -6.0, 1.0]
-    run.reproduce(group_arrays([[1, 0]]))
+    _reproduce(run, 200, [[1, 0]])
     np.testing.assert_array_equal(swarm.fitness, [-4.0, -4.0, 1.0])
     np.testing.assert_array_equal(swarm.inherited, [5.0, 0.0, 1.0])
 
