@@ -19,7 +19,7 @@ import numpy as np
 from marbctl.engine import compiled
 from marbctl.engine import kernel as k
 from marbctl.engine.arena import Arena
-from marbctl.engine.events import DONE, STAGE, assign, cycle_events, load_maps, new_events
+from marbctl.engine.events import DONE, STAGE, cycle_events, give, load_maps, new_events
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
@@ -188,22 +188,7 @@ class Swarm:
         """Give robot ``robots[j]`` the genome ``ids[j]``, in order, by the rule of a genome
         change (:func:`marbctl.engine.events.assign`); its map rows wait for the next kernel
         call."""
-        a = self.arena.arrays
-        assign(
-            a.genomes,
-            a.members,
-            a.states,
-            self.held,
-            self.initial,
-            self.state,
-            self.fresh,
-            self.act_kind,
-            self.act_left,
-            self.sensing.settled,
-            self.events.dirty,
-            robots,
-            ids,
-        )
+        give(self.arena.arrays, self.program(), self.robots, self.sensing, self.events, robots, ids)
 
     def compact(self, holders: np.ndarray) -> np.ndarray:
         """Drop the arena's genomes that no robot and no entry of ``holders`` (ids, -1 for none)
