@@ -32,7 +32,7 @@ from marbctl.worker import RunTask, execute_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# 16 runs of 4 robots x 5,000 cycles: about 0.1 s each, long enough to interrupt mid-way.
+# 16 runs of 4 robots x 50,000 cycles: about 0.1 s each, long enough to interrupt mid-way.
 FAULTS = """\
 name = "faults"
 seeds = 4
@@ -40,8 +40,8 @@ base_seed = 11
 
 [settings]
 robots = 4
-cycles = 5000
-record_interval = 1000
+cycles = 50000
+record_interval = 10000
 
 [grid]
 memory_genome = [true, false]
@@ -172,7 +172,11 @@ def test_every_run_is_stored_with_provenance_and_a_rerun_is_a_no_op(
 
 
 def test_a_stored_run_equals_the_engines_result_bit_for_bit(tmp_path: Path) -> None:
-    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 5000", "cycles = 3000")
+    text = (
+        FAULTS.replace("seeds = 4", "seeds = 1")
+        .replace("cycles = 50000", "cycles = 3000")
+        .replace("record_interval = 10000", "record_interval = 1000")
+    )
     db = tmp_path / "marb.db"
     with Storage(db) as storage:
         run_experiment(file_of(text), storage, RunnerOptions(workers=1))
@@ -318,7 +322,11 @@ def test_the_dask_executor_gives_the_same_results(
 
 
 def test_snapshots_keep_nan_for_nothing_stored(tmp_path: Path) -> None:
-    text = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 5000", "cycles = 1000")
+    text = (
+        FAULTS.replace("seeds = 4", "seeds = 1")
+        .replace("cycles = 50000", "cycles = 1000")
+        .replace("record_interval = 10000", "record_interval = 1000")
+    )
     with Storage(tmp_path / "marb.db") as storage:
         run_experiment(file_of(text), storage, RunnerOptions(workers=1))
         runs = storage.runs(storage.get_experiment("faults").experiment_id)

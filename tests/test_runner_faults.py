@@ -112,7 +112,7 @@ def test_a_worker_killed_from_outside_is_replaced_and_the_command_completes(
 def test_a_run_whose_worker_always_dies_fails_after_a_bounded_number_of_tries(
     tmp_path: Path,
 ) -> None:
-    one_run = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 5000", "cycles = 40000")
+    one_run = FAULTS.replace("seeds = 4", "seeds = 1").replace("cycles = 50000", "cycles = 400000")
     path, db = write(tmp_path, one_run.split("[grid]")[0]), tmp_path / "marb.db"
     process = start(path, db, "--workers", "1")
     killed: set[int] = set()
