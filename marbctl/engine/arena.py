@@ -53,15 +53,18 @@ from marbctl.engine.genome import (
     KIND_OR,
     KIND_TRUE,
     Genome,
+    condition_of,
     cross_arrays,
     mutate_arrays,
 )
+from marbctl.model.automaton import COMMANDS, Automaton, State, Transition
+from marbctl.model.condition import Condition
 from marbctl.model.mutation import FreshOperands
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "f96e76b5f50b2b0d78ffd76b8477f8910730bca8be296be21954c484b993e63b",
+    "engine/genome.py": "7367883d0ea7521ab92024444d25c12cb05180d93641584cf90b8f3a4d8e382c",
 }
 
 # Rows in use, by array (``used``).
@@ -683,6 +686,10 @@ class Arena:
 
     def __init__(self, rows: int = 64) -> None:
         self.arrays = empty(rows)
+        # The model's objects of the state rows and conditions (by their first node row) built so
+        # far: rows never change, so each is built once, until a compaction renumbers them.
+        self._states: dict[int, State] = {}
+        self._conditions: dict[int, Condition] = {}
 
     @property
     def rows(self) -> int:
@@ -709,6 +716,28 @@ class Arena:
         a = self.arrays
         states, first, targets, starts, nodes, initial = extract(a, g)
         return Genome(states, first, targets, starts, nodes, int(initial))
+
+    def automaton(self, g: int) -> Automaton:
+        """Genome g as an automaton (``from_genome`` of :meth:`genome`); the automata of one arena
+        share the objects of the state rows they share."""
+        a = self.arrays
+        lo, n, initial = (int(v) for v in a.genomes[g, : _INITIAL + 1])
+        states = [self._state(row) for row in a.members[lo : lo + n].tolist()]
+        return Automaton(states, initial or None)
+
+    def _state(self, row: int) -> State:
+        s = self._states.get(row)
+        if s is None:
+            a = self.arrays
+            command, par, first, count, _, sid, _ = a.states[row].tolist()
+            transitions = []
+            for target, _, _, at, size in a.transitions[first : first + count].tolist():
+                c = self._conditions.get(at)
+                if c is None:
+                    c = self._conditions[at] = condition_of(a.nodes[at : at + size])
+                transitions.append(Transition(c, target))
+            s = self._states[row] = State(sid, COMMANDS[command], par, transitions)
+        return s
 
     def mutate(
         self,
@@ -776,6 +805,8 @@ class Arena:
         out = empty(max(64, *(int(n) for n in a.used)))
         compact(a, keep.astype(np.int64), out)
         self.arrays = out
+        self._states.clear()
+        self._conditions.clear()
         renumbered = np.full(len(a.genomes), -1, dtype=np.int64)
         renumbered[keep] = np.arange(len(keep))
         return renumbered

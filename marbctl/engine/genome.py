@@ -164,7 +164,7 @@ def _from_operand(v: int) -> int | Sensor:
     return SENSORS[-v - 1] if v < 0 else v
 
 
-def _condition(rows: np.ndarray) -> Condition:
+def condition_of(rows: np.ndarray) -> Condition:
     """The condition whose preorder rows are ``rows``."""
     stack: list[Condition] = []
     for kind, left, right in reversed(rows.tolist()):
@@ -189,7 +189,7 @@ def from_genome(g: Genome) -> Automaton:
     states = []
     for i, (sid, command, par) in enumerate(g.states.tolist()):
         transitions = [
-            Transition(_condition(g.nodes[g.starts[j] : g.starts[j + 1]]), int(g.targets[j]))
+            Transition(condition_of(g.nodes[g.starts[j] : g.starts[j + 1]]), int(g.targets[j]))
             for j in range(g.first[i], g.first[i + 1])
         ]
         states.append(State(sid, COMMANDS[command], par, transitions))

@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "fec71bbb63a673305a1a21b0b99daedbd528abe088f860ca1f227da853eeb107",
+    "engine/events.py": "6562c815e135fd4b0c59e1d5ae72652b07a2bf8613b60948f27730a3cb1c0877",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 

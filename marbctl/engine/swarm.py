@@ -20,7 +20,7 @@ from marbctl.engine import compiled
 from marbctl.engine import kernel as k
 from marbctl.engine.arena import Arena
 from marbctl.engine.events import DONE, STAGE, cycle_events, give, load_maps, new_events
-from marbctl.engine.genome import from_genome, to_genome
+from marbctl.engine.genome import to_genome
 from marbctl.engine.settings import Settings
 from marbctl.model.automaton import EMPTY, Automaton
 from marbctl.world.field import Field
@@ -168,7 +168,7 @@ class Swarm:
         """Genome g of the arena as an automaton, built once."""
         a = self._automata.get(g)
         if a is None:
-            a = self._automata[g] = from_genome(self.arena.genome(g))
+            a = self._automata[g] = self.arena.automaton(g)
         return a
 
     def add(self, a: Automaton, sources: Sequence[int] = ()) -> int:
