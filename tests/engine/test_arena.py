@@ -36,6 +36,36 @@ def test_a_genome_added_again_from_itself_shares_every_row(a: Automaton) -> None
     assert arena.used[:2] == (before[0] + 1, before[1] + len(a.states))
 
 
+def _state_rows(arena: Arena, g: int) -> list[int]:
+    lo, n = arena.arrays.genomes[g, :2]
+    return arena.arrays.members[lo : lo + n].tolist()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_automata_built_from_rows_are_the_genomes_and_share_the_rows_objects(seed: int) -> None:
+    arena = Arena()
+    held = np.zeros(4, dtype=np.int64)
+    held[:] = arena.add(to_genome(Automaton()))
+    rng = np.random.default_rng(seed)
+    lineage = []
+    for _ in range(30):
+        arena.mutate(held, np.arange(4), rng.bit_generator.random_raw(4))
+        lineage.extend(int(g) for g in held)
+    built = {g: arena.automaton(g) for g in lineage}
+    assert all(a == from_genome(arena.genome(g)) for g, a in built.items())
+    # A state row shared by two genomes is one State object in both automata.
+    a, b = built[lineage[-4]], built[lineage[-8]]
+    shared = set(_state_rows(arena, lineage[-4])) & set(_state_rows(arena, lineage[-8]))
+    objects = {id(s) for s in a.states} & {id(s) for s in b.states}
+    assert len(objects) == len(shared)
+    # Compaction renumbers the rows: what is built afterwards reads the new ones.
+    keep = np.array(sorted(set(lineage[-4:])))
+    renumbered = arena.compact(keep)
+    for g in keep.tolist():
+        assert arena.automaton(int(renumbered[g])) == built[g]
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from(FRESH_OPERANDS), st.integers(1, 8))
 def test_robots_mutated_in_the_arena_carry_the_models_mutants(
