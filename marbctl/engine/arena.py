@@ -64,7 +64,7 @@ from marbctl.model.mutation import FreshOperands
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "7367883d0ea7521ab92024444d25c12cb05180d93641584cf90b8f3a4d8e382c",
+    "engine/genome.py": "70ea3b62b397dae7a15ecf71f260a2e1832b61737987dfdb7e062d147e13c4cf",
 }
 
 # Rows in use, by array (``used``).
@@ -306,6 +306,104 @@ def _mask(code: np.ndarray, at: int, words: int) -> int:
     return mask
 
 
+@njit(cache=True, inline="always")
+def _write_state(
+    a: Arrays,
+    g_states: np.ndarray,
+    first: np.ndarray,
+    targets: np.ndarray,
+    starts: np.ndarray,
+    g_nodes: np.ndarray,
+    i: int,
+    similar: int,
+) -> int:
+    """Write state i of the genome arrays as a new state row, reusing the condition rows of the
+    state row ``similar`` wherever equal (-1 for none); its row. The caller made the room."""
+    states, transitions, code, nodes, used = a.states, a.transitions, a.code, a.nodes, a.used
+    similar_first = states[similar, _FIRST] if similar >= 0 else 0
+    similar_count = states[similar, _COUNT] if similar >= 0 else 0
+    row = used[_STATES]
+    used[_STATES] += 1
+    states[row, _ID] = g_states[i, 0]
+    states[row, _COMMAND] = g_states[i, 1]
+    states[row, _PAR] = g_states[i, 2]
+    states[row, _FIRST] = used[_TRANSITIONS]
+    states[row, _COUNT] = first[i + 1] - first[i]
+    mask = 0
+    count = first[i + 1] - first[i]
+    wire = 3 + (1 if count < 128 else 2)  # id, command, par, the count (LEB128; at most 255)
+    for j in range(count):
+        jj = first[i] + j
+        size = starts[jj + 1] - starts[jj]
+        wire += 1 + size  # the target, a byte per node
+        for r in range(starts[jj], starts[jj + 1]):
+            if g_nodes[r, 0] >= KIND_COMPARE:
+                wire += 2  # and its two operands
+        t = used[_TRANSITIONS]
+        used[_TRANSITIONS] += 1
+        transitions[t, _TARGET] = targets[jj]
+        transitions[t, _NODE_ROWS] = size
+        shared = -1
+        if similar >= 0:
+            shared = _equal_condition(
+                transitions, nodes, similar_first, similar_count, j, g_nodes, starts[jj], size
+            )
+        if shared >= 0:
+            transitions[t, 1:] = transitions[shared, 1:]
+        else:
+            transitions[t, _NODES_AT] = used[_NODES]
+            nodes[used[_NODES] : used[_NODES] + size] = g_nodes[starts[jj] : starts[jj + 1]]
+            used[_NODES] += size
+            transitions[t, _CODE_AT] = used[_CODE]
+            transitions[t, _CODE_ROWS] = _compile(g_nodes, starts[jj], size, code, used[_CODE])
+            used[_CODE] += transitions[t, _CODE_ROWS]
+        mask |= _mask(code, transitions[t, _CODE_AT], transitions[t, _CODE_ROWS])
+    states[row, _MASK] = mask
+    states[row, _WIRE] = wire
+    return row
+
+
+@njit(cache=True, inline="always")
+def _room(a: Arrays, n: int, new_states: int, new_transitions: int, new_nodes: int) -> bool:
+    """Whether the arena has room for a genome of n states, of which these are new rows (a
+    condition of s nodes compiles to at most s words)."""
+    used = a.used
+    return (
+        used[_GENOMES] + 1 <= len(a.genomes)
+        and used[_MEMBERS] + n <= len(a.members)
+        and used[_STATES] + new_states <= len(a.states)
+        and used[_TRANSITIONS] + new_transitions <= len(a.transitions)
+        and used[_CODE] + new_nodes <= len(a.code)
+        and used[_NODES] + new_nodes <= len(a.nodes)
+    )
+
+
+@njit(cache=True, inline="always")
+def _write_genome(
+    a: Arrays, rows: np.ndarray, initial: int, n_transitions: int, reachable: int
+) -> int:
+    """Write the genome of the state rows ``rows`` (its reachable count, -1 to count it); its
+    id. The caller made the room."""
+    genomes, members, states, used = a.genomes, a.members, a.states, a.used
+    n = len(rows)
+    g = used[_GENOMES]
+    used[_GENOMES] += 1
+    genomes[g, _AT] = used[_MEMBERS]
+    genomes[g, _N_STATES] = n
+    genomes[g, _INITIAL] = initial
+    genomes[g, _N_TRANSITIONS] = n_transitions
+    wire = 2
+    for i in range(n):
+        members[used[_MEMBERS] + i] = rows[i]
+        wire += states[rows[i], _WIRE]
+    genomes[g, _BYTES] = wire
+    if reachable < 0:
+        reachable = _reachable(states, a.transitions, rows, initial)
+    genomes[g, _REACHABLE] = reachable
+    used[_MEMBERS] += n
+    return g
+
+
 @njit(cache=True)
 def append(
     a: Arrays,
@@ -319,7 +417,7 @@ def append(
 ) -> int:
     """Append the genome of these arrays, reusing the rows of the genomes ``sources`` (module
     docstring); its id, or -1 (nothing written) if some array lacks room."""
-    genomes, members, states, transitions, code, nodes, used = a
+    genomes, members, states, transitions, _, nodes, _ = a
     n = len(g_states)
     # Per state: the row reused (>= 0), or -2 - the source row whose conditions a new row may
     # reuse (-1 for none).
@@ -333,19 +431,21 @@ def append(
         similar = -1
         for d in range(len(sources)):
             lo = genomes[sources[d], _AT]
-            for m in range(genomes[sources[d], _N_STATES]):
-                row = members[lo + m]
-                if states[row, _ID] != sid:
-                    continue
-                if _same_state(
-                    states, transitions, nodes, row, g_states, first, targets, starts, g_nodes, i
-                ):
-                    reused = row
-                elif similar < 0:
-                    similar = row
+            size = genomes[sources[d], _N_STATES]
+            # A genome's ids are distinct: its one state of this id.
+            m = 0
+            while m < size and states[members[lo + m], _ID] != sid:
+                m += 1
+            if m == size:
+                continue
+            row = members[lo + m]
+            if _same_state(
+                states, transitions, nodes, row, g_states, first, targets, starts, g_nodes, i
+            ):
+                reused = row
                 break
-            if reused >= 0:
-                break
+            if similar < 0:
+                similar = row
         if reused >= 0:
             rows[i] = reused
             continue
@@ -354,75 +454,54 @@ def append(
         new_transitions += first[i + 1] - first[i]
         for jj in range(first[i], first[i + 1]):
             new_nodes += starts[jj + 1] - starts[jj]
-    # A condition of s nodes compiles to at most s words.
-    if (
-        used[_GENOMES] + 1 > len(genomes)
-        or used[_MEMBERS] + n > len(members)
-        or used[_STATES] + new_states > len(states)
-        or used[_TRANSITIONS] + new_transitions > len(transitions)
-        or used[_CODE] + new_nodes > len(code)
-        or used[_NODES] + new_nodes > len(nodes)
-    ):
+    if not _room(a, n, new_states, new_transitions, new_nodes):
         return -1
     for i in range(n):
-        if rows[i] >= 0:
-            continue
-        similar = -2 - rows[i]
-        similar_first = states[similar, _FIRST] if similar >= 0 else 0
-        similar_count = states[similar, _COUNT] if similar >= 0 else 0
-        row = used[_STATES]
-        used[_STATES] += 1
-        states[row, _ID] = g_states[i, 0]
-        states[row, _COMMAND] = g_states[i, 1]
-        states[row, _PAR] = g_states[i, 2]
-        states[row, _FIRST] = used[_TRANSITIONS]
-        states[row, _COUNT] = first[i + 1] - first[i]
-        mask = 0
-        count = first[i + 1] - first[i]
-        wire = 3 + (1 if count < 128 else 2)  # id, command, par, the count (LEB128; at most 255)
-        for j in range(count):
-            jj = first[i] + j
-            size = starts[jj + 1] - starts[jj]
-            wire += 1 + size  # the target, a byte per node
-            for r in range(starts[jj], starts[jj + 1]):
-                if g_nodes[r, 0] >= KIND_COMPARE:
-                    wire += 2  # and its two operands
-            t = used[_TRANSITIONS]
-            used[_TRANSITIONS] += 1
-            transitions[t, _TARGET] = targets[jj]
-            transitions[t, _NODE_ROWS] = size
-            shared = -1
-            if similar >= 0:
-                shared = _equal_condition(
-                    transitions, nodes, similar_first, similar_count, j, g_nodes, starts[jj], size
-                )
-            if shared >= 0:
-                transitions[t, 1:] = transitions[shared, 1:]
-            else:
-                transitions[t, _NODES_AT] = used[_NODES]
-                nodes[used[_NODES] : used[_NODES] + size] = g_nodes[starts[jj] : starts[jj + 1]]
-                used[_NODES] += size
-                transitions[t, _CODE_AT] = used[_CODE]
-                transitions[t, _CODE_ROWS] = _compile(g_nodes, starts[jj], size, code, used[_CODE])
-                used[_CODE] += transitions[t, _CODE_ROWS]
-            mask |= _mask(code, transitions[t, _CODE_AT], transitions[t, _CODE_ROWS])
-        states[row, _MASK] = mask
-        states[row, _WIRE] = wire
-        rows[i] = row
-    g = used[_GENOMES]
-    used[_GENOMES] += 1
-    genomes[g, _AT] = used[_MEMBERS]
-    genomes[g, _N_STATES] = n
-    genomes[g, _INITIAL] = initial
-    genomes[g, _N_TRANSITIONS] = len(targets)
-    wire = 2
+        if rows[i] < 0:
+            rows[i] = _write_state(a, g_states, first, targets, starts, g_nodes, i, -2 - rows[i])
+    return _write_genome(a, rows, initial, len(targets), -1)
+
+
+@njit(cache=True)
+def _append_mutant(
+    a: Arrays,
+    source: int,
+    g_states: np.ndarray,
+    first: np.ndarray,
+    targets: np.ndarray,
+    starts: np.ndarray,
+    g_nodes: np.ndarray,
+    initial: int,
+    touched: int,
+) -> int:
+    """:func:`append` of a mutant of genome ``source`` whose only changed (or added) state is at
+    position ``touched``, every other state being the source's at its own position: those rows
+    are the source's without comparing them, and where the touched state's targets and the
+    initial state are the source's, so is the reachable count. The same rows as ``append``."""
+    genomes, members, states, transitions = a.genomes, a.members, a.states, a.transitions
+    n = len(g_states)
+    lo = genomes[source, _AT]
+    # The touched state is new: it differs from the source's state of its id (module docstring).
+    similar = members[lo + touched] if touched < genomes[source, _N_STATES] else -1
+    n_transitions = first[touched + 1] - first[touched]
+    n_nodes = starts[first[touched + 1]] - starts[first[touched]]
+    if not _room(a, n, 1, n_transitions, n_nodes):
+        return -1
+    rows = np.empty(n, dtype=np.int64)
     for i in range(n):
-        members[used[_MEMBERS] + i] = rows[i]
-        wire += states[rows[i], _WIRE]
-    genomes[g, _BYTES] = wire
-    genomes[g, _REACHABLE] = _reachable(states, transitions, rows, initial)
-    used[_MEMBERS] += n
-    return g
+        rows[i] = members[lo + i] if i != touched else -1
+    rows[touched] = _write_state(a, g_states, first, targets, starts, g_nodes, touched, similar)
+    reachable = -1
+    if similar >= 0 and initial == genomes[source, _INITIAL]:
+        count = states[similar, _COUNT]
+        same = count == first[touched + 1] - first[touched]
+        for j in range(count if same else 0):
+            if transitions[states[similar, _FIRST] + j, _TARGET] != targets[first[touched] + j]:
+                same = False
+                break
+        if same:
+            reachable = genomes[source, _REACHABLE]
+    return _write_genome(a, rows, initial, len(targets), reachable)
 
 
 @njit(cache=True)
@@ -467,9 +546,11 @@ def mutate_one(
     """The mutant of genome g with the raw value x (``model.mutation.mutated``): its id, g itself
     where the mutation changes nothing, -1 (nothing written) if the arena lacks room for it."""
     s, f, t, st, n, initial = extract(a, g)
-    s, f, t, st, n, initial, changed = mutate_arrays(s, f, t, st, n, initial, x, balanced)
+    s, f, t, st, n, initial, changed, touched = mutate_arrays(s, f, t, st, n, initial, x, balanced)
     if not changed:
         return g
+    if touched >= 0:
+        return _append_mutant(a, g, s, f, t, st, n, initial, touched)
     sources = np.empty(1, dtype=np.int64)
     sources[0] = g
     return append(a, s, f, t, st, n, initial, sources)

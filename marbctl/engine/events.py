@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "20c978eb18f67aded95b67131ea106e5de32aab89db612e62f0f684ad6ddcc20",
+    "engine/arena.py": "546ca60fb9933bb405dab1b1909edf6339db62690d63dcb43e2e602f8cd7e286",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

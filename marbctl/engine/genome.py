@@ -312,9 +312,9 @@ def _with_condition(
     lo: int,
     hi: int,
     new: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int]:
     new_starts, new_nodes = _replace_rows(starts, nodes, j, lo, hi, new)
-    return states, first, targets, new_starts, new_nodes, initial, True
+    return states, first, targets, new_starts, new_nodes, initial, True, _transition_of(first, j)
 
 
 @njit(cache=True)
@@ -374,10 +374,12 @@ def mutate_arrays(
     initial: int,
     x: np.uint64,
     balanced: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool]:
-    """``mutation.mutated`` over arrays: the mutant's arrays and its initial id, and whether it
-    differs from the input (the input's own arrays are returned where it does not)."""
-    unchanged = (states, first, targets, starts, nodes, initial, False)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int]:
+    """``mutation.mutated`` over arrays: the mutant's arrays and its initial id, whether it
+    differs from the input (the input's own arrays are returned where it does not), and the
+    position of the one state it changed or added where every other state is the input's at
+    its own position (-1 where not: M2 and M3 remove a state)."""
+    unchanged = (states, first, targets, starts, nodes, initial, False, -1)
     r = int(x % np.uint64(_TOTAL_WEIGHT))
     x = x // np.uint64(_TOTAL_WEIGHT)
     kind = _KIND_OF_DIGIT[r]
@@ -412,6 +414,7 @@ def mutate_arrays(
             nodes,
             new_id if initial == 0 else initial,
             True,
+            n_states,
         )
 
     if kind == 1 or kind == 2:  # M2: a state without incoming transitions; M3: an idle state
@@ -440,7 +443,7 @@ def mutate_arrays(
             return unchanged
         i = candidates[int(x % np.uint64(n))]
         kept = _without_state(states, first, targets, starts, nodes, initial, i, kind == 2)
-        return kept[0], kept[1], kept[2], kept[3], kept[4], kept[5], True
+        return kept[0], kept[1], kept[2], kept[3], kept[4], kept[5], True, -1
 
     if kind == 3:  # M4: a false transition from a random state to a random state
         if n_states == 0:
@@ -465,7 +468,8 @@ def mutate_arrays(
         new_nodes[at, 1] = 0
         new_nodes[at, 2] = 0
         new_nodes[at + 1 :] = nodes[at:]
-        return states, new_first, new_targets, new_starts, new_nodes, initial, True
+        # (np.int64: numba's int() of a uint64 is one, and would make the position a float.)
+        return states, new_first, new_targets, new_starts, new_nodes, initial, True, np.int64(i)
 
     if kind == 4:  # M5: a transition whose condition is exactly false
         n = 0
@@ -476,15 +480,18 @@ def mutate_arrays(
             return unchanged
         pick = int(x % np.uint64(n))
         keep_transition = np.ones(n_transitions, dtype=np.bool_)
+        dropped = 0
         for j in range(n_transitions):
             if starts[j + 1] - starts[j] == 1 and nodes[starts[j], 0] == KIND_FALSE:
                 if pick == 0:
                     keep_transition[j] = False
+                    dropped = j
                     break
                 pick -= 1
         keep_state = np.ones(n_states, dtype=np.bool_)
         fewer = _keep(states, first, targets, starts, nodes, keep_state, keep_transition)
-        return fewer[0], fewer[1], fewer[2], fewer[3], fewer[4], initial, True
+        touched = _transition_of(first, dropped)
+        return fewer[0], fewer[1], fewer[2], fewer[3], fewer[4], initial, True, touched
 
     if kind == 5:  # M6: par := |par + c| + 1 (at most 255), c in -5..5; a random cmd if <= 1
         if n_states == 0:
@@ -501,7 +508,7 @@ def mutate_arrays(
         new_states = states.copy()
         new_states[i, 1] = command
         new_states[i, 2] = par
-        return new_states, first, targets, starts, nodes, initial, True
+        return new_states, first, targets, starts, nodes, initial, True, np.int64(i)
 
     # M7..M11 change one condition: a uniformly random transition's.
     if n_transitions == 0:
@@ -631,7 +638,9 @@ def mutated_genome(
 ) -> tuple[Genome, bool]:
     """``mutation.mutated`` over arrays: the mutant of ``g`` for the 64-bit value ``x``, and
     whether it differs from ``g`` (``g`` itself where it does not)."""
-    s, f, t, st, n, initial, changed = mutate_arrays(*g, np.uint64(x), fresh_operands == "balanced")
+    s, f, t, st, n, initial, changed, _ = mutate_arrays(
+        *g, np.uint64(x), fresh_operands == "balanced"
+    )
     return (Genome(s, f, t, st, n, int(initial)), True) if changed else (g, False)
 
 

@@ -12,6 +12,7 @@ from marbctl.engine.genome import (
     Genome,
     crossed_genome,
     from_genome,
+    mutate_arrays,
     mutated_genome,
     to_genome,
 )
@@ -74,6 +75,22 @@ def test_every_atomic_mutation_agrees(
     a: Automaton, digit: int, rest: int, fresh_operands: str
 ) -> None:
     assert_agrees(a, digit + TOTAL * (rest % (2**64 // TOTAL)), fresh_operands)
+
+
+@settings(max_examples=400, deadline=None)
+@given(automata(max_states=6, min_states=1), st.integers(0, TOTAL - 1), values)
+def test_a_mutant_changes_only_the_state_it_names(a: Automaton, digit: int, rest: int) -> None:
+    x = np.uint64(digit + TOTAL * (rest % (2**64 // TOTAL)))
+    *arrays, changed, touched = mutate_arrays(*to_genome(a), x, True)
+    if not changed:
+        return
+    m = from_genome(Genome(*arrays[:5], int(arrays[5])))
+    if touched < 0:  # M2 or M3: a state removed, the others shifted
+        assert len(m.states) == len(a.states) - 1
+        return
+    assert len(m.states) == len(a.states) + (touched == len(a.states))
+    for i, state in enumerate(a.states):
+        assert (m.states[i] == state) == (i != touched)
 
 
 @settings(max_examples=20, deadline=None)
