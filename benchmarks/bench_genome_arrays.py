@@ -18,8 +18,9 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
   of 5 ring neighbours by the model (``cross_parent``) and in the arena (``Arena.cross``: one
   compiled call for the 26 groups, the children compiled);
 - the operators as the kernel's genome events call them, in compiled loops over the arena: a
-  mutation (``arena.mutate_one``) and its parts, reading the genome out (``extract``) and
-  mutating it (``mutate_arrays``), the rest being the mutant's append; and a Cross child
+  mutation (``arena.mutate_one``, every robot in each of the 200 events' values) and its parts,
+  reading the genome out (``extract``) and mutating it (``mutate_arrays``), the rest being the
+  mutant's append; and a Cross child
   (``arena.cross_child``); beside them, what an allocation of a small array costs in compiled
   code (a mutation makes some 17).
 
@@ -61,8 +62,12 @@ from marbctl.model.recombination import cross_parent
 
 PARENTS = 5
 
+# The compiled loops below are not cached: numba's cache checks only this file, and they compile
+# in the package's operators, so a cache would time the operators of whatever tree (or revision,
+# with PYTHONPATH) compiled it first.
 
-@njit(cache=True)
+
+@njit
 def _allocations(n: int) -> int:
     total = 0
     for i in range(n):
@@ -74,7 +79,7 @@ def _allocations(n: int) -> int:
     return total
 
 
-@njit(cache=True)
+@njit
 def _extracts(a: Arrays, held: np.ndarray, repeats: int) -> int:
     states = 0
     for _ in range(repeats):
@@ -83,30 +88,30 @@ def _extracts(a: Arrays, held: np.ndarray, repeats: int) -> int:
     return states
 
 
-@njit(cache=True)
-def _extracted_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: int) -> int:
+@njit
+def _extracted_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray) -> int:
     changed = 0
-    for _ in range(repeats):
+    for e in range(len(xs)):
         for k in range(len(held)):
             s, f, t, st, n, initial = extract(a, held[k])
-            changed += mutate_arrays(s, f, t, st, n, initial, xs[k], True)[6]
+            changed += mutate_arrays(s, f, t, st, n, initial, xs[e, k], True)[6]
     return changed
 
 
-@njit(cache=True)
-def _arena_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray, repeats: int) -> int:
-    # Each repetition appends its mutants from the same rows in use on.
+@njit
+def _arena_mutations(a: Arrays, held: np.ndarray, xs: np.ndarray) -> int:
+    # Each event (row of xs) mutates every robot, its mutants appended from the same rows on.
     start = a.used.copy()
     total = 0
-    for _ in range(repeats):
+    for e in range(len(xs)):
         a.used[:] = start
         for k in range(len(held)):
-            total += mutate_one(a, held[k], xs[k], True)
+            total += mutate_one(a, held[k], xs[e, k], True)
     a.used[:] = start
     return total
 
 
-@njit(cache=True)
+@njit
 def _arena_children(
     a: Arrays,
     held: np.ndarray,
@@ -129,7 +134,7 @@ def _arena_children(
     return total
 
 
-@njit(cache=True)
+@njit
 def _mutations(g: tuple, xs: np.ndarray) -> int:  # type: ignore[type-arg]
     changed = 0
     for x in xs:
@@ -137,7 +142,7 @@ def _mutations(g: tuple, xs: np.ndarray) -> int:  # type: ignore[type-arg]
     return changed
 
 
-@njit(cache=True)
+@njit
 def _children(group: tuple, fitness: np.ndarray, u: np.ndarray, repeats: int) -> int:  # type: ignore[type-arg]
     states = 0
     for _ in range(repeats):
@@ -265,11 +270,10 @@ def measure(seed: int, cycles: int) -> str:
     for _ in range(3):
         arena.arrays = grown(arena.arrays)
     a = arena.arrays
-    xs_arena = events[0]
     raw = np.random.default_rng(seed).bit_generator.random_raw(200_000)
     extracts = per_call(lambda: _extracts(a, start, 200), 200 * n)
-    extracted = per_call(lambda: _extracted_mutations(a, start, xs_arena, 200), 200 * n)
-    arena_mutations = per_call(lambda: _arena_mutations(a, start, xs_arena, 200), 200 * n)
+    extracted = per_call(lambda: _extracted_mutations(a, start, events), 200 * n)
+    arena_mutations = per_call(lambda: _arena_mutations(a, start, events), 200 * n)
     arena_children = per_call(
         lambda: _arena_children(a, start, rows, sizes, values, raw, 200), 200 * n
     )
