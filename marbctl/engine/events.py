@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "546ca60fb9933bb405dab1b1909edf6339db62690d63dcb43e2e602f8cd7e286",
+    "engine/arena.py": "c414494a1d500c67812879a584f124e2b5a123a7437876177f15fe30542eff27",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

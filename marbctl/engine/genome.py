@@ -374,7 +374,7 @@ def mutate_arrays(
     initial: int,
     x: np.uint64,
     balanced: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int | np.int64]:
     """``mutation.mutated`` over arrays: the mutant's arrays and its initial id, whether it
     differs from the input (the input's own arrays are returned where it does not), and the
     position of the one state it changed or added where every other state is the input's at

@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "c02ce2407c84c6884c5014c81a711eb5d603ee8d69318b42a29349b8b4a3a322",
+    "engine/events.py": "2cdefe5c65414819a086ac87d4f3358ba052445a0f763ca1de45625277982c4c",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
