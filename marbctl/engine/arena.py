@@ -64,7 +64,7 @@ from marbctl.model.mutation import FreshOperands
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "fe99e9f97736513b60b7e777931acd32243842452d838f0af6ba81f0601aa047",
+    "engine/genome.py": "1da9a936c44dedc9f65477b73c54397ed4fe2d05f3ab1014e7977ac5bef2f378",
 }
 
 # Rows in use, by array (``used``).
@@ -472,7 +472,7 @@ def _append_mutant(
     starts: np.ndarray,
     g_nodes: np.ndarray,
     initial: int,
-    touched: int | np.int64,
+    touched: int,
 ) -> int:
     """:func:`append` of a mutant of genome ``source`` whose only changed (or added) state is at
     position ``touched``, every other state being the source's at its own position: those rows

@@ -374,7 +374,7 @@ def mutate_arrays(
     initial: int,
     x: np.uint64,
     balanced: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int | np.int64]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, bool, int]:
     """``mutation.mutated`` over arrays: the mutant's arrays and its initial id, whether it
     differs from the input (the input's own arrays are returned where it does not), and the
     position of the one state it changed or added where every other state is the input's at
@@ -468,8 +468,17 @@ def mutate_arrays(
         new_nodes[at, 1] = 0
         new_nodes[at, 2] = 0
         new_nodes[at + 1 :] = nodes[at:]
-        # (np.int64: numba's int() of a uint64 is one, and would make the position a float.)
-        return states, new_first, new_targets, new_starts, new_nodes, initial, True, np.int64(i)
+        # (numba's int() of a uint64 is one, which would make the position a float.)
+        return (
+            states,
+            new_first,
+            new_targets,
+            new_starts,
+            new_nodes,
+            initial,
+            True,
+            int(np.int64(i)),
+        )
 
     if kind == 4:  # M5: a transition whose condition is exactly false
         n = 0
@@ -508,7 +517,7 @@ def mutate_arrays(
         new_states = states.copy()
         new_states[i, 1] = command
         new_states[i, 2] = par
-        return new_states, first, targets, starts, nodes, initial, True, np.int64(i)
+        return new_states, first, targets, starts, nodes, initial, True, int(np.int64(i))
 
     # M7..M11 change one condition: a uniformly random transition's.
     if n_transitions == 0:
