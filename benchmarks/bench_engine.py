@@ -19,7 +19,10 @@ between the two, so that the load of a shared machine hits both alike. Measured:
    and 10, weighted like its p = 1..10 mix: CPU seconds per run on average.
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
    simulation with numba's cache warm, as the CPU seconds of the whole process, started as a
-   Dask nanny starts its worker (numpy's thread pools of one thread, bytecode compiled); and
+   Dask nanny starts its worker (numpy's thread pools of one thread, bytecode compiled), beside
+   numba's own floor: the same interpreter importing numpy and numba and calling one cached
+   compiled function of one line (numba builds its compiler's context on a process's first
+   compiled call, cached or not), which no engine built on numba's cache starts under; and
    how a worker of ``marbctl run``'s local executor starts: forked from the fork server that
    imported the engine and loaded its kernel once (marbctl.worker_preload), as wall seconds
    from a new pool to its first result, and the server's own start.
@@ -128,6 +131,10 @@ _FORKED = (
     "    pool.executor.shutdown()\n"
     "print(json.dumps(times))\n"
 )
+
+# numba's floor: one cached compiled function of one line, in a module of the directory given.
+_FLOOR_MODULE = "import numba\n@numba.njit(cache=True)\ndef one(x):\n    return x + 1\n"
+_FLOOR = "import sys; sys.path.insert(0, {directory!r}); import floor; floor.one(1)\n"
 
 _RSS = (
     "import resource\n"
@@ -349,17 +356,23 @@ def cold_start(engines: list[Engine]) -> None:
             env=worker_env(e),
         )
     cpu: dict[str, list[float]] = {e.name: [] for e in engines}
-    for round_ in range(4):
-        for e in alternating(engines, round_):
-            cpu[e.name].append(e.child_cpu(_START, worker_env(e))[0])
+    with tempfile.TemporaryDirectory() as directory:
+        (Path(directory) / "floor.py").write_text(_FLOOR_MODULE)
+        floor = _FLOOR.format(directory=directory)
+        engines[0].child_cpu(floor, worker_env(engines[0]))  # its cache written
+        for round_ in range(4):
+            for e in alternating(engines, round_):
+                cpu[e.name].append(e.child_cpu(_START, worker_env(e))[0])
+            cpu.setdefault("floor", []).append(
+                engines[0].child_cpu(floor, worker_env(engines[0]))[0]
+            )
     print(
         "\ncold worker start (fresh interpreter to a first result, numba cache warm, in a Dask "
         "worker's environment), CPU-s:"
     )
-    for e in engines:
-        print(
-            f"  {e.name:>10}: best {min(cpu[e.name]):.2f}, median of 4 {sorted(cpu[e.name])[1]:.2f}"
-        )
+    for name, spent in cpu.items():
+        label = "numba's floor (numpy, numba, one cached function)" if name == "floor" else name
+        print(f"  {label:>10}: best {min(spent):.2f}, median of 4 {sorted(spent)[1]:.2f}")
     print("\na local executor's worker, forked from the fork server, to a first result, wall s:")
     for e in engines:
         try:

@@ -64,7 +64,7 @@ from marbctl.model.mutation import FreshOperands
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "1da9a936c44dedc9f65477b73c54397ed4fe2d05f3ab1014e7977ac5bef2f378",
+    "engine/genome.py": "dfb6454fa49adf4da93a9d2b7ebcc11d33775fe44436a8abc875f931f0d745d7",
 }
 
 # Rows in use, by array (``used``).

@@ -762,8 +762,11 @@ def cross_arrays(
     t = _pick(shares, u[0]) if p > 1 else 0
     top = offsets[t]
     n = offsets[t + 1] - top
-    # Each parent's state row of every id, -1 where it has none.
-    rows = np.full((p, 256), -1, dtype=np.int64)
+    # Each parent's state row of every id up to the group's largest, -1 where it has none.
+    largest = 0
+    for r in range(offsets[p]):
+        largest = max(largest, states[r, 0])
+    rows = np.full((p, largest + 1), -1, dtype=np.int64)
     for d in range(p):
         for r in range(offsets[d], offsets[d + 1]):
             rows[d, states[r, 0]] = r
