@@ -767,10 +767,11 @@ class Arena:
 
     def __init__(self, rows: int = 64) -> None:
         self.arrays = empty(rows)
-        # The model's objects of the state rows and conditions (by their first node row) built so
-        # far: rows never change, so each is built once, until a compaction renumbers them.
+        # The model's objects of the state rows and of the conditions (by their node rows' bytes)
+        # built so far: rows never change, so each is built once, until a compaction renumbers
+        # them; equal conditions written in different rows are one object.
         self._states: dict[int, State] = {}
-        self._conditions: dict[int, Condition] = {}
+        self._conditions: dict[bytes, Condition] = {}
 
     @property
     def rows(self) -> int:
@@ -813,9 +814,11 @@ class Arena:
             command, par, first, count, _, sid, _ = a.states[row].tolist()
             transitions = []
             for target, _, _, at, size in a.transitions[first : first + count].tolist():
-                c = self._conditions.get(at)
+                rows = a.nodes[at : at + size]
+                key = rows.tobytes()
+                c = self._conditions.get(key)
                 if c is None:
-                    c = self._conditions[at] = condition_of(a.nodes[at : at + size])
+                    c = self._conditions[key] = condition_of(rows)
                 transitions.append(Transition(c, target))
             s = self._states[row] = State(sid, COMMANDS[command], par, transitions)
         return s
