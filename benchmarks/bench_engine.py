@@ -6,7 +6,9 @@ Run: ``.venv/bin/python benchmarks/bench_engine.py [--against REV] [--seeds N] [
 Both engines run in their own long-lived worker process (this working tree's package, and the
 package of ``REV`` extracted with ``git archive`` into a directory of the system's temporary
 directory, kept there so that its numba cache survives), and every measurement alternates
-between the two, so that the load of a shared machine hits both alike. Measured:
+between the two, so that the load of a shared machine hits both alike. Each worker first makes
+a short run of every task and recombination under the benchmark's mating (and one deferred),
+unmeasured, so that no measured run pays for loading compiled code. Measured:
 
 1. CPU seconds per 80,000-cycle run of a trivial and a Cross cell of each task (Memory Genome,
    p = 5, 26 robots), with the kernel's robot-steps per CPU second and the genome work's share
@@ -68,7 +70,7 @@ CELLS: dict[str, dict[str, Any]] = {
 # revision calls the kernel's compiled code through it, else kernel.run_cycles, which every
 # revision has.
 _WORKER = """
-import inspect, json, sys, time
+import inspect, json, os, sys, time
 from marbctl.engine import evolution, kernel
 from marbctl.engine.evolution import run_simulation
 from marbctl.engine.settings import Settings
@@ -90,7 +92,16 @@ if hasattr(kernel, "compiled_run_cycles"):
     kernel.compiled_run_cycles = lambda *args: timer(compiled_run_cycles(*args))
 else:
     kernel.run_cycles = timer(kernel.run_cycles)
-run_simulation(Settings(cycles=500), 0)
+# Every compiled function the measured runs call is loaded (or compiled) before the first one:
+# a short run of each task and recombination under the benchmark's mating (given as JSON in
+# BENCH_MATING), and deferred where the engine can defer.
+mating = json.loads(os.environ["BENCH_MATING"])
+for task in ("collision_avoidance", "gate_passing"):
+    for recombination in ("trivial", "cross"):
+        warm = Settings(task=task, recombination=recombination, cycles=2000, **mating)
+        run_simulation(warm, 0)
+        if defer:
+            evolution._Run(warm, 0, None, defer=True).run()
 print("ready", flush=True)
 import os, marbctl
 print(os.path.dirname(marbctl.__file__), flush=True)
@@ -168,7 +179,7 @@ def revision_package(revision: str) -> Path:
 class Engine:
     """One revision's engine in a worker process of its own."""
 
-    def __init__(self, name: str, root: Path) -> None:
+    def __init__(self, name: str, root: Path, mating: dict[str, str]) -> None:
         self.name = name
         # ``python -c`` puts its working directory first on the path: it must be the root too.
         self.root = root
@@ -178,7 +189,7 @@ class Engine:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
-            env=self.env,
+            env={**self.env, "BENCH_MATING": json.dumps(mating)},
             cwd=root,
         )
         assert self.process.stdout is not None
@@ -261,7 +272,7 @@ def paired(against: str, pairs: int, cycles: int, mating: dict[str, str]) -> Non
     ratios: dict[str, list[tuple[float, float, float]]] = {name: [] for name in CELLS}
     totals: list[float] = []
     for k in range(pairs):
-        engines = [Engine("this", REPOSITORY), Engine(against[:10], base)]
+        engines = [Engine("this", REPOSITORY, mating), Engine(against[:10], base, mating)]
         spent = [0.0, 0.0]
         try:
             for c, (name, cell) in enumerate(CELLS.items()):
@@ -424,9 +435,9 @@ def main() -> None:
         paired(args.against, args.pairs, cycles, mating)
         print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
         return
-    engines = [Engine("this", REPOSITORY)]
+    engines = [Engine("this", REPOSITORY, mating)]
     if not args.alone:
-        engines.append(Engine(args.against[:10], revision_package(args.against)))
+        engines.append(Engine(args.against[:10], revision_package(args.against), mating))
     try:
         cells(engines, cycles, args.seeds, mating)
         study(engines, cycles, mating)
