@@ -28,9 +28,11 @@ An appended genome reuses the state rows of the genomes it came from (a mutant's
 child's parents) for every state equal to one of theirs with its id, and a new state reuses the
 condition rows of a transition of such a state wherever they are equal (the transition at the
 same position is tried first); so a mutation adds one state row at most (M3, which drops the
-transitions into the state it removes, changes more). Compiled functions never grow the arrays:
-one that lacks room returns -1 without writing, and :func:`grown` makes room (``Arena``'s
-methods do both). :func:`compact` keeps only the genomes asked for, renumbered.
+transitions into the state it removes, changes more). A mutant that changes or adds one state
+only (every mutation but M2 and M3; ``mutate_arrays`` names the state) is appended without that
+search: its other rows are its source's, position for position. Compiled functions never grow
+the arrays: one that lacks room returns -1 without writing, and :func:`grown` makes room
+(``Arena``'s methods do both). :func:`compact` keeps only the genomes asked for, renumbered.
 
 :func:`mutate_robots` and :func:`cross_robots` apply the operators to many robots in one compiled
 call, reading each operator's draws from raw 64-bit values of the run's generator

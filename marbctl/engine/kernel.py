@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "7cf943c8198954dd4d1069ea49f36cbe7a45042c3306b2ca1cb730a2ed600cc1",
+    "engine/events.py": "aec973964e89266e477fe9b63071f798a7742b031ce1fbf1189662ea166a058e",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
