@@ -66,7 +66,7 @@ from marbctl.model.mutation import FreshOperands
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "dfb6454fa49adf4da93a9d2b7ebcc11d33775fe44436a8abc875f931f0d745d7",
+    "engine/genome.py": "a5bc46e8626a1e3da7d910b8437a5ea48e18327f6598a409b5d0aaf8a56aa0d4",
 }
 
 # Rows in use, by array (``used``).

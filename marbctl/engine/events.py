@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "029e54817b1c2b06d52be9bcb8e05cc7ca7fc715a6e62dc0bb8ece2a743f9597",
+    "engine/arena.py": "7a4e859dd1dac0389307a37f35f82b11bc63103e1a22a5e1c12a3adf4fbad67a",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

@@ -217,14 +217,19 @@ def _replace_rows(
     starts: np.ndarray, nodes: np.ndarray, j: int, lo: int, hi: int, new: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Rows lo:hi (inside transition j's condition) replaced by ``new``."""
-    change = len(new) - (hi - lo)
-    out = np.empty((len(nodes) + change, 3), dtype=np.int32)
+    shifted = starts.copy()
+    shifted[j + 1 :] += len(new) - (hi - lo)
+    return shifted, _spliced(nodes, lo, hi, new)
+
+
+@njit(cache=True)
+def _spliced(nodes: np.ndarray, lo: int, hi: int, new: np.ndarray) -> np.ndarray:
+    """The rows with rows lo:hi replaced by ``new``."""
+    out = np.empty((len(nodes) + len(new) - (hi - lo), 3), dtype=np.int32)
     out[:lo] = nodes[:lo]
     out[lo : lo + len(new)] = new
     out[lo + len(new) :] = nodes[hi:]
-    shifted = starts.copy()
-    shifted[j + 1 :] += change
-    return shifted, out
+    return out
 
 
 @njit(cache=True)
@@ -365,6 +370,144 @@ def _fresh_balanced(x: np.uint64) -> tuple[np.uint64, int, int]:
 
 
 @njit(cache=True)
+def kind_of(x: np.uint64) -> tuple[int, np.uint64]:
+    """The atomic mutation (0 for M1 .. 10 for M11) that the raw value x chooses, and what is
+    left of x for its own choices."""
+    return _KIND_OF_DIGIT[int(x % np.uint64(_TOTAL_WEIGHT))], x // np.uint64(_TOTAL_WEIGHT)
+
+
+@njit(cache=True)
+def condition_pick(x: np.uint64, n_transitions: int) -> tuple[int, np.uint64]:
+    """The transition (of ``n_transitions``, in the genome's order) whose condition M7..M11
+    change, and what is left of x."""
+    return int(np.int64(x % np.uint64(n_transitions))), x // np.uint64(n_transitions)
+
+
+@njit(cache=True)
+def mutated_condition(
+    nodes: np.ndarray, kind: int, x: np.uint64, balanced: bool
+) -> tuple[np.ndarray, bool]:
+    """M7..M11 (``kind`` 6..10) on one condition, its preorder rows ``nodes``, with what is left
+    of the raw value after the kind and the transition: the new condition's rows, and whether it
+    changed (``nodes`` itself where not)."""
+    lo = 0
+    hi = len(nodes)
+    if kind == 6:  # M7: simplify one (c AND/OR true/false) node, the k-th in preorder
+        n = 0
+        for p in range(lo, hi):
+            if nodes[p, 0] == KIND_AND or nodes[p, 0] == KIND_OR:
+                right = _subtree_end(nodes, p + 1)
+                if nodes[p + 1, 0] <= KIND_TRUE or nodes[right, 0] <= KIND_TRUE:
+                    n += 1
+        if n == 0:
+            return nodes, False
+        k = int(x % np.uint64(n))
+        for p in range(lo, hi):
+            if nodes[p, 0] != KIND_AND and nodes[p, 0] != KIND_OR:
+                continue
+            left = p + 1
+            right = _subtree_end(nodes, left)
+            if nodes[left, 0] > KIND_TRUE and nodes[right, 0] > KIND_TRUE:
+                continue
+            if k:
+                k -= 1
+                continue
+            end = _subtree_end(nodes, right)
+            # The right operand is checked first (mutation._simplified).
+            if nodes[right, 0] <= KIND_TRUE:
+                other_lo, other_hi, const = left, right, nodes[right, 0]
+            else:
+                other_lo, other_hi, const = right, end, nodes[left, 0]
+            is_and = nodes[p, 0] == KIND_AND
+            if is_and == (const == KIND_TRUE):
+                new = nodes[other_lo:other_hi].copy()
+            else:
+                new = np.zeros((1, 3), dtype=np.int32)
+                new[0, 0] = const
+            return _spliced(nodes, p, end, new), True
+
+    if kind == 7:  # M8: the k-th node c in preorder becomes (c AND true) or (c OR false)
+        size = hi - lo
+        p = lo + int(x % np.uint64(size))
+        x = x // np.uint64(size)
+        with_and = x % np.uint64(2) == np.uint64(1)
+        end = _subtree_end(nodes, p)
+        new = np.zeros((end - p + 2, 3), dtype=np.int32)
+        new[0, 0] = KIND_AND if with_and else KIND_OR
+        new[1 : end - p + 1] = nodes[p:end]
+        new[end - p + 1, 0] = KIND_TRUE if with_and else KIND_FALSE
+        return _spliced(nodes, p, end, new), True
+
+    if kind == 8:  # M9: the k-th leaf in preorder one step along the ladder
+        leaves = (hi - lo + 1) // 2
+        k = int(x % np.uint64(leaves))
+        x = x // np.uint64(leaves)
+        p = lo
+        while True:
+            if nodes[p, 0] != KIND_AND and nodes[p, 0] != KIND_OR:
+                if k == 0:
+                    break
+                k -= 1
+            p += 1
+        up = x % np.uint64(2) == np.uint64(1)
+        x = x // np.uint64(2)
+        leaf = nodes[p, 0]
+        new = np.zeros((1, 3), dtype=np.int32)
+        if leaf <= KIND_TRUE:
+            if (leaf == KIND_TRUE) == up:
+                return nodes, False
+            if balanced:
+                _, left_operand, right_operand = _fresh_balanced(x)
+            else:
+                _, left_operand, right_operand = _fresh_uniform(x)
+            new[0, 0] = _OP_EQ if up else _OP_NE
+            new[0, 1] = left_operand
+            new[0, 2] = right_operand
+        else:
+            step = _UP[leaf - KIND_COMPARE] if up else _DOWN[leaf - KIND_COMPARE]
+            if step[0] == 0:
+                new[0, 0] = KIND_TRUE if up else KIND_FALSE
+            else:
+                new[0, 0] = step[1 + int(x % np.uint64(2))] if step[0] == 2 else step[1]
+                new[0, 1] = nodes[p, 1]
+                new[0, 2] = nodes[p, 2]
+        return _spliced(nodes, p, p + 1, new), True
+
+    # M10: add rand(-5..5) to the k-th number in preorder; M11: the k-th sensor becomes rand(H).
+    numbers = kind == 9
+    n = 0
+    for p in range(lo, hi):
+        if nodes[p, 0] >= KIND_COMPARE:
+            for side in range(1, 3):
+                if (nodes[p, side] > 0) == numbers:
+                    n += 1
+    if n == 0:
+        return nodes, False
+    k = int(x % np.uint64(n))
+    x = x // np.uint64(n)
+    for p in range(lo, hi):
+        if nodes[p, 0] < KIND_COMPARE:
+            continue
+        for side in range(1, 3):
+            if (nodes[p, side] > 0) != numbers:
+                continue
+            if k:
+                k -= 1
+                continue
+            old = nodes[p, side]
+            if numbers:
+                value = min(max(old + int(x % np.uint64(_DELTAS)) - 5, MIN_NUMBER), MAX_NUMBER)
+            else:
+                value = -(int(x % np.uint64(N_SENSORS)) + 1)
+            if value == old:
+                return nodes, False
+            new = nodes[p : p + 1].copy()
+            new[0, side] = value
+            return _spliced(nodes, p, p + 1, new), True
+    return nodes, False
+
+
+@njit(cache=True)
 def mutate_arrays(
     states: np.ndarray,
     first: np.ndarray,
@@ -380,9 +523,7 @@ def mutate_arrays(
     position of the one state it changed or added where every other state is the input's at
     its own position (-1 where not: M2 and M3 remove a state)."""
     unchanged = (states, first, targets, starts, nodes, initial, False, -1)
-    r = int(x % np.uint64(_TOTAL_WEIGHT))
-    x = x // np.uint64(_TOTAL_WEIGHT)
-    kind = _KIND_OF_DIGIT[r]
+    kind, x = kind_of(x)
     n_states = len(states)
     n_transitions = len(targets)
 
@@ -522,124 +663,13 @@ def mutate_arrays(
     # M7..M11 change one condition: a uniformly random transition's.
     if n_transitions == 0:
         return unchanged
-    j = int(x % np.uint64(n_transitions))
-    x = x // np.uint64(n_transitions)
-    lo = starts[j]
-    hi = starts[j + 1]
-
-    if kind == 6:  # M7: simplify one (c AND/OR true/false) node, the k-th in preorder
-        n = 0
-        for p in range(lo, hi):
-            if nodes[p, 0] == KIND_AND or nodes[p, 0] == KIND_OR:
-                right = _subtree_end(nodes, p + 1)
-                if nodes[p + 1, 0] <= KIND_TRUE or nodes[right, 0] <= KIND_TRUE:
-                    n += 1
-        if n == 0:
-            return unchanged
-        k = int(x % np.uint64(n))
-        for p in range(lo, hi):
-            if nodes[p, 0] != KIND_AND and nodes[p, 0] != KIND_OR:
-                continue
-            left = p + 1
-            right = _subtree_end(nodes, left)
-            if nodes[left, 0] > KIND_TRUE and nodes[right, 0] > KIND_TRUE:
-                continue
-            if k:
-                k -= 1
-                continue
-            end = _subtree_end(nodes, right)
-            # The right operand is checked first (mutation._simplified).
-            if nodes[right, 0] <= KIND_TRUE:
-                other_lo, other_hi, const = left, right, nodes[right, 0]
-            else:
-                other_lo, other_hi, const = right, end, nodes[left, 0]
-            is_and = nodes[p, 0] == KIND_AND
-            if is_and == (const == KIND_TRUE):
-                new = nodes[other_lo:other_hi].copy()
-            else:
-                new = np.zeros((1, 3), dtype=np.int32)
-                new[0, 0] = const
-            return _with_condition(states, first, targets, starts, nodes, initial, j, p, end, new)
-
-    if kind == 7:  # M8: the k-th node c in preorder becomes (c AND true) or (c OR false)
-        size = hi - lo
-        p = lo + int(x % np.uint64(size))
-        x = x // np.uint64(size)
-        with_and = x % np.uint64(2) == np.uint64(1)
-        end = _subtree_end(nodes, p)
-        new = np.zeros((end - p + 2, 3), dtype=np.int32)
-        new[0, 0] = KIND_AND if with_and else KIND_OR
-        new[1 : end - p + 1] = nodes[p:end]
-        new[end - p + 1, 0] = KIND_TRUE if with_and else KIND_FALSE
-        return _with_condition(states, first, targets, starts, nodes, initial, j, p, end, new)
-
-    if kind == 8:  # M9: the k-th leaf in preorder one step along the ladder
-        leaves = (hi - lo + 1) // 2
-        k = int(x % np.uint64(leaves))
-        x = x // np.uint64(leaves)
-        p = lo
-        while True:
-            if nodes[p, 0] != KIND_AND and nodes[p, 0] != KIND_OR:
-                if k == 0:
-                    break
-                k -= 1
-            p += 1
-        up = x % np.uint64(2) == np.uint64(1)
-        x = x // np.uint64(2)
-        leaf = nodes[p, 0]
-        new = np.zeros((1, 3), dtype=np.int32)
-        if leaf <= KIND_TRUE:
-            if (leaf == KIND_TRUE) == up:
-                return unchanged
-            if balanced:
-                _, left_operand, right_operand = _fresh_balanced(x)
-            else:
-                _, left_operand, right_operand = _fresh_uniform(x)
-            new[0, 0] = _OP_EQ if up else _OP_NE
-            new[0, 1] = left_operand
-            new[0, 2] = right_operand
-        else:
-            step = _UP[leaf - KIND_COMPARE] if up else _DOWN[leaf - KIND_COMPARE]
-            if step[0] == 0:
-                new[0, 0] = KIND_TRUE if up else KIND_FALSE
-            else:
-                new[0, 0] = step[1 + int(x % np.uint64(2))] if step[0] == 2 else step[1]
-                new[0, 1] = nodes[p, 1]
-                new[0, 2] = nodes[p, 2]
-        return _with_condition(states, first, targets, starts, nodes, initial, j, p, p + 1, new)
-
-    # M10: add rand(-5..5) to the k-th number in preorder; M11: the k-th sensor becomes rand(H).
-    numbers = kind == 9
-    n = 0
-    for p in range(lo, hi):
-        if nodes[p, 0] >= KIND_COMPARE:
-            for side in range(1, 3):
-                if (nodes[p, side] > 0) == numbers:
-                    n += 1
-    if n == 0:
+    j, x = condition_pick(x, n_transitions)
+    new, changed = mutated_condition(nodes[starts[j] : starts[j + 1]], kind, x, balanced)
+    if not changed:
         return unchanged
-    k = int(x % np.uint64(n))
-    x = x // np.uint64(n)
-    for p in range(lo, hi):
-        if nodes[p, 0] < KIND_COMPARE:
-            continue
-        for side in range(1, 3):
-            if (nodes[p, side] > 0) != numbers:
-                continue
-            if k:
-                k -= 1
-                continue
-            old = nodes[p, side]
-            if numbers:
-                value = min(max(old + int(x % np.uint64(_DELTAS)) - 5, MIN_NUMBER), MAX_NUMBER)
-            else:
-                value = -(int(x % np.uint64(N_SENSORS)) + 1)
-            if value == old:
-                return unchanged
-            new = nodes[p : p + 1].copy()
-            new[0, side] = value
-            return _with_condition(states, first, targets, starts, nodes, initial, j, p, p + 1, new)
-    return unchanged
+    return _with_condition(
+        states, first, targets, starts, nodes, initial, j, starts[j], starts[j + 1], new
+    )
 
 
 def mutated_genome(
