@@ -56,8 +56,11 @@ from marbctl.engine.genome import (
     KIND_TRUE,
     Genome,
     condition_of,
+    condition_pick,
     cross_arrays,
+    kind_of,
     mutate_arrays,
+    mutated_condition,
 )
 from marbctl.model.automaton import COMMANDS, Automaton, State, Transition
 from marbctl.model.condition import Condition
@@ -75,6 +78,8 @@ _GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _CODE, _NODES = range(6)
 _COMMAND, _PAR, _FIRST, _COUNT, _MASK, _ID, _WIRE = range(7)
 _AT, _N_STATES, _INITIAL, _N_TRANSITIONS, _BYTES, _REACHABLE = range(6)
 _TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
+# The atomic mutations M7..M11, which change one condition (marbctl.engine.genome.kind_of).
+_FIRST_CONDITION_KIND = 6
 
 
 class Arrays(NamedTuple):
@@ -547,6 +552,10 @@ def mutate_one(
 ) -> int:
     """The mutant of genome g with the raw value x (``model.mutation.mutated``): its id, g itself
     where the mutation changes nothing, -1 (nothing written) if the arena lacks room for it."""
+    kind, rest = kind_of(x)
+    if kind >= _FIRST_CONDITION_KIND and a.genomes[g, _N_TRANSITIONS] > 0:
+        j, rest = condition_pick(rest, a.genomes[g, _N_TRANSITIONS])
+        return _condition_mutant(a, g, kind, j, rest, balanced)
     s, f, t, st, n, initial = extract(a, g)
     s, f, t, st, n, initial, changed, touched = mutate_arrays(s, f, t, st, n, initial, x, balanced)
     if not changed:
@@ -556,6 +565,61 @@ def mutate_one(
     sources = np.empty(1, dtype=np.int64)
     sources[0] = g
     return append(a, s, f, t, st, n, initial, sources)
+
+
+@njit(cache=True)
+def _condition_mutant(a: Arrays, g: int, kind: int, j: int, x: np.uint64, balanced: bool) -> int:
+    """:func:`mutate_one` for M7..M11 on genome g's j-th transition, read where it lies in the
+    arena rather than out of the whole genome: the mutant's one new state row is the state of
+    that transition, the other rows and the reachable count are g's; the same rows as the
+    mutant of ``mutate_arrays`` appended."""
+    genomes, members, states, transitions, _, nodes, _ = a
+    lo = genomes[g, _AT]
+    i = 0
+    while j >= states[members[lo + i], _COUNT]:
+        j -= states[members[lo + i], _COUNT]
+        i += 1
+    row = members[lo + i]
+    count = states[row, _COUNT]
+    t0 = states[row, _FIRST]
+    at = transitions[t0 + j, _NODES_AT]
+    new, changed = mutated_condition(
+        nodes[at : at + transitions[t0 + j, _NODE_ROWS]], kind, x, balanced
+    )
+    if not changed:
+        return g
+    # The state as genome arrays of one state, its j-th condition the new one.
+    g_states = np.empty((1, 3), dtype=np.int32)
+    g_states[0, 0] = states[row, _ID]
+    g_states[0, 1] = states[row, _COMMAND]
+    g_states[0, 2] = states[row, _PAR]
+    first = np.empty(2, dtype=np.int32)
+    first[0] = 0
+    first[1] = count
+    targets = np.empty(count, dtype=np.int32)
+    starts = np.empty(count + 1, dtype=np.int32)
+    starts[0] = 0
+    for q in range(count):
+        targets[q] = transitions[t0 + q, _TARGET]
+        size = len(new) if q == j else transitions[t0 + q, _NODE_ROWS]
+        starts[q + 1] = starts[q] + size
+    g_nodes = np.empty((starts[count], 3), dtype=np.int32)
+    for q in range(count):
+        if q == j:
+            g_nodes[starts[q] : starts[q + 1]] = new
+        else:
+            src = transitions[t0 + q, _NODES_AT]
+            g_nodes[starts[q] : starts[q + 1]] = nodes[src : src + starts[q + 1] - starts[q]]
+    n = genomes[g, _N_STATES]
+    if not _room(a, n, 1, count, starts[count]):
+        return -1
+    rows = np.empty(n, dtype=np.int64)
+    for m in range(n):
+        rows[m] = members[lo + m]
+    rows[i] = _write_state(a, g_states, first, targets, starts, g_nodes, 0, row)
+    return _write_genome(
+        a, rows, genomes[g, _INITIAL], genomes[g, _N_TRANSITIONS], genomes[g, _REACHABLE]
+    )
 
 
 @njit(cache=True)

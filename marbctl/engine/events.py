@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "7a4e859dd1dac0389307a37f35f82b11bc63103e1a22a5e1c12a3adf4fbad67a",
+    "engine/arena.py": "2503ab21bfbf30b0d3bffdefeb199152584b0f74abc34e7987ac90473e584225",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

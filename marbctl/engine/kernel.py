@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "1fe72fc0ce553f629b466d04542c87d390ec07b961174540c6f35d5ab9c8fed6",
+    "engine/events.py": "b9133cd116a677e489245a5102ebfc978fb7176a0d20c703508aacba34cb32c4",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
