@@ -18,11 +18,11 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
   of 5 ring neighbours by the model (``cross_parent``) and in the arena (``Arena.cross``: one
   compiled call for the 26 groups, the children compiled);
 - the operators as the kernel's genome events call them, in compiled loops over the arena: a
-  mutation (``arena.mutate_one``, every robot in each of the 200 events' values) and its parts,
-  reading the genome out (``extract``) and mutating it (``mutate_arrays``), the rest being the
-  mutant's append; and a Cross child
-  (``arena.cross_child``); beside them, what an allocation of a small array costs in compiled
-  code (a mutation makes some 17).
+  mutation (``arena.mutate_one``, every robot in each of the 200 events' values), beside the
+  parts of its general path, reading the genome out (``extract``) and mutating the arrays
+  (``mutate_arrays``), which M7..M11 skip (they change a condition where it lies in the arena);
+  and a Cross child (``arena.cross_child``); beside them, what an allocation of a small array
+  costs in compiled code.
 
 Every result is checked against the model's before the timing. The ratio that matters is the
 compiled loop's against the model's: called from Python, the compiled operators gain nothing.
@@ -298,8 +298,9 @@ def measure(seed: int, cycles: int) -> str:
         f"the arena {event_arena:.0f} ({event_model / event_arena:.1f}x)\n"
         f"  the clock's Cross event ({n} groups), us: model {reproduction_model:.0f}, the arena "
         f"{reproduction_arena:.0f} ({reproduction_model / reproduction_arena:.1f}x)\n"
-        f"  in the kernel's events, us a call: a mutation {arena_mutations:.2f} (reading the "
-        f"genome out {extracts:.2f}, mutating it {extracted - extracts:.2f}; appending the rest), "
+        f"  in the kernel's events, us a call: a mutation {arena_mutations:.2f} (the general "
+        f"path's reading the genome out {extracts:.2f} and mutating the arrays "
+        f"{extracted - extracts:.2f}), "
         f"a Cross child {arena_children:.2f}; an allocation {1000 * allocation:.0f} ns"
     )
 
