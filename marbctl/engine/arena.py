@@ -322,13 +322,12 @@ def _write_state(
     starts: np.ndarray,
     g_nodes: np.ndarray,
     i: int,
-    similar: int,
+    alike: np.ndarray,
 ) -> int:
     """Write state i of the genome arrays as a new state row, reusing the condition rows of the
-    state row ``similar`` wherever equal (-1 for none); its row. The caller made the room."""
+    state rows ``alike`` (tried in order, -1 for none) wherever equal; its row. The caller made
+    the room."""
     states, transitions, code, nodes, used = a.states, a.transitions, a.code, a.nodes, a.used
-    similar_first = states[similar, _FIRST] if similar >= 0 else 0
-    similar_count = states[similar, _COUNT] if similar >= 0 else 0
     row = used[_STATES]
     used[_STATES] += 1
     states[row, _ID] = g_states[i, 0]
@@ -351,10 +350,18 @@ def _write_state(
         transitions[t, _TARGET] = targets[jj]
         transitions[t, _NODE_ROWS] = size
         shared = -1
-        if similar >= 0:
-            shared = _equal_condition(
-                transitions, nodes, similar_first, similar_count, j, g_nodes, starts[jj], size
-            )
+        for c in range(len(alike)):
+            if alike[c] >= 0 and shared < 0:
+                shared = _equal_condition(
+                    transitions,
+                    nodes,
+                    states[alike[c], _FIRST],
+                    states[alike[c], _COUNT],
+                    j,
+                    g_nodes,
+                    starts[jj],
+                    size,
+                )
         if shared >= 0:
             transitions[t, 1:] = transitions[shared, 1:]
         else:
@@ -426,16 +433,16 @@ def append(
     docstring); its id, or -1 (nothing written) if some array lacks room."""
     genomes, members, states, transitions, _, nodes, _ = a
     n = len(g_states)
-    # Per state: the row reused (>= 0), or -2 - the source row whose conditions a new row may
-    # reuse (-1 for none).
+    # Per state: the row reused, or -1 for a new row, which may reuse the condition rows of the
+    # sources' states of its id (alike, -1 where a source has none).
     rows = np.empty(n, dtype=np.int64)
+    alike = np.full((n, len(sources)), -1, dtype=np.int64)
     new_states = 0
     new_transitions = 0
     new_nodes = 0
     for i in range(n):
         sid = g_states[i, 0]
         reused = -1
-        similar = -1
         for d in range(len(sources)):
             lo = genomes[sources[d], _AT]
             size = genomes[sources[d], _N_STATES]
@@ -451,12 +458,11 @@ def append(
             ):
                 reused = row
                 break
-            if similar < 0:
-                similar = row
+            alike[i, d] = row
         if reused >= 0:
             rows[i] = reused
             continue
-        rows[i] = -2 - similar
+        rows[i] = -1
         new_states += 1
         new_transitions += first[i + 1] - first[i]
         for jj in range(first[i], first[i + 1]):
@@ -465,7 +471,7 @@ def append(
         return -1
     for i in range(n):
         if rows[i] < 0:
-            rows[i] = _write_state(a, g_states, first, targets, starts, g_nodes, i, -2 - rows[i])
+            rows[i] = _write_state(a, g_states, first, targets, starts, g_nodes, i, alike[i])
     return _write_genome(a, rows, initial, len(targets), -1)
 
 
@@ -497,7 +503,9 @@ def _append_mutant(
     rows = np.empty(n, dtype=np.int64)
     for i in range(n):
         rows[i] = members[lo + i] if i != touched else -1
-    rows[touched] = _write_state(a, g_states, first, targets, starts, g_nodes, touched, similar)
+    rows[touched] = _write_state(
+        a, g_states, first, targets, starts, g_nodes, touched, np.full(1, similar, dtype=np.int64)
+    )
     reachable = -1
     if similar >= 0 and initial == genomes[source, _INITIAL]:
         count = states[similar, _COUNT]
@@ -616,7 +624,9 @@ def _condition_mutant(a: Arrays, g: int, kind: int, j: int, x: np.uint64, balanc
     rows = np.empty(n, dtype=np.int64)
     for m in range(n):
         rows[m] = members[lo + m]
-    rows[i] = _write_state(a, g_states, first, targets, starts, g_nodes, 0, row)
+    rows[i] = _write_state(
+        a, g_states, first, targets, starts, g_nodes, 0, np.full(1, row, dtype=np.int64)
+    )
     return _write_genome(
         a, rows, genomes[g, _INITIAL], genomes[g, _N_TRANSITIONS], genomes[g, _REACHABLE]
     )

@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "2503ab21bfbf30b0d3bffdefeb199152584b0f74abc34e7987ac90473e584225",
+    "engine/arena.py": "9596f94725fc3071b534971ce481bb05474a7e8520d83d80c99ce920ad589403",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

@@ -190,6 +190,7 @@ def test_robots_crossed_in_the_arena_get_the_models_children(
     fitness = np.array([[*v, *[0.0] * (p - len(v))] for v in values])
     sizes = np.array([len(g) for g in groups], dtype=np.int64)
     before = held.copy()
+    nodes_before = arena.used[5]
     rng = np.random.default_rng(seed)
     children, topology = arena.cross(held, rows, sizes, fitness, rng)
     model_rng = np.random.default_rng(seed)
@@ -206,3 +207,15 @@ def test_robots_crossed_in_the_arena_get_the_models_children(
         assert (child == held[group[t]]) == (a == parent)
     # The same draws, in group order: both generators are where they would be.
     assert rng.bit_generator.random_raw() == model_rng.bit_generator.random_raw()
+    # A child's new state writes new condition rows only for the conditions that no parent's
+    # state of its id has: the others are read where a parent holds them.
+    unknown = 0
+    for group, (a, _) in zip(groups, expected, strict=True):
+        parents = [robots[r] for r in group]
+        for state in a.states:
+            versions = [s for parent in parents for s in parent.states if s.id == state.id]
+            if state in versions:
+                continue
+            known = {str(t.cond) for s in versions for t in s.transitions}
+            unknown += sum(t.cond.size for t in state.transitions if str(t.cond) not in known)
+    assert arena.used[5] - nodes_before <= unknown
