@@ -313,7 +313,7 @@ def _mask(code: np.ndarray, at: int, words: int) -> int:
     return mask
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _write_state(
     a: Arrays,
     g_states: np.ndarray,

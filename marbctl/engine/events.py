@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "9596f94725fc3071b534971ce481bb05474a7e8520d83d80c99ce920ad589403",
+    "engine/arena.py": "7c0f185127c2e56cfc37269c93bef785e2c61fb89870e6056c993a8d0c9aabde",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 
