@@ -403,7 +403,7 @@ def peak_rss(engines: list[Engine], cycles: int, mating: dict[str, str]) -> None
     print("\npeak RSS of a worker running the gate passing Cross cell:")
     for e in engines:
         rss = int(e.child_cpu(script)[1].strip()) / 1024
-        print(f"  {e.name:>10}: {rss:.0f} MB")
+        print(f"  {e.name:>10}: {rss:.1f} MB")
 
 
 def main() -> None:
