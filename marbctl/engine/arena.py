@@ -351,7 +351,9 @@ def _write_state(
         transitions[t, _NODE_ROWS] = size
         shared = -1
         for c in range(len(alike)):
-            if alike[c] >= 0 and shared < 0:
+            if shared >= 0:
+                break
+            if alike[c] >= 0:
                 shared = _equal_condition(
                     transitions,
                     nodes,
@@ -491,21 +493,12 @@ def _append_mutant(
     position ``touched``, every other state being the source's at its own position: those rows
     are the source's without comparing them, and where the touched state's targets and the
     initial state are the source's, so is the reachable count. The same rows as ``append``."""
-    genomes, members, states, transitions = a.genomes, a.members, a.states, a.transitions
-    n = len(g_states)
-    lo = genomes[source, _AT]
+    genomes, states, transitions = a.genomes, a.states, a.transitions
     # The touched state is new: it differs from the source's state of its id (module docstring).
-    similar = members[lo + touched] if touched < genomes[source, _N_STATES] else -1
-    n_transitions = first[touched + 1] - first[touched]
-    n_nodes = starts[first[touched + 1]] - starts[first[touched]]
-    if not _room(a, n, 1, n_transitions, n_nodes):
-        return -1
-    rows = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        rows[i] = members[lo + i] if i != touched else -1
-    rows[touched] = _write_state(
-        a, g_states, first, targets, starts, g_nodes, touched, np.full(1, similar, dtype=np.int64)
-    )
+    if touched < genomes[source, _N_STATES]:
+        similar = a.members[genomes[source, _AT] + touched]
+    else:
+        similar = -1
     reachable = -1
     if similar >= 0 and initial == genomes[source, _INITIAL]:
         count = states[similar, _COUNT]
@@ -516,7 +509,39 @@ def _append_mutant(
                 break
         if same:
             reachable = genomes[source, _REACHABLE]
-    return _write_genome(a, rows, initial, len(targets), reachable)
+    n = len(g_states)
+    arrays = (g_states, first, targets, starts, g_nodes)
+    return _with_state(a, source, n, touched, arrays, touched, initial, len(targets), reachable)
+
+
+@njit(cache=True)
+def _with_state(
+    a: Arrays,
+    source: int,
+    n: int,
+    i: int,
+    arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    k: int,
+    initial: int,
+    n_transitions: int,
+    reachable: int,
+) -> int:
+    """Append the genome of n states whose state at position i is state k of the genome arrays
+    ``arrays`` (states, first, targets, starts, nodes), written as a new row that may reuse the
+    conditions of ``source``'s state at i, and whose every other state is ``source``'s at its
+    own position; its id (-1, nothing written, if the arena lacks room)."""
+    g_states, first, targets, starts, g_nodes = arrays
+    lo = a.genomes[source, _AT]
+    similar = a.members[lo + i] if i < a.genomes[source, _N_STATES] else -1
+    if not _room(a, n, 1, first[k + 1] - first[k], starts[first[k + 1]] - starts[first[k]]):
+        return -1
+    rows = np.empty(n, dtype=np.int64)
+    for m in range(n):
+        rows[m] = a.members[lo + m] if m != i else -1
+    rows[i] = _write_state(
+        a, g_states, first, targets, starts, g_nodes, k, np.full(1, similar, dtype=np.int64)
+    )
+    return _write_genome(a, rows, initial, n_transitions, reachable)
 
 
 @njit(cache=True)
@@ -618,17 +643,11 @@ def _condition_mutant(a: Arrays, g: int, kind: int, j: int, x: np.uint64, balanc
         else:
             src = transitions[t0 + q, _NODES_AT]
             g_nodes[starts[q] : starts[q + 1]] = nodes[src : src + starts[q + 1] - starts[q]]
+    arrays = (g_states, first, targets, starts, g_nodes)
     n = genomes[g, _N_STATES]
-    if not _room(a, n, 1, count, starts[count]):
-        return -1
-    rows = np.empty(n, dtype=np.int64)
-    for m in range(n):
-        rows[m] = members[lo + m]
-    rows[i] = _write_state(
-        a, g_states, first, targets, starts, g_nodes, 0, np.full(1, row, dtype=np.int64)
-    )
-    return _write_genome(
-        a, rows, genomes[g, _INITIAL], genomes[g, _N_TRANSITIONS], genomes[g, _REACHABLE]
+    initial = genomes[g, _INITIAL]
+    return _with_state(
+        a, g, n, i, arrays, 0, initial, genomes[g, _N_TRANSITIONS], genomes[g, _REACHABLE]
     )
 
 

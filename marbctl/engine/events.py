@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "7c0f185127c2e56cfc37269c93bef785e2c61fb89870e6056c993a8d0c9aabde",
+    "engine/arena.py": "07b79d310197f31f0bd0466b76fd9b5e4fa38c373cf224a36c3babd8e64bf025",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

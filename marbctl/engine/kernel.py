@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "712ff03b1bab777e2fba16caeaf8cceb703fe894b3a2bf864c0321a109544ece",
+    "engine/events.py": "edc7ec0db86205c8b6787b4faacd1e75b38c59ee2b8b33f4436652a59e2d67ef",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
