@@ -862,9 +862,9 @@ class Arena:
 
     def __init__(self, rows: int = 64) -> None:
         self.arrays = empty(rows)
-        # The model's objects of the state rows and of the conditions (by their node rows' bytes)
-        # built so far: rows never change, so each is built once, until a compaction renumbers
-        # them; equal conditions written in different rows are one object.
+        # The model's objects of the state rows (until a compaction renumbers them) and of the
+        # conditions (by their node rows' bytes, so equal conditions in different rows are one
+        # object) built so far: rows never change, so each is built once.
         self._states: dict[int, State] = {}
         self._conditions: dict[bytes, Condition] = {}
 
@@ -985,7 +985,6 @@ class Arena:
         compact(a, keep.astype(np.int64), out)
         self.arrays = out
         self._states.clear()
-        self._conditions.clear()
         renumbered = np.full(len(a.genomes), -1, dtype=np.int64)
         renumbered[keep] = np.arange(len(keep))
         return renumbered

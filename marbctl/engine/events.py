@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "07b79d310197f31f0bd0466b76fd9b5e4fa38c373cf224a36c3babd8e64bf025",
+    "engine/arena.py": "b5ee85d829a900797bf46c5eace609a0de4028ab8a9efd08349324949b6a8ff6",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 
