@@ -62,14 +62,21 @@ from marbctl.engine.genome import (
     mutate_arrays,
     mutated_condition,
 )
-from marbctl.model.automaton import COMMANDS, Automaton, State, Transition
+from marbctl.model.automaton import (
+    COMMANDS,
+    Automaton,
+    State,
+    new_automaton,
+    new_state,
+    new_transition,
+)
 from marbctl.model.condition import Condition
 from marbctl.model.mutation import FreshOperands
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "a5bc46e8626a1e3da7d910b8437a5ea48e18327f6598a409b5d0aaf8a56aa0d4",
+    "engine/genome.py": "de0daea70bd6bc5196a677a9fe83fa5b0444591f4d9554a3f8db1504d9228f70",
 }
 
 # Rows in use, by array (``used``).
@@ -895,27 +902,31 @@ class Arena:
         return Genome(states, first, targets, starts, nodes, int(initial))
 
     def automaton(self, g: int) -> Automaton:
-        """Genome g as an automaton (``from_genome`` of :meth:`genome`); the automata of one arena
-        share the objects of the state rows they share."""
+        """Genome g as an automaton (``from_genome`` of :meth:`genome`, built unchecked: the
+        arena holds valid genomes only); the automata of one arena share the objects of the state
+        rows they share."""
         a = self.arrays
-        lo, n, initial = (int(v) for v in a.genomes[g, : _INITIAL + 1])
-        states = [self._state(row) for row in a.members[lo : lo + n].tolist()]
-        return Automaton(states, initial or None)
+        lo, n, initial = a.genomes[g, : _INITIAL + 1].tolist()
+        known = self._states
+        states = tuple(
+            known.get(row) or self._state(row) for row in a.members[lo : lo + n].tolist()
+        )
+        return new_automaton(states, initial or None)
 
     def _state(self, row: int) -> State:
-        s = self._states.get(row)
-        if s is None:
-            a = self.arrays
-            command, par, first, count, _, sid, _ = a.states[row].tolist()
-            transitions = []
-            for target, _, _, at, size in a.transitions[first : first + count].tolist():
-                rows = a.nodes[at : at + size]
-                key = rows.tobytes()
-                c = self._conditions.get(key)
-                if c is None:
-                    c = self._conditions[key] = condition_of(rows)
-                transitions.append(Transition(c, target))
-            s = self._states[row] = State(sid, COMMANDS[command], par, transitions)
+        a = self.arrays
+        command, par, first, count, _, sid, _ = a.states[row].tolist()
+        nodes = a.nodes
+        conditions = self._conditions
+        transitions = []
+        for target, _, _, at, size in a.transitions[first : first + count].tolist():
+            rows = nodes[at : at + size]
+            key = rows.tobytes()
+            c = conditions.get(key)
+            if c is None:
+                c = conditions[key] = condition_of(rows)
+            transitions.append(new_transition(c, target))
+        s = self._states[row] = new_state(sid, COMMANDS[command], par, tuple(transitions))
         return s
 
     def mutate(

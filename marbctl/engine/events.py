@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "b5ee85d829a900797bf46c5eace609a0de4028ab8a9efd08349324949b6a8ff6",
+    "engine/arena.py": "69ebf138df37595b075c3901e65ae7814767ed85c545264583ce9be07db0c2e5",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

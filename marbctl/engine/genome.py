@@ -46,8 +46,10 @@ from marbctl.model.condition import (
     Binary,
     Compare,
     Condition,
-    Or,
     Sensor,
+    new_and,
+    new_compare,
+    new_or,
 )
 from marbctl.model.mutation import (
     _TOWARDS_FALSE,
@@ -165,7 +167,8 @@ def _from_operand(v: int) -> int | Sensor:
 
 
 def condition_of(rows: np.ndarray) -> Condition:
-    """The condition whose preorder rows are ``rows``."""
+    """The condition whose preorder rows are ``rows``, built unchecked: the rows of
+    :func:`to_genome` and of the compiled operators hold valid operands only."""
     stack: list[Condition] = []
     for kind, left, right in reversed(rows.tolist()):
         if kind == KIND_FALSE:
@@ -175,11 +178,11 @@ def condition_of(rows: np.ndarray) -> Condition:
         elif kind in (KIND_AND, KIND_OR):
             first_operand = stack.pop()
             second_operand = stack.pop()
-            node = And if kind == KIND_AND else Or
+            node = new_and if kind == KIND_AND else new_or
             stack.append(node(first_operand, second_operand))
         else:
             op = OPERATORS[kind - KIND_COMPARE]
-            stack.append(Compare(op, _from_operand(left), _from_operand(right)))
+            stack.append(new_compare(op, _from_operand(left), _from_operand(right)))
     (c,) = stack
     return c
 

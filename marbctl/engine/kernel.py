@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "1c614e2804dbcddb0e38bd83f5af38e61b08ce8f4a10ffa1ef4301ce01972764",
+    "engine/events.py": "138badf763c6218009fe0473ce298019ad2712bb8c744ead9891a8cff38a911c",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
