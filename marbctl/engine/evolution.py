@@ -184,7 +184,11 @@ class _Run:
         self.memory = swarm.events.memory
         self.matings = swarm.matings
         self.genome_bytes = swarm.events.genome_bytes
-        self.records: list[np.ndarray] = []
+        # One row per robot and record (every record_interval cycles), filled as they come.
+        records = settings.cycles // settings.record_interval
+        self.snapshots = np.zeros(records * n, dtype=SNAPSHOT_DTYPE)
+        self.snapshots["robot"] = np.tile(np.arange(n), records)
+        self.recorded = 0
         # The arena's rows in use at which the genomes nothing holds are dropped (compact).
         self.compact_at = COMPACT_ROWS
 
@@ -254,9 +258,9 @@ class _Run:
 
     def record(self, t: int) -> None:
         swarm = self.swarm
-        rows = np.zeros(swarm.n, dtype=SNAPSHOT_DTYPE)
+        rows = self.snapshots[self.recorded : self.recorded + swarm.n]
+        self.recorded += swarm.n
         rows["cycle"] = t
-        rows["robot"] = np.arange(swarm.n)
         rows["fitness"] = swarm.fitness
         rows["stored_fitness"] = np.where(swarm.has_stored, swarm.stored, np.nan)
         genomes = swarm.arena.arrays.genomes[swarm.held]
@@ -272,7 +276,6 @@ class _Run:
         rows["blocked_cycles"] = swarm.blocked
         rows["matings"] = self.matings
         rows["genome_bytes"] = self.genome_bytes
-        self.records.append(rows)
 
     def run(self, window: _Window | None = None) -> RunResult:
         """The whole run; with a window, its cycles are recorded (see :func:`watch_run`)."""
@@ -323,9 +326,7 @@ class _Run:
             blocked_cycles=swarm.blocked.copy(),
             matings=self.matings.copy(),
             genome_bytes=self.genome_bytes.copy(),
-            snapshots=(
-                np.concatenate(self.records) if self.records else np.zeros(0, SNAPSHOT_DTYPE)
-            ),
+            snapshots=self.snapshots,
         )
 
 
