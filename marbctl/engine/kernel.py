@@ -882,14 +882,33 @@ def run_cycles(
     return t_end
 
 
+def _type_key(x: object) -> object:
+    """What numba's type of ``x`` depends on, cheaper to compute than the type: an array's
+    dtype, dimensions, layout and flags, a tuple's class and members' keys, else the class."""
+    if isinstance(x, np.ndarray):
+        f = x.flags
+        return (x.dtype, x.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned)
+    if isinstance(x, tuple):
+        return (type(x), *map(_type_key, x))
+    return type(x)
+
+
+# run_cycles' machine code by the type keys of its arguments (compiled_run_cycles).
+_ENTRY_POINTS: dict[object, Callable[..., int]] = {}
+
+
 def compiled_run_cycles(*args: Any) -> Callable[..., int]:
     """:func:`run_cycles`' machine code for arguments of the types of ``args``, compiled (or
-    loaded from numba's cache) on first use.
+    loaded from numba's cache) on first use, and kept by their type keys: typing the groups' 52
+    arrays once costs about a millisecond, a run's first call.
 
-    Calling it skips the dispatcher's typing of the arguments, about 20 us a call for the 52
-    arrays of the groups, against about 7 us for unboxing them; a run under mating by encounter
-    calls the kernel thousands of times. The caller must keep every argument's type: the same
-    array dtypes, dimensions and layouts (the groups hold the same arrays, or arrays made alike).
+    Calling it skips the dispatcher's typing of the arguments, about 20 us a call, against about
+    7 us for unboxing them; a run under mating by encounter calls the kernel thousands of times.
+    The caller must keep every argument's type: the same array dtypes, dimensions and layouts
+    (the groups hold the same arrays, or arrays made alike).
     """
-    compiled: Callable[..., int] = run_cycles.compile(tuple(typeof(a) for a in args))
+    key = tuple(map(_type_key, args))
+    compiled = _ENTRY_POINTS.get(key)
+    if compiled is None:
+        compiled = _ENTRY_POINTS[key] = run_cycles.compile(tuple(typeof(a) for a in args))
     return compiled
