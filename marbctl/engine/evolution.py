@@ -224,11 +224,16 @@ class _Run:
         events.cursor[s] = 0
 
     def finish(self, t: int) -> None:
-        """Cycle t's genome events, from where the kernel left them."""
+        """Cycle t's genome events, from where the kernel left them: with what they lacked
+        provided, the kernel goes on with them alone (a block of no cycles), or under ``defer``
+        the compiled events called from here."""
         swarm = self.swarm
         while swarm.events.progress[PENDING] == t:
             self.provide()
-            swarm.cycle_events(t)
+            if swarm.cfg.defer:
+                swarm.cycle_events(t)
+            else:
+                swarm.run(t + 1, t)
 
     def read_log(self) -> None:
         """Move the matings the kernel logged into :attr:`log`."""

@@ -451,7 +451,9 @@ def run_cycles(
     another robot's centre within ``mating_range``, with up to p − 1 of them as partners
     (``robots.mates``). The block ends early after a cycle whose events stopped for room in
     the arena or values in a stream's buffer (``events.progress`` says where), or after which
-    the mating log (Config.log) has room for fewer than one mating per robot.
+    the mating log (Config.log) has room for fewer than one mating per robot. Events that
+    stopped in cycle ``t_start - 1`` go on before the block's first cycle (the caller makes the
+    room, then calls with ``t_end = t_start - 1`` to finish them alone).
 
     Args:
         t_start, t_end: the block's first and last cycle.
@@ -577,6 +579,27 @@ def run_cycles(
     from_y = sensing.from_y
     n_movers = sensing.n_movers[0]
     settled = sensing.settled
+    # The events of the cycle before the block, where they stopped for the caller to make room
+    # or refill (events.progress), go on first; so a run's events need no compiled entry point
+    # of their own (whose machine code a worker would load as well).
+    progress = events.progress
+    pending = progress[PENDING]
+    if pending > 0 and pending == t_start - 1:
+        if not cycle_events(
+            pending,
+            progress[STAGE],
+            progress[DONE],
+            cfg,
+            arena,
+            program,
+            robots,
+            sensing,
+            counters,
+            events,
+        ):
+            return pending
+        if logging and events.n_log[0] > log_room:
+            return pending
     for t in range(t_start, t_end + 1):
         for i in range(n):
             if valid[i] != 0:
@@ -860,7 +883,6 @@ def run_cycles(
                     due = True
                     break
         if due and defer:
-            progress = events.progress
             progress[PENDING] = t
             progress[STAGE] = STORE
             progress[DONE] = 0
