@@ -85,6 +85,8 @@ _GENOMES, _MEMBERS, _STATES, _TRANSITIONS, _CODE, _NODES = range(6)
 _COMMAND, _PAR, _FIRST, _COUNT, _MASK, _ID, _WIRE = range(7)
 _AT, _N_STATES, _INITIAL, _N_TRANSITIONS, _BYTES, _REACHABLE = range(6)
 _TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
+# A genome's bytes in the wire encoding before its states: the state count and q0's id.
+_EMPTY_WIRE_BYTES = 2
 # The atomic mutations M7..M11, which change one condition (marbctl.engine.genome.kind_of).
 _FIRST_CONDITION_KIND = 6
 
@@ -415,7 +417,7 @@ def _write_genome(
     genomes[g, _N_STATES] = n
     genomes[g, _INITIAL] = initial
     genomes[g, _N_TRANSITIONS] = n_transitions
-    wire = 2
+    wire = _EMPTY_WIRE_BYTES
     for i in range(n):
         members[used[_MEMBERS] + i] = rows[i]
         wire += states[rows[i], _WIRE]
@@ -894,6 +896,18 @@ class Arena:
             if added >= 0:
                 return int(added)
             self.arrays = grown(a)
+
+    def add_empty(self) -> int:
+        """Append the genome without states, the row that ``add(to_genome(EMPTY))`` writes; its
+        id. Written here, not by the compiled ``append``: a run adds no other genome from Python,
+        so its worker never loads that machine code (some 5 MB)."""
+        a = self.arrays
+        if a.used[_GENOMES] == len(a.genomes):
+            self.arrays = a = grown(a)
+        g = int(a.used[_GENOMES])
+        a.genomes[g] = (a.used[_MEMBERS], 0, 0, 0, _EMPTY_WIRE_BYTES, 0)
+        a.used[_GENOMES] += 1
+        return g
 
     def genome(self, g: int) -> Genome:
         """Genome g as arrays."""

@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "69ebf138df37595b075c3901e65ae7814767ed85c545264583ce9be07db0c2e5",
+    "engine/arena.py": "257a03df359862865edd17b8a1396ee8c49d711323bf720e8d0e55c4fe5e34bc",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

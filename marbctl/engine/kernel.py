@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "138badf763c6218009fe0473ce298019ad2712bb8c744ead9891a8cff38a911c",
+    "engine/events.py": "af02dda929a391fdd23c93ed9db83369d0c095200d752ca75d8b2c787c0bdbeb",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 

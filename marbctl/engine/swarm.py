@@ -80,7 +80,7 @@ class Swarm:
             rays=rays,
         )
         self.arena = Arena(rows=4096)  # a run's first few hundred events without growing
-        self.empty = self.arena.add(to_genome(EMPTY))
+        self.empty = self.arena.add_empty()
         # The genome events' state (marbctl.engine.events): each robot's genome id, its Memory
         # Genome's, the robots whose map rows are stale, a run's buffered draws.
         self.events = new_events(n, settings.parents)
