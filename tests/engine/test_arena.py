@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from marbctl.engine.arena import Arena
 from marbctl.engine.genome import from_genome, to_genome
 from marbctl.model import Automaton
+from marbctl.model.automaton import EMPTY
 from marbctl.model.mutation import FRESH_OPERANDS, MUTATION_WEIGHTS, mutated
 from marbctl.model.recombination import cross_parent
 from marbctl.model.wire import encode, wire_size
@@ -157,6 +158,24 @@ def test_each_genome_carries_the_models_counts(family: list[Automaton]) -> None:
     for g, a in zip(ids, family, strict=True):
         assert genomes[g, 3:].tolist() == [a.n_transitions, wire_size(a), len(a.reachable())]
         assert wire_size(a) == len(encode(a))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(automata(max_states=4), max_size=3), st.integers(1, 4))
+def test_the_empty_genome_written_from_python_is_the_one_append_writes(
+    before: list[Automaton], rows: int
+) -> None:
+    arena = Arena(rows=rows)  # full at times: add_empty grows it as add does
+    for a in before:
+        arena.add(to_genome(a))
+    used = arena.used
+    written = arena.add_empty()
+    assert arena.used == (used[0] + 1, *used[1:])  # one genome row, nothing else
+    appended = arena.add(to_genome(EMPTY))
+    genomes = arena.arrays.genomes
+    assert written == appended - 1
+    assert genomes[written].tolist() == genomes[appended].tolist()
+    assert arena.automaton(written) == EMPTY
 
 
 @st.composite
