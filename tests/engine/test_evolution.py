@@ -58,6 +58,27 @@ def test_a_run_in_another_process_is_identical() -> None:
     assert out == here.snapshots.tobytes()
 
 
+def test_a_run_calls_no_compiled_code_from_python_but_the_kernel_and_map_loading() -> None:
+    # Each compiled function called from Python is machine code of its own, with copies of
+    # everything it calls, that a worker loads: a run whose arena grows all the time (two rows
+    # of each kind at first) finishes its stopped events in the kernel, and writes the empty
+    # genome without the compiled append.
+    script = (
+        "import numba\n"
+        "from marbctl.engine import arena, evolution, swarm\n"
+        "from marbctl.engine.settings import Settings\n"
+        "swarm.Arena = lambda rows: arena.Arena(rows=2)\n"
+        "evolution.run_simulation(Settings(robots=10, cycles=2000, recombination='cross'), 5)\n"
+        "import gc\n"
+        "print(sorted(f.py_func.__name__ for f in gc.get_objects()\n"
+        "             if isinstance(f, numba.core.registry.CPUDispatcher) and f.overloads))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], check=True, capture_output=True, text=True, timeout=120
+    ).stdout
+    assert out.strip() == "['load_maps', 'run_cycles']"
+
+
 def test_result_shapes_and_records() -> None:
     r = run_simulation(SHORT, 3)
     assert r.fitness.shape == (10,)
