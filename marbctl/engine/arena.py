@@ -87,6 +87,8 @@ _AT, _N_STATES, _INITIAL, _N_TRANSITIONS, _BYTES, _REACHABLE = range(6)
 _TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
 # A genome's bytes in the wire encoding before its states: the state count and q0's id.
 _EMPTY_WIRE_BYTES = 2
+# What a compiled AND/OR node is (_compile): one operand's result, or both's and its own word.
+_LEFT, _RIGHT, _BOTH = range(3)
 # The atomic mutations M7..M11, which change one condition (marbctl.engine.genome.kind_of).
 _FIRST_CONDITION_KIND = 6
 
@@ -279,29 +281,38 @@ def _compile(g_nodes: np.ndarray, lo: int, size: int, code: np.ndarray, at: int)
             top += 1
             used += 1
             continue
+        # The operands' results as scalars (arrays would be allocations per node); the right
+        # one's row is where the node's result goes.
         top -= 1
-        left = stack[top].copy()
-        right = stack[top - 1].copy()
+        left_at, left_words, left_value = stack[top, 0], stack[top, 1], stack[top, 2]
         top -= 1
+        right_at, right_words, right_value = stack[top, 0], stack[top, 1], stack[top, 2]
         absorbing = 0 if kind == KIND_AND else 1
-        if left[2] == absorbing:
-            result = left
-        elif left[2] == 1 - absorbing or right[2] == absorbing:
-            result = right
-        elif right[2] == 1 - absorbing:
-            result = left
+        if left_value == absorbing:
+            take = _LEFT
+        elif left_value == 1 - absorbing or right_value == absorbing:
+            take = _RIGHT
+        elif right_value == 1 - absorbing:
+            take = _LEFT
         else:
+            take = _BOTH
+        if take == _LEFT:
+            stack[top, 0] = left_at
+            stack[top, 1] = left_words
+            stack[top, 2] = left_value
+        elif take == _BOTH:
             start = used
-            scratch[used : used + left[1]] = scratch[left[0] : left[0] + left[1]]
-            used += left[1]
-            scratch[used : used + right[1]] = scratch[right[0] : right[0] + right[1]]
-            used += right[1]
+            scratch[used : used + left_words] = scratch[left_at : left_at + left_words]
+            used += left_words
+            scratch[used : used + right_words] = scratch[right_at : right_at + right_words]
+            used += right_words
             scratch[used, 0] = k.OP_AND if kind == KIND_AND else k.OP_OR
             scratch[used, 1] = 0
             scratch[used, 2] = 0
             used += 1
-            result = np.array([start, used - start, -1], dtype=np.int64)
-        stack[top] = result
+            stack[top, 0] = start
+            stack[top, 1] = used - start
+            stack[top, 2] = -1
         top += 1
     words = stack[0, 1]
     code[at : at + words] = scratch[stack[0, 0] : stack[0, 0] + words]
