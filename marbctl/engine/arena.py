@@ -179,7 +179,7 @@ def extract(
     return out_states, first, targets, starts, out_nodes, genomes[g, _INITIAL]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _same_rows(a: np.ndarray, a_lo: int, b: np.ndarray, b_lo: int, size: int) -> bool:
     r = 0
     while (
@@ -192,7 +192,7 @@ def _same_rows(a: np.ndarray, a_lo: int, b: np.ndarray, b_lo: int, size: int) ->
     return r == size
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _same_state(
     states: np.ndarray,
     transitions: np.ndarray,
@@ -225,7 +225,7 @@ def _same_state(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _equal_condition(
     transitions: np.ndarray,
     nodes: np.ndarray,
@@ -319,7 +319,7 @@ def _compile(g_nodes: np.ndarray, lo: int, size: int, code: np.ndarray, at: int)
     return words
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mask(code: np.ndarray, at: int, words: int) -> int:
     """The bit set of the sensors that code rows ``at:at + words`` read (bit k - 1 for h_k): what
     the kernel's lazy sensing computes for a robot in a state with these conditions."""
@@ -333,7 +333,7 @@ def _mask(code: np.ndarray, at: int, words: int) -> int:
     return mask
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _write_state(
     a: Arrays,
     g_states: np.ndarray,
@@ -564,7 +564,7 @@ def _with_state(
     return _write_genome(a, rows, initial, n_transitions, reachable)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _reachable(states: np.ndarray, transitions: np.ndarray, rows: np.ndarray, initial: int) -> int:
     """The number of the states ``rows`` reachable from the one of id ``initial`` along
     transitions (as :meth:`marbctl.model.Automaton.reachable`; 0 without states)."""

@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "83a57e1f49cef5d305969a46b259bc304f15dd2ac571e661a2c9044afeda3076",
+    "engine/events.py": "a6d5ed10077470a6f10aa51e7d736120b53b13e264d78eea12f3b01373121b6c",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
