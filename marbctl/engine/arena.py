@@ -52,18 +52,23 @@ from marbctl.engine import codes as k
 from marbctl.engine.genome import (
     KIND_AND,
     KIND_COMPARE,
+    KIND_FALSE,
     KIND_OR,
     KIND_TRUE,
     Genome,
+    added_state,
     condition_of,
     condition_pick,
     cross_arrays,
     kind_of,
     mutate_arrays,
     mutated_condition,
+    shifted_par,
+    state_pick,
 )
 from marbctl.model.automaton import (
     COMMANDS,
+    MAX_STATES,
     Automaton,
     State,
     new_automaton,
@@ -76,7 +81,7 @@ from marbctl.model.mutation import FreshOperands
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/genome.py": "de0daea70bd6bc5196a677a9fe83fa5b0444591f4d9554a3f8db1504d9228f70",
+    "engine/genome.py": "82487dfaa2e9b39f41048b28fb02d535c57f4b47a6ebd04bb4fe6b13496cef72",
 }
 
 # Rows in use, by array (``used``).
@@ -89,7 +94,9 @@ _TARGET, _CODE_AT, _CODE_ROWS, _NODES_AT, _NODE_ROWS = range(5)
 _EMPTY_WIRE_BYTES = 2
 # What a compiled AND/OR node is (_compile): one operand's result, or both's and its own word.
 _LEFT, _RIGHT, _BOTH = range(3)
-# The atomic mutations M7..M11, which change one condition (marbctl.engine.genome.kind_of).
+# The atomic mutations by kind (marbctl.engine.genome.kind_of): M1, M4..M6 on a state's rows
+# (_state_mutant); M7..M11, from _FIRST_CONDITION_KIND on, change one condition.
+_M1, _M4, _M5, _M6 = 0, 3, 4, 5
 _FIRST_CONDITION_KIND = 6
 
 
@@ -606,9 +613,13 @@ def mutate_one(
     """The mutant of genome g with the raw value x (``model.mutation.mutated``): its id, g itself
     where the mutation changes nothing, -1 (nothing written) if the arena lacks room for it."""
     kind, rest = kind_of(x)
-    if kind >= _FIRST_CONDITION_KIND and a.genomes[g, _N_TRANSITIONS] > 0:
+    if kind >= _FIRST_CONDITION_KIND:
+        if a.genomes[g, _N_TRANSITIONS] == 0:
+            return g  # no condition to change
         j, rest = condition_pick(rest, a.genomes[g, _N_TRANSITIONS])
         return _condition_mutant(a, g, kind, j, rest, balanced)
+    if kind == _M1 or _M4 <= kind <= _M6:
+        return _state_mutant(a, g, kind, rest)
     s, f, t, st, n, initial = extract(a, g)
     s, f, t, st, n, initial, changed, touched = mutate_arrays(s, f, t, st, n, initial, x, balanced)
     if not changed:
@@ -618,6 +629,151 @@ def mutate_one(
     sources = np.empty(1, dtype=np.int64)
     sources[0] = g
     return append(a, s, f, t, st, n, initial, sources)
+
+
+@njit(cache=True)
+def _state_mutant(a: Arrays, g: int, kind: int, x: np.uint64) -> int:
+    """:func:`mutate_one` for M1, M4, M5 and M6 (``kind``, x what is left of the raw value after
+    it) on genome g's rows where they lie in the arena: the mutant's one new state row is the
+    state the mutation adds or edits, its transitions the edited state's own rows (M4 adds a
+    false one after them, M5 drops one), the other rows are g's. The rows of the mutant of
+    ``mutate_arrays`` appended, but that a transition M5 keeps points at its own condition
+    rows, where the general path might take an equal condition's."""
+    genomes, members, states, transitions, code, nodes, used = a
+    lo = genomes[g, _AT]
+    n = genomes[g, _N_STATES]
+    initial = genomes[g, _INITIAL]
+    n_transitions = genomes[g, _N_TRANSITIONS]
+    reachable = genomes[g, _REACHABLE]
+    i = n  # the new row's position in the mutant
+    row = -1  # the state row it edits
+    drop = -1  # M5: the position of the transition dropped
+    to = 0  # M4: the target of the transition added
+    command = 0
+    par = 0
+    sid = 0
+    if kind == _M1:  # a new state, no transitions, random (cmd, par), the smallest unused id
+        if n >= MAX_STATES:
+            return g
+        taken = np.zeros(MAX_STATES + 2, dtype=np.bool_)
+        for m in range(n):
+            taken[states[members[lo + m], _ID]] = True
+        sid = 1
+        while taken[sid]:
+            sid += 1
+        command, par = added_state(x)
+        if initial == 0:
+            initial = sid
+            reachable = 1
+    elif kind == _M4:  # a false transition from a random state to a random state
+        if n == 0:
+            return g
+        i, x = state_pick(x, n)
+        to = states[members[lo + state_pick(x, n)[0]], _ID]
+        row = members[lo + i]
+        reachable = -1
+        n_transitions += 1
+    elif kind == _M5:  # a transition whose condition is exactly false
+        false = 0
+        for m in range(n):
+            r = members[lo + m]
+            for t in range(states[r, _FIRST], states[r, _FIRST] + states[r, _COUNT]):
+                false += _is_false(transitions, nodes, t)
+        if false == 0:
+            return g
+        pick = int(np.int64(x % np.uint64(false)))
+        i = 0
+        while drop < 0:
+            r = members[lo + i]
+            for j in range(states[r, _COUNT]):
+                if _is_false(transitions, nodes, states[r, _FIRST] + j):
+                    if pick == 0:
+                        drop = j
+                        break
+                    pick -= 1
+            if drop < 0:
+                i += 1
+        row = members[lo + i]
+        reachable = -1
+        n_transitions -= 1
+    else:  # M6: par := |par + c| + 1 (at most 255), c in -5..5; a random cmd if <= 1
+        if n == 0:
+            return g
+        i, x = state_pick(x, n)
+        row = members[lo + i]
+        command, par = shifted_par(x, states[row, _COMMAND], states[row, _PAR])
+        if command == states[row, _COMMAND] and par == states[row, _PAR]:
+            return g
+    old_count = 0
+    if row >= 0:
+        sid = states[row, _ID]
+        old_count = states[row, _COUNT]
+        if kind != _M6:
+            command = states[row, _COMMAND]
+            par = states[row, _PAR]
+    count = old_count
+    if kind == _M4:
+        count += 1
+    elif kind == _M5:
+        count -= 1
+    # M4's false condition: the rows of the state's first false one, if it has one.
+    false_at = -1
+    if kind == _M4:
+        for t in range(states[row, _FIRST], states[row, _FIRST] + old_count):
+            if _is_false(transitions, nodes, t):
+                false_at = t
+                break
+    size = n + 1 if kind == _M1 else n
+    if not _room(a, size, 1, count, 1 if kind == _M4 and false_at < 0 else 0):
+        return -1
+    new = used[_STATES]
+    used[_STATES] += 1
+    states[new, _ID] = sid
+    states[new, _COMMAND] = command
+    states[new, _PAR] = par
+    states[new, _FIRST] = used[_TRANSITIONS]
+    states[new, _COUNT] = count
+    # A false condition reads no sensor and is a target and a node in the wire encoding.
+    states[new, _MASK] = states[row, _MASK] if row >= 0 else 0
+    wire = 3 + (1 if count < 128 else 2) + 2 * (count - old_count)
+    if row >= 0:
+        wire += states[row, _WIRE] - 3 - (1 if old_count < 128 else 2)
+    states[new, _WIRE] = wire
+    t = used[_TRANSITIONS]
+    for q in range(old_count):
+        if q != drop:
+            transitions[t] = transitions[states[row, _FIRST] + q]
+            t += 1
+    if kind == _M4:
+        transitions[t, _TARGET] = to
+        transitions[t, _NODE_ROWS] = 1
+        if false_at >= 0:
+            transitions[t, 1:] = transitions[false_at, 1:]
+        else:
+            transitions[t, _NODES_AT] = used[_NODES]
+            nodes[used[_NODES], 0] = KIND_FALSE
+            nodes[used[_NODES], 1] = 0
+            nodes[used[_NODES], 2] = 0
+            used[_NODES] += 1
+            transitions[t, _CODE_AT] = used[_CODE]
+            transitions[t, _CODE_ROWS] = 1
+            code[used[_CODE], 0] = k.OP_FALSE
+            code[used[_CODE], 1] = 0
+            code[used[_CODE], 2] = 0
+            used[_CODE] += 1
+        t += 1
+    used[_TRANSITIONS] = t
+    rows = np.empty(size, dtype=np.int64)
+    for m in range(n):
+        rows[m] = members[lo + m]
+    rows[i] = new
+    return _write_genome(a, rows, initial, n_transitions, reachable)
+
+
+@njit(cache=True, inline="always")
+def _is_false(transitions: np.ndarray, nodes: np.ndarray, t: int) -> bool:
+    """Whether transition row t's condition is exactly false."""
+    return transitions[t, _NODE_ROWS] == 1 and nodes[transitions[t, _NODES_AT], 0] == KIND_FALSE
 
 
 @njit(cache=True)

@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "50e668c8045be7d7bce2993f8495e60be13fa0d1b254e6d8da6f6d75ccbaea2b",
+    "engine/arena.py": "0d064d7dca61f58fb2841d0a1c0abc2f8e65328d939547c9cf6f2d0b81ed5e76",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

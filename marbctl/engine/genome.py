@@ -387,6 +387,34 @@ def condition_pick(x: np.uint64, n_transitions: int) -> tuple[int, np.uint64]:
 
 
 @njit(cache=True)
+def state_pick(x: np.uint64, n_states: int) -> tuple[int, np.uint64]:
+    """The state (of ``n_states``, by position) that M4 and M6 draw, and what is left of x."""
+    return int(np.int64(x % np.uint64(n_states))), x // np.uint64(n_states)
+
+
+@njit(cache=True)
+def added_state(x: np.uint64) -> tuple[int, int]:
+    """M1's new state's command (its index in COMMANDS) and par, from what is left of the raw
+    value after the kind."""
+    command = int(np.int64(x % np.uint64(_N_COMMANDS)))
+    x = x // np.uint64(_N_COMMANDS)
+    return command, int(np.int64(x % np.uint64(_N_VALUES))) + MIN_NUMBER
+
+
+@njit(cache=True)
+def shifted_par(x: np.uint64, command: int, par: int) -> tuple[int, int]:
+    """M6 on a state of this command and par, from what is left of the raw value after the
+    state: par := |par + c| + 1 (at most 255), c in -5..5, and a random command where the
+    shifted par is at most 1."""
+    d = int(np.int64(x % np.uint64(_DELTAS)))
+    x = x // np.uint64(_DELTAS)
+    shifted = par + d - 5
+    if shifted <= 1:
+        command = int(np.int64(x % np.uint64(_N_COMMANDS)))
+    return command, min(abs(shifted) + 1, MAX_NUMBER)
+
+
+@njit(cache=True)
 def mutated_condition(
     nodes: np.ndarray, kind: int, x: np.uint64, balanced: bool
 ) -> tuple[np.ndarray, bool]:
@@ -539,9 +567,7 @@ def mutate_arrays(
         new_id = 1
         while used[new_id]:
             new_id += 1
-        command = int(x % np.uint64(_N_COMMANDS))
-        x = x // np.uint64(_N_COMMANDS)
-        par = int(x % np.uint64(_N_VALUES)) + MIN_NUMBER
+        command, par = added_state(x)
         new_states = np.empty((n_states + 1, 3), dtype=np.int32)
         new_states[:n_states] = states
         new_states[n_states, 0] = new_id
@@ -592,9 +618,8 @@ def mutate_arrays(
     if kind == 3:  # M4: a false transition from a random state to a random state
         if n_states == 0:
             return unchanged
-        i = int(x % np.uint64(n_states))
-        x = x // np.uint64(n_states)
-        to = states[int(x % np.uint64(n_states)), 0]
+        i, x = state_pick(x, n_states)
+        to = states[state_pick(x, n_states)[0], 0]
         p = first[i + 1]
         new_first = first.copy()
         new_first[i + 1 :] += 1
@@ -612,17 +637,7 @@ def mutate_arrays(
         new_nodes[at, 1] = 0
         new_nodes[at, 2] = 0
         new_nodes[at + 1 :] = nodes[at:]
-        # (numba's int() of a uint64 is one, which would make the position a float.)
-        return (
-            states,
-            new_first,
-            new_targets,
-            new_starts,
-            new_nodes,
-            initial,
-            True,
-            int(np.int64(i)),
-        )
+        return states, new_first, new_targets, new_starts, new_nodes, initial, True, i
 
     if kind == 4:  # M5: a transition whose condition is exactly false
         n = 0
@@ -649,19 +664,14 @@ def mutate_arrays(
     if kind == 5:  # M6: par := |par + c| + 1 (at most 255), c in -5..5; a random cmd if <= 1
         if n_states == 0:
             return unchanged
-        i = int(x % np.uint64(n_states))
-        x = x // np.uint64(n_states)
-        d = int(x % np.uint64(_DELTAS))
-        x = x // np.uint64(_DELTAS)
-        shifted = states[i, 2] + d - 5
-        par = min(abs(shifted) + 1, MAX_NUMBER)
-        command = states[i, 1] if shifted > 1 else int(x % np.uint64(_N_COMMANDS))
+        i, x = state_pick(x, n_states)
+        command, par = shifted_par(x, states[i, 1], states[i, 2])
         if par == states[i, 2] and command == states[i, 1]:
             return unchanged
         new_states = states.copy()
         new_states[i, 1] = command
         new_states[i, 2] = par
-        return new_states, first, targets, starts, nodes, initial, True, int(np.int64(i))
+        return new_states, first, targets, starts, nodes, initial, True, i
 
     # M7..M11 change one condition: a uniformly random transition's.
     if n_transitions == 0:
