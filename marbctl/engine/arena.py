@@ -29,8 +29,9 @@ child's parents) for every state equal to one of theirs with its id, and a new s
 condition rows of a transition of such a state wherever they are equal (the transition at the
 same position is tried first); so a mutation adds one state row at most (M3, which drops the
 transitions into the state it removes, changes more). A mutant that changes or adds one state
-only (every mutation but M2 and M3; ``mutate_arrays`` names the state) is appended without that
-search: its other rows are its source's, position for position. Compiled functions never grow
+only (every mutation but M2 and M3) is written from the rows of the state it edits, without
+reading the genome out or that search: its other rows are its source's, position for position
+(:func:`mutate_one`). Compiled functions never grow
 the arrays: one that lacks room returns -1 without writing, and :func:`grown` makes room
 (``Arena``'s methods do both). :func:`compact` keeps only the genomes asked for, renumbered.
 
@@ -505,43 +506,6 @@ def append(
 
 
 @njit(cache=True)
-def _append_mutant(
-    a: Arrays,
-    source: int,
-    g_states: np.ndarray,
-    first: np.ndarray,
-    targets: np.ndarray,
-    starts: np.ndarray,
-    g_nodes: np.ndarray,
-    initial: int,
-    touched: int,
-) -> int:
-    """:func:`append` of a mutant of genome ``source`` whose only changed (or added) state is at
-    position ``touched``, every other state being the source's at its own position: those rows
-    are the source's without comparing them, and where the touched state's targets and the
-    initial state are the source's, so is the reachable count. The same rows as ``append``."""
-    genomes, states, transitions = a.genomes, a.states, a.transitions
-    # The touched state is new: it differs from the source's state of its id (module docstring).
-    if touched < genomes[source, _N_STATES]:
-        similar = a.members[genomes[source, _AT] + touched]
-    else:
-        similar = -1
-    reachable = -1
-    if similar >= 0 and initial == genomes[source, _INITIAL]:
-        count = states[similar, _COUNT]
-        same = count == first[touched + 1] - first[touched]
-        for j in range(count if same else 0):
-            if transitions[states[similar, _FIRST] + j, _TARGET] != targets[first[touched] + j]:
-                same = False
-                break
-        if same:
-            reachable = genomes[source, _REACHABLE]
-    n = len(g_states)
-    arrays = (g_states, first, targets, starts, g_nodes)
-    return _with_state(a, source, n, touched, arrays, touched, initial, len(targets), reachable)
-
-
-@njit(cache=True)
 def _with_state(
     a: Arrays,
     source: int,
@@ -620,12 +584,11 @@ def mutate_one(
         return _condition_mutant(a, g, kind, j, rest, balanced)
     if kind == _M1 or _M4 <= kind <= _M6:
         return _state_mutant(a, g, kind, rest)
+    # M2 and M3, which remove a state: the genome read out, mutated and appended by search.
     s, f, t, st, n, initial = extract(a, g)
-    s, f, t, st, n, initial, changed, touched = mutate_arrays(s, f, t, st, n, initial, x, balanced)
+    s, f, t, st, n, initial, changed, _ = mutate_arrays(s, f, t, st, n, initial, x, balanced)
     if not changed:
         return g
-    if touched >= 0:
-        return _append_mutant(a, g, s, f, t, st, n, initial, touched)
     sources = np.empty(1, dtype=np.int64)
     sources[0] = g
     return append(a, s, f, t, st, n, initial, sources)

@@ -44,7 +44,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "0d064d7dca61f58fb2841d0a1c0abc2f8e65328d939547c9cf6f2d0b81ed5e76",
+    "engine/arena.py": "02c66094418add0ad377f03b77097de045c029ede195fb93f9fad13daced4653",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 
