@@ -18,8 +18,9 @@ generators themselves, whenever the buffers are refilled.
 
 Nothing here grows an array. An event that lacks room in the arena or values in its stream's
 buffer stops before it writes anything, and :attr:`Events.progress` records the cycle, the stage
-and the position to go on from (:data:`PENDING`, ...); the caller makes room or refills and calls
-:func:`cycle_events` again from there, so a cycle's events are the same however often they stop.
+and the position to go on from (:data:`PENDING`, ...); the caller makes room or refills, and
+:func:`cycle_events` goes on from there (the kernel calls it again before its next block's first
+cycle), so a cycle's events are the same however often they stop.
 """
 
 from __future__ import annotations

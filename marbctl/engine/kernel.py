@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "93e1bffd3d7f8d2e53e8986f6db85a7f04c851c486815435f8fd72ec970bc57a",
+    "engine/events.py": "4133fd1c4802a007c225d56ef1605eefb7a4faa53481e61b57ac4ed9bcb49184",
     "world/sensors.py": "c3e8ffbf628ad6983fdfdd261fdb35d898a98ccc28ca4cbe4c4bf77a44b61f86",
 }
 
