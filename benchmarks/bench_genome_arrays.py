@@ -20,7 +20,8 @@ C cycles, seeds 1..N). Per seed it times, in this process's CPU time:
 - the operators as the kernel's genome events call them, in compiled loops over the arena: a
   mutation (``arena.mutate_one``, every robot in each of the 200 events' values), beside the
   parts of its general path, reading the genome out (``extract``) and mutating the arrays
-  (``mutate_arrays``), which M7..M11 skip (they change a condition where it lies in the arena);
+  (``mutate_arrays``), which only M2 and M3 take (the others change the state or the condition
+  where it lies in the arena);
   and a Cross child (``arena.cross_child``); beside them, what an allocation of a small array
   costs in compiled code.
 
