@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import typeof
 
 from marbctl.engine import kernel
 from marbctl.engine.arena import Arena
@@ -360,3 +361,34 @@ def test_kernel_config_has_one_type_per_slot() -> None:
         and cfg.has_gate
         and not kernel.kernel_config(DEFAULTS, EMPTY_FIELD).has_gate
     )
+
+
+def _variants() -> list[object]:
+    """Arguments numba types alike or apart: dtypes, dimensions, layouts, flags, tuples."""
+    c = np.zeros((4, 3))
+    readonly = np.zeros((4, 3))
+    readonly.flags.writeable = False
+    return [
+        c,
+        np.ones((5, 3)),  # another shape, the same type
+        c.T,  # Fortran order
+        c[:, ::2],  # neither
+        c.astype(np.int32),
+        np.zeros(4),
+        readonly,
+        (c, np.zeros(4)),
+        (np.ones((2, 3)), np.ones(7)),
+        kernel.Recording(poses=np.zeros((0, 0, 0)), sensors=c, states=c),
+        kernel.Recording(poses=np.zeros((0, 0, 0)), sensors=c, states=c.T),
+        3,
+        True,
+        2.5,
+    ]
+
+
+@pytest.mark.parametrize("i", range(len(_variants())))
+def test_type_keys_are_equal_exactly_where_numba_types_are(i: int) -> None:
+    variants = _variants()
+    x = variants[i]
+    for y in variants:
+        assert (kernel._type_key(x) == kernel._type_key(y)) == (typeof(x) == typeof(y))
