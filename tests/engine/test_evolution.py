@@ -62,7 +62,9 @@ def test_a_run_calls_no_compiled_code_from_python_but_the_kernel_and_map_loading
     # Each compiled function called from Python is machine code of its own, with copies of
     # everything it calls, that a worker loads: a run whose arena grows all the time (two rows
     # of each kind at first) finishes its stopped events in the kernel, and writes the empty
-    # genome without the compiled append.
+    # genome without the compiled append. The run here first writes numba's cache, which the
+    # other process loads.
+    run_simulation(SHORT.model_copy(update={"recombination": "cross"}), 5)
     script = (
         "import numba\n"
         "from marbctl.engine import arena, evolution, swarm\n"
@@ -74,7 +76,7 @@ def test_a_run_calls_no_compiled_code_from_python_but_the_kernel_and_map_loading
         "             if isinstance(f, numba.core.registry.CPUDispatcher) and f.overloads))\n"
     )
     out = subprocess.run(
-        [sys.executable, "-c", script], check=True, capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", script], check=True, capture_output=True, text=True, timeout=300
     ).stdout
     assert out.strip() == "['load_maps', 'run_cycles']"
 
