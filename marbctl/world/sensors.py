@@ -8,6 +8,7 @@ in docs/model.md, "The engine".
 
 from __future__ import annotations
 
+import importlib
 import math
 import sys
 from dataclasses import dataclass
@@ -18,26 +19,32 @@ from numba import njit
 
 from marbctl.world.field import Field
 
+# numba's support modules that look for an optional package on import, and the package.
+_HIDDEN_FROM_NUMBA = {"numba.np.arraymath": "scipy.linalg", "numba.core.typing.cffi_utils": "cffi"}
 
-def _load_numba_without_scipy() -> None:
-    """Import numba's numpy support with scipy.linalg hidden, so that it does not load it.
 
-    numba loads its numpy support with the first compiled function (cached or not), and that
-    import looks for a BLAS by importing scipy.linalg, a third of a second of a worker's start.
-    The sensor model and the kernel use no linear algebra, so numba may as well find none;
-    scipy.linalg stays importable for everything after (the report's statistics). Where it is
-    already loaded, nothing is saved and nothing is hidden.
+def _load_numba_lean() -> None:
+    """Import numba's numpy and cffi support with scipy.linalg and cffi hidden, so that it loads
+    neither.
+
+    numba loads both with the first compiled function (cached or not): its numpy support looks
+    for a BLAS by importing scipy.linalg, a third of a second of a worker's start, and its cffi
+    support imports cffi and builds a C parser, 30-50 ms. The sensor model and the kernel use no
+    linear algebra and no cffi function, so numba may as well find neither; both stay importable
+    for everything after (the report's statistics, pymunk's reference world). A package already
+    loaded is not hidden, and nothing is saved for it.
     """
-    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
-        return
-    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]
-    try:
-        import numba.np.arraymath  # noqa: F401
-    finally:
-        del sys.modules["scipy.linalg"]
+    for support, package in _HIDDEN_FROM_NUMBA.items():
+        if package in sys.modules or support in sys.modules:
+            continue
+        sys.modules[package] = None  # type: ignore[assignment]
+        try:
+            importlib.import_module(support)
+        finally:
+            del sys.modules[package]
 
 
-_load_numba_without_scipy()
+_load_numba_lean()
 
 
 #: Radius of a robot's disc body, mm (docs/spec.md §3, ``body = "disc"``): the default of the

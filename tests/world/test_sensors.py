@@ -302,18 +302,21 @@ def test_the_world_imports_nothing_of_the_engine() -> None:
                 assert not name.startswith("marbctl.engine"), f"{path.name} imports {name}"
 
 
-def test_the_sensor_model_loads_numba_without_scipy_linalg() -> None:
-    # numba would import scipy.linalg (a third of a worker's start) to look for a BLAS.
+def test_the_sensor_model_loads_numba_without_scipy_linalg_or_cffi() -> None:
+    # numba would import scipy.linalg (a third of a worker's start) to look for a BLAS, and cffi
+    # for its cffi support; both are importable afterwards.
     script = (
         "import sys\n"
         "from marbctl.world.field import load_field\n"
         "from marbctl.world.sensors import sense\n"
         "sense(load_field('empty'), [(100.0, 490.0, 0.0)])\n"
-        "print('scipy.linalg' in sys.modules)\n"
+        "print('scipy.linalg' in sys.modules, 'cffi' in sys.modules)\n"
         "import scipy.linalg\n"
         "print(scipy.linalg.norm([3.0, 4.0]))\n"
+        "import cffi\n"
+        "print(cffi.FFI().sizeof('int'))\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", script], check=True, capture_output=True, text=True
     ).stdout
-    assert out.split() == ["False", "5.0"]
+    assert out.split() == ["False", "False", "5.0", "4"]
