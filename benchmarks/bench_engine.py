@@ -22,9 +22,9 @@ unmeasured, so that no measured run pays for loading compiled code. Measured:
 3. A worker's cold start: a fresh interpreter that imports the engine and runs a tiny
    simulation with numba's cache warm, as the CPU seconds of the whole process, started as a
    Dask nanny starts its worker (numpy's thread pools of one thread, bytecode compiled), beside
-   numba's own floor: the same interpreter importing numpy and numba (its numpy support loaded
-   without scipy.linalg, as the engine loads it) and calling one cached compiled function of one
-   line (numba builds its compiler's context on a process's first
+   numba's own floor: the same interpreter importing numpy and numba (its numpy and cffi
+   support loaded without scipy.linalg and cffi, as the engine loads them) and calling one cached
+   compiled function of one line (numba builds its compiler's context on a process's first
    compiled call, cached or not), which no engine built on numba's cache starts under; and
    how a worker of ``marbctl run``'s local executor starts: forked from the fork server that
    imported the engine and loaded its kernel once (marbctl.worker_preload), as wall seconds
@@ -145,12 +145,13 @@ _FORKED = (
 )
 
 # numba's floor: one cached compiled function of one line, in a module of the directory given,
-# numba's numpy support loaded with scipy.linalg hidden, as the engine loads it (world.sensors).
+# numba's numpy and cffi support loaded with scipy.linalg and cffi hidden, as the engine loads
+# them (world.sensors).
 _FLOOR_MODULE = (
     "import sys, numba\n"
-    "sys.modules['scipy.linalg'] = None\n"
-    "import numba.np.arraymath\n"
-    "del sys.modules['scipy.linalg']\n"
+    "sys.modules['scipy.linalg'] = sys.modules['cffi'] = None\n"
+    "import numba.np.arraymath, numba.core.typing.cffi_utils\n"
+    "del sys.modules['scipy.linalg'], sys.modules['cffi']\n"
     "@numba.njit(cache=True)\n"
     "def one(x):\n"
     "    return x + 1\n"
