@@ -612,6 +612,7 @@ def _state_mutant(a: Arrays, g: int, kind: int, x: np.uint64) -> int:
     row = -1  # the state row it edits
     drop = -1  # M5: the position of the transition dropped
     to = 0  # M4: the target of the transition added
+    false_at = -1  # M4: the transition row whose false condition it shares, -1 for new rows
     command = 0
     par = 0
     sid = 0
@@ -636,6 +637,11 @@ def _state_mutant(a: Arrays, g: int, kind: int, x: np.uint64) -> int:
         row = members[lo + i]
         reachable = -1
         n_transitions += 1
+        # Its false condition: the rows of the state's first false one, if it has one.
+        for t in range(states[row, _FIRST], states[row, _FIRST] + states[row, _COUNT]):
+            if _is_false(transitions, nodes, t):
+                false_at = t
+                break
     elif kind == _M5:  # a transition whose condition is exactly false
         false = 0
         for m in range(n):
@@ -674,18 +680,8 @@ def _state_mutant(a: Arrays, g: int, kind: int, x: np.uint64) -> int:
         if kind != _M6:
             command = states[row, _COMMAND]
             par = states[row, _PAR]
-    count = old_count
-    if kind == _M4:
-        count += 1
-    elif kind == _M5:
-        count -= 1
-    # M4's false condition: the rows of the state's first false one, if it has one.
-    false_at = -1
-    if kind == _M4:
-        for t in range(states[row, _FIRST], states[row, _FIRST] + old_count):
-            if _is_false(transitions, nodes, t):
-                false_at = t
-                break
+    # The one state's change of transitions is the genome's (M4 adds one, M5 drops one).
+    count = old_count + n_transitions - genomes[g, _N_TRANSITIONS]
     size = n + 1 if kind == _M1 else n
     if not _room(a, size, 1, count, 1 if kind == _M4 and false_at < 0 else 0):
         return -1

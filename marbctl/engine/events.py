@@ -45,7 +45,7 @@ from marbctl.engine.codes import ACT_NONE
 
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
-    "engine/arena.py": "02c66094418add0ad377f03b77097de045c029ede195fb93f9fad13daced4653",
+    "engine/arena.py": "8f3b0b1cae4b952dfea334aec63a0d285e796c38ad0e4633348c8302ee7b42eb",
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
 }
 

@@ -73,7 +73,7 @@ if TYPE_CHECKING:
 #: The files this module's compiled code compiles in (marbctl.engine.compiled).
 COMPILED_IN = {
     "engine/codes.py": "5c94b703a5e33722ab138d016b60d0b6b8ab9554bd4912a78c1e60e185c6563b",
-    "engine/events.py": "4133fd1c4802a007c225d56ef1605eefb7a4faa53481e61b57ac4ed9bcb49184",
+    "engine/events.py": "1341dfc7f15343251196ec0672acc737c40dc2bb7b0018514d7e969ff8671d96",
     "world/sensors.py": "baeb8f139273bd1df3360729c071019e2ad20dff7b90d298be9f8240133e465d",
 }
 
